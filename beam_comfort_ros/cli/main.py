@@ -1,0 +1,62 @@
+"""``beam-comfort``: the package's single command-line entry point.
+
+Each subcommand lives in its own module of this package with ``register(subparsers)``, which
+adds its parser and sets ``func`` (a callable taking the parsed arguments and returning the exit
+code). Modules import heavy dependencies (rclpy, matplotlib) inside ``func`` only, so that
+``beam-comfort --help`` and the ROS-free commands start fast.
+
+Exit codes: 0 success; 1 the job ran but met bad data it could not use (a one-line error names
+the file and the problem); 2 usage or parameter error; 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from ..core.errors import BeamComfortError, ParameterError
+
+SUBCOMMANDS = ("study", "figures", "synth", "replay", "play", "record", "monitor", "node",
+               "demo")
+
+EXIT_OK, EXIT_DATA, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="beam-comfort",
+        description="Ride-comfort estimation for railway cars: model studies, synthetic "
+        "recordings, offline replay and the live ROS 2 node.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in SUBCOMMANDS:
+        module = importlib.import_module(f"{__package__}.{name}")
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["node"]:
+        # ROS arguments (--ros-args ...) go to rclpy untouched.
+        from . import node
+
+        return node.run_node(argv[1:])
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ParameterError as exc:
+        print(f"beam-comfort {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except BeamComfortError as exc:
+        print(f"beam-comfort {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_DATA
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

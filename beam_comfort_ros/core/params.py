@@ -1,0 +1,490 @@
+"""Typed, validated settings of the comfort estimator and the car-body model.
+
+One table, :data:`PARAMETERS`, lists every parameter of the package under its contract name
+(``group.name_unit``, SI units), with its default, range and description. The ROS node declares
+its parameters from it, the command line parses ``--set NAME=VALUE`` against it, and
+``config/comfort.yaml`` mirrors it. The values themselves travel as frozen dataclasses, one per
+group (:class:`CarParams`, :class:`SuspensionParams`, ...), gathered in :class:`Settings`.
+Every constructor validates its values and raises :class:`~.errors.ParameterError` naming the
+parameter and the offending value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import ParameterError
+
+Value = float | int | bool | str | tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """Description and range of one parameter.
+
+    ``kind`` is one of ``"float"``, ``"int"``, ``"bool"``, ``"str"``, ``"float_array"``.
+    Ranges are inclusive unless ``exclusive_minimum`` is set; for arrays they bound each
+    element, and ``length`` bounds the number of elements.
+    """
+
+    name: str
+    kind: str
+    default: Value
+    description: str
+    unit: str = ""
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive_minimum: bool = False
+    choices: tuple[str, ...] = ()
+    length: tuple[int, int] = (0, 0)
+    read_only: bool = False
+
+    @property
+    def group(self) -> str:
+        return self.name.split(".")[0] if "." in self.name else ""
+
+    @property
+    def field_name(self) -> str:
+        return self.name.split(".", 1)[1] if "." in self.name else self.name
+
+    def coerce(self, value: Any) -> Value:
+        """Return ``value`` converted to this parameter's type and checked against its range.
+
+        Strings are parsed (``"0.02"``, ``"true"``, ``"[1, 30]"``), so that command-line
+        values and YAML values go through the same path.
+        """
+        if self.kind == "bool":
+            if isinstance(value, str) and value.strip().lower() in ("true", "false"):
+                return value.strip().lower() == "true"
+            if not isinstance(value, bool):
+                raise ParameterError(self.name, value, "must be true or false")
+            return value
+        if self.kind == "str":
+            if not isinstance(value, str):
+                raise ParameterError(self.name, value, "must be a string")
+            if self.choices and value not in self.choices:
+                raise ParameterError(self.name, value, f"must be one of {list(self.choices)}")
+            return value
+        if self.kind == "float_array":
+            items = _parse_array(self.name, value)
+            lo, hi = self.length
+            if not lo <= len(items) <= hi:
+                raise ParameterError(
+                    self.name, value, f"must have between {lo} and {hi} elements"
+                )
+            return tuple(self._check_number(_to_float(self.name, v), value) for v in items)
+        if self.kind == "int":
+            if isinstance(value, str):
+                try:
+                    value = int(value.strip())
+                except ValueError:
+                    raise ParameterError(self.name, value, "must be an integer") from None
+            if isinstance(value, bool) or not isinstance(value, int):
+                if isinstance(value, float) and value.is_integer():
+                    value = int(value)
+                else:
+                    raise ParameterError(self.name, value, "must be an integer")
+            return int(self._check_number(value, value))
+        return self._check_number(_to_float(self.name, value), value)
+
+    def _check_number(self, number: float, shown: Any) -> float:
+        if not math.isfinite(number):
+            raise ParameterError(self.name, shown, "must be a finite number")
+        if self.minimum is not None:
+            if self.exclusive_minimum and number <= self.minimum:
+                raise ParameterError(self.name, shown, f"must be > {self.minimum:g}{self._u}")
+            if number < self.minimum:
+                raise ParameterError(self.name, shown, f"must be >= {self.minimum:g}{self._u}")
+        if self.maximum is not None and number > self.maximum:
+            raise ParameterError(self.name, shown, f"must be <= {self.maximum:g}{self._u}")
+        return number
+
+    @property
+    def _u(self) -> str:
+        return f" {self.unit}" if self.unit else ""
+
+
+def _to_float(name: str, value: Any) -> float:
+    if isinstance(value, bool):
+        raise ParameterError(name, value, "must be a number")
+    if isinstance(value, str):
+        try:
+            return float(value.strip())
+        except ValueError:
+            raise ParameterError(name, value, "must be a number") from None
+    if isinstance(value, int | float):
+        return float(value)
+    try:
+        return float(value)  # numpy scalars
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "must be a number") from None
+
+
+def _parse_array(name: str, value: Any) -> list[Any]:
+    if isinstance(value, str):
+        text = value.strip().removeprefix("[").removesuffix("]")
+        return [v for v in (p.strip() for p in text.split(",")) if v]
+    if isinstance(value, Iterable):
+        return list(value)
+    raise ParameterError(name, value, "must be a list of numbers")
+
+
+def _spec(name: str, kind: str, default: Value, description: str, **kw: Any) -> ParameterSpec:
+    return ParameterSpec(name=name, kind=kind, default=default, description=description, **kw)
+
+
+DEFAULT_POSITIONS_M: tuple[float, ...] = tuple(13.0 * i / 8 for i in range(9))
+
+#: Every parameter of the package, by contract name (SPEC section 4), in declaration order.
+PARAMETERS: dict[str, ParameterSpec] = {
+    s.name: s
+    for s in (
+        _spec("car.length_m", "float", 13.0, "Distance l between the two supports (bogie "
+              "pivots) of the car body, modelled as a free-free beam", unit="m",
+              minimum=1.0, maximum=100.0),
+        _spec("car.mass_kg", "float", 13370.0, "Car-body mass m, uniformly distributed",
+              unit="kg", minimum=100.0, maximum=1.0e6),
+        _spec("suspension.bounce_frequency_hz", "float", 1.3, "Rigid bounce frequency f_b "
+              "of the body on its suspension; sets k = m (2 pi f_b)^2 / 2 per end", unit="Hz",
+              minimum=0.05, maximum=20.0),
+        _spec("suspension.damping_ratio", "float", 0.05, "Bounce damping ratio xi_b; sets "
+              "c = xi_b sqrt(2 k m) per end", minimum=0.001, maximum=2.0),
+        _spec("structure.rigid", "bool", False, "Rigid car body: drop all bending modes"),
+        _spec("structure.first_bending_frequency_hz", "float", 8.0, "First free-free "
+              "bending frequency f3 of the body; sets the second moment of area", unit="Hz",
+              minimum=0.5, maximum=1.0e7),
+        _spec("structure.storage_modulus_pa", "float", 70.0e9, "Storage modulus E_r of the "
+              "structural material", unit="Pa", minimum=1.0e6, maximum=1.0e13),
+        _spec("structure.loss_factor", "float", 0.01, "Structural loss factor eta "
+              "(E = E_r (1 + i eta))", minimum=0.0, maximum=2.0),
+        _spec("structure.flexible_modes", "int", 6, "Number of free-free bending modes kept",
+              minimum=0, maximum=40),
+        _spec("structure.damping_model", "str", "complex", "Structural damping model: "
+              "complex modulus or equivalent viscous (Kelvin-Voigt)",
+              choices=("complex", "viscous")),
+        _spec("track.a_v_m_rad", "float", 6.0e-7, "ORE track level A_v used by studies "
+              "(not by the live estimate)", unit="m rad", minimum=0.0, maximum=1.0e-3,
+              exclusive_minimum=True),
+        _spec("track.omega_c_rad_m", "float", 0.8246, "ORE corner spatial frequency Omega_c",
+              unit="rad/m", minimum=0.0, maximum=100.0, exclusive_minimum=True),
+        _spec("track.omega_r_rad_m", "float", 0.0206, "ORE corner spatial frequency Omega_r",
+              unit="rad/m", minimum=0.0, maximum=100.0, exclusive_minimum=True),
+        _spec("comfort.positions_m", "float_array", DEFAULT_POSITIONS_M, "Positions along "
+              "the car (from the front support) where c_I is predicted", unit="m",
+              minimum=0.0, maximum=100.0, length=(1, 101)),
+        _spec("comfort.f_max_hz", "float", 30.0, "Upper limit of the comfort integral",
+              unit="Hz", minimum=1.0, maximum=100.0),
+        _spec("estimation.segment_s", "float", 4.0, "Welch segment length", unit="s",
+              minimum=0.25, maximum=120.0, read_only=True),
+        _spec("estimation.overlap", "float", 0.5, "Welch overlap fraction of consecutive "
+              "segments", minimum=0.0, maximum=0.9, read_only=True),
+        _spec("estimation.window_s", "float", 60.0, "Averaging window: segments of the last "
+              "window_s seconds make the estimate", unit="s", minimum=1.0, maximum=3600.0),
+        _spec("estimation.band_hz", "float_array", (1.0, 30.0), "Temporal-frequency band "
+              "[low, high] of the A_v fit", unit="Hz", minimum=0.01, maximum=1000.0,
+              length=(2, 2)),
+        _spec("estimation.min_speed_mps", "float", 5.0, "Segments slower than this are not "
+              "used", unit="m/s", minimum=0.0, maximum=200.0),
+        _spec("speed.source", "str", "topic", "Where the speed comes from: the speed topic, "
+              "speed.fixed_mps, or the front/rear delay", choices=("topic", "fixed", "delay")),
+        _spec("speed.fixed_mps", "float", 83.333, "Speed when speed.source is fixed, and for "
+              "studies", unit="m/s", minimum=0.0, maximum=200.0, exclusive_minimum=True),
+        _spec("publish_period_s", "float", 1.0, "Output period (data time)", unit="s",
+              minimum=0.05, maximum=60.0),
+    )
+}
+
+
+def _fields(group: str) -> dict[str, ParameterSpec]:
+    return {s.field_name: s for s in PARAMETERS.values() if s.group == group}
+
+
+class _Group:
+    """Mixin: validate every field of a frozen group dataclass against :data:`PARAMETERS`."""
+
+    _group: str = ""
+
+    def __post_init__(self) -> None:
+        for name, spec in _fields(self._group).items():
+            object.__setattr__(self, name, spec.coerce(getattr(self, name)))
+
+
+@dataclass(frozen=True)
+class CarParams(_Group):
+    """Car-body geometry and mass."""
+
+    _group = "car"
+    length_m: float = 13.0
+    mass_kg: float = 13370.0
+
+    @property
+    def mass_per_length_kg_m(self) -> float:
+        return self.mass_kg / self.length_m
+
+    @property
+    def pitch_inertia_kg_m2(self) -> float:
+        """I_g = m l^2 / 12, the rigid body's pitch inertia about its centre."""
+        return self.mass_kg * self.length_m**2 / 12.0
+
+
+@dataclass(frozen=True)
+class SuspensionParams(_Group):
+    """Secondary suspension, one spring and damper at each end."""
+
+    _group = "suspension"
+    bounce_frequency_hz: float = 1.3
+    damping_ratio: float = 0.05
+
+    def stiffness_n_m(self, mass_kg: float) -> float:
+        """k = m (2 pi f_b)^2 / 2 per support."""
+        return mass_kg * (2.0 * math.pi * self.bounce_frequency_hz) ** 2 / 2.0
+
+    def damping_n_s_m(self, mass_kg: float) -> float:
+        """c = xi_b sqrt(2 k m) per support."""
+        return self.damping_ratio * math.sqrt(2.0 * self.stiffness_n_m(mass_kg) * mass_kg)
+
+
+@dataclass(frozen=True)
+class StructureParams(_Group):
+    """Car-body structure: bending stiffness and structural damping."""
+
+    _group = "structure"
+    rigid: bool = False
+    first_bending_frequency_hz: float = 8.0
+    storage_modulus_pa: float = 70.0e9
+    loss_factor: float = 0.01
+    flexible_modes: int = 6
+    damping_model: str = "complex"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.rigid and self.flexible_modes == 0:
+            raise ParameterError(
+                "structure.flexible_modes", 0, "a flexible car (structure.rigid=false) "
+                "needs at least one bending mode",
+            )
+
+    @property
+    def bending_modes(self) -> int:
+        """Number of bending modes actually used (0 for a rigid car)."""
+        return 0 if self.rigid else self.flexible_modes
+
+
+@dataclass(frozen=True)
+class TrackParams(_Group):
+    """ORE B176 vertical irregularity spectrum."""
+
+    _group = "track"
+    a_v_m_rad: float = 6.0e-7
+    omega_c_rad_m: float = 0.8246
+    omega_r_rad_m: float = 0.0206
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.omega_r_rad_m >= self.omega_c_rad_m:
+            raise ParameterError(
+                "track.omega_r_rad_m", self.omega_r_rad_m,
+                f"must be below track.omega_c_rad_m={self.omega_c_rad_m:g}",
+            )
+
+
+@dataclass(frozen=True)
+class ComfortParams(_Group):
+    """Where and how the comfort index is evaluated."""
+
+    _group = "comfort"
+    positions_m: tuple[float, ...] = DEFAULT_POSITIONS_M
+    f_max_hz: float = 30.0
+
+
+@dataclass(frozen=True)
+class EstimationParams(_Group):
+    """Streaming Welch estimation and A_v fit."""
+
+    _group = "estimation"
+    segment_s: float = 4.0
+    overlap: float = 0.5
+    window_s: float = 60.0
+    band_hz: tuple[float, ...] = (1.0, 30.0)
+    min_speed_mps: float = 5.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.window_s < self.segment_s:
+            raise ParameterError(
+                "estimation.window_s", self.window_s,
+                f"must be at least estimation.segment_s={self.segment_s:g} s",
+            )
+        if self.band_hz[0] >= self.band_hz[1]:
+            raise ParameterError(
+                "estimation.band_hz", list(self.band_hz), "low edge must be below high edge"
+            )
+
+    @property
+    def hop_s(self) -> float:
+        """Time between the starts of consecutive segments."""
+        return self.segment_s * (1.0 - self.overlap)
+
+
+@dataclass(frozen=True)
+class SpeedParams(_Group):
+    """Where the train speed comes from."""
+
+    _group = "speed"
+    source: str = "topic"
+    fixed_mps: float = 83.333
+
+
+_GROUPS: dict[str, type[_Group]] = {
+    "car": CarParams,
+    "suspension": SuspensionParams,
+    "structure": StructureParams,
+    "track": TrackParams,
+    "comfort": ComfortParams,
+    "estimation": EstimationParams,
+    "speed": SpeedParams,
+}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """All settings of the package, validated, including cross-parameter checks."""
+
+    car: CarParams = field(default_factory=CarParams)
+    suspension: SuspensionParams = field(default_factory=SuspensionParams)
+    structure: StructureParams = field(default_factory=StructureParams)
+    track: TrackParams = field(default_factory=TrackParams)
+    comfort: ComfortParams = field(default_factory=ComfortParams)
+    estimation: EstimationParams = field(default_factory=EstimationParams)
+    speed: SpeedParams = field(default_factory=SpeedParams)
+    publish_period_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "publish_period_s",
+            PARAMETERS["publish_period_s"].coerce(self.publish_period_s),
+        )
+        length = self.car.length_m
+        for x in self.comfort.positions_m:
+            if x > length:
+                raise ParameterError(
+                    "comfort.positions_m", list(self.comfort.positions_m),
+                    f"position {x:g} m lies outside the car [0, car.length_m={length:g}] m",
+                )
+
+    # -- flat (contract-name) view ---------------------------------------------------------
+    def to_flat(self) -> dict[str, Value]:
+        """Every parameter by contract name, arrays as lists."""
+        out: dict[str, Value] = {}
+        for name, spec in PARAMETERS.items():
+            value = self.get(name)
+            out[name] = list(value) if spec.kind == "float_array" else value  # type: ignore
+        return out
+
+    def get(self, name: str) -> Value:
+        spec = _lookup(name)
+        if not spec.group:
+            return getattr(self, spec.field_name)
+        return getattr(getattr(self, spec.group), spec.field_name)
+
+    def replace(self, values: Mapping[str, Any]) -> Settings:
+        """A copy with the given parameters (by contract name) changed, validated as a whole.
+
+        Raises
+        ------
+        ParameterError
+            For an unknown name, a bad value, or a failed cross-parameter check.
+        """
+        groups: dict[str, dict[str, Any]] = {}
+        top: dict[str, Any] = {}
+        for name, value in values.items():
+            spec = _lookup(name)
+            coerced = spec.coerce(value)
+            if spec.group:
+                groups.setdefault(spec.group, {})[spec.field_name] = coerced
+            else:
+                top[spec.field_name] = coerced
+        changes: dict[str, Any] = dict(top)
+        for group, fields_ in groups.items():
+            changes[group] = dataclasses.replace(getattr(self, group), **fields_)
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_flat(cls, values: Mapping[str, Any]) -> Settings:
+        """Defaults overridden by ``values`` (contract names)."""
+        return cls().replace(values)
+
+    def changed_groups(self, other: Settings) -> set[str]:
+        """Names of the groups (``"car"``, ``"estimation"``, ...) that differ from ``other``."""
+        names = {n for n in _GROUPS if getattr(self, n) != getattr(other, n)}
+        if self.publish_period_s != other.publish_period_s:
+            names.add("publish_period_s")
+        return names
+
+
+def _lookup(name: str) -> ParameterSpec:
+    try:
+        return PARAMETERS[name]
+    except KeyError:
+        raise ParameterError(name, None, "unknown parameter; known: "
+                             + ", ".join(PARAMETERS)) from None
+
+
+def parse_assignment(text: str) -> tuple[str, str]:
+    """Split ``NAME=VALUE`` (the command line's ``--set``) and check that NAME is known."""
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep:
+        raise ParameterError(name, text, "expected NAME=VALUE")
+    _lookup(name)
+    return name, value.strip()
+
+
+def flatten_ros_parameters(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Flatten nested ``{"car": {"length_m": 13}}`` into ``{"car.length_m": 13}``."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten_ros_parameters(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def load_params_file(path: str | Path, node_name: str = "beam_comfort") -> dict[str, Any]:
+    """Read a ROS 2 params file and return this node's parameters by contract name.
+
+    Accepts the node's own name (with or without a namespace) or the ``/**`` wildcard as the
+    top-level key, and nested or dotted parameter names under ``ros__parameters``. Parameters
+    this package does not own (``use_sim_time``, ...) are returned too; callers that build
+    :class:`Settings` keep only the names of :data:`PARAMETERS`.
+    """
+    import yaml
+
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParameterError("--params", str(path), f"cannot read params file: {exc}") from None
+    if not isinstance(doc, Mapping):
+        raise ParameterError("--params", str(path), "not a ROS 2 params file (no mapping)")
+    out: dict[str, Any] = {}
+    for key, body in doc.items():
+        if str(key).strip("/").split("/")[-1] not in (node_name, "**"):
+            continue
+        if not isinstance(body, Mapping) or "ros__parameters" not in body:
+            raise ParameterError("--params", str(path), f"'{key}' has no ros__parameters")
+        out.update(flatten_ros_parameters(body["ros__parameters"]))
+    return out
+
+
+def settings_from_params_file(path: str | Path) -> Settings:
+    """:class:`Settings` from a params file, ignoring parameters the package does not own."""
+    values = load_params_file(path)
+    return Settings.from_flat({k: v for k, v in values.items() if k in PARAMETERS})
