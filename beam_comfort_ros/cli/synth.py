@@ -1,0 +1,10 @@
+"""`beam-comfort synth` (placeholder while the subcommand is being built)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("synth", help="(not available yet)")
+    p.set_defaults(func=lambda args: print("beam-comfort synth: not available yet") or 2)
