@@ -138,7 +138,12 @@ def _spec(name: str, kind: str, default: Value, description: str, **kw: Any) -> 
     return ParameterSpec(name=name, kind=kind, default=default, description=description, **kw)
 
 
-DEFAULT_POSITIONS_M: tuple[float, ...] = tuple(13.0 * i / 8 for i in range(9))
+def default_positions_m(length_m: float, points: int = 9) -> tuple[float, ...]:
+    """The default comfort positions: ``points`` evenly spaced from 0 to ``length_m``."""
+    return tuple(length_m * i / (points - 1) for i in range(points))
+
+
+DEFAULT_POSITIONS_M: tuple[float, ...] = default_positions_m(13.0)
 
 #: Every parameter of the package, by contract name (SPEC section 4), in declaration order.
 PARAMETERS: dict[str, ParameterSpec] = {
@@ -395,6 +400,9 @@ class Settings:
     def replace(self, values: Mapping[str, Any]) -> Settings:
         """A copy with the given parameters (by contract name) changed, validated as a whole.
 
+        Comfort positions left at their default (9 points from 0 to l) follow a change of
+        ``car.length_m``; explicit positions are kept and checked against the new length.
+
         Raises
         ------
         ParameterError
@@ -409,6 +417,12 @@ class Settings:
                 groups.setdefault(spec.group, {})[spec.field_name] = coerced
             else:
                 top[spec.field_name] = coerced
+        car = groups.get("car", {})
+        if ("length_m" in car and "positions_m" not in groups.get("comfort", {})
+                and self.comfort.positions_m == default_positions_m(self.car.length_m)):
+            # Positions left at their default follow the car: 9 points from 0 to l.
+            groups.setdefault("comfort", {})["positions_m"] = default_positions_m(
+                car["length_m"])
         changes: dict[str, Any] = dict(top)
         for group, fields_ in groups.items():
             changes[group] = dataclasses.replace(getattr(self, group), **fields_)

@@ -1,0 +1,150 @@
+"""Settings table and validation (core/params.py)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from beam_comfort_ros.core.errors import ParameterError
+from beam_comfort_ros.core.params import (
+    PARAMETERS,
+    Settings,
+    load_params_file,
+    parse_assignment,
+    settings_from_params_file,
+)
+
+SPEC_DEFAULTS = {
+    "car.length_m": 13.0,
+    "car.mass_kg": 13370.0,
+    "suspension.bounce_frequency_hz": 1.3,
+    "suspension.damping_ratio": 0.05,
+    "structure.rigid": False,
+    "structure.first_bending_frequency_hz": 8.0,
+    "structure.storage_modulus_pa": 70.0e9,
+    "structure.loss_factor": 0.01,
+    "structure.flexible_modes": 6,
+    "structure.damping_model": "complex",
+    "track.a_v_m_rad": 6.0e-7,
+    "track.omega_c_rad_m": 0.8246,
+    "track.omega_r_rad_m": 0.0206,
+    "comfort.positions_m": [0.0, 1.625, 3.25, 4.875, 6.5, 8.125, 9.75, 11.375, 13.0],
+    "comfort.f_max_hz": 30.0,
+    "estimation.segment_s": 4.0,
+    "estimation.overlap": 0.5,
+    "estimation.window_s": 60.0,
+    "estimation.band_hz": [1.0, 30.0],
+    "estimation.min_speed_mps": 5.0,
+    "speed.source": "topic",
+    "speed.fixed_mps": 83.333,
+    "publish_period_s": 1.0,
+}
+
+
+def test_defaults_are_the_spec_table() -> None:
+    assert Settings().to_flat() == SPEC_DEFAULTS
+    assert list(PARAMETERS) == list(SPEC_DEFAULTS)
+
+
+def test_every_parameter_has_description_and_range() -> None:
+    for spec in PARAMETERS.values():
+        assert len(spec.description) > 10, spec.name
+        if spec.kind in ("float", "int", "float_array"):
+            assert spec.minimum is not None and spec.maximum is not None, spec.name
+            assert spec.minimum < spec.maximum
+        if spec.kind == "str":
+            assert spec.default in spec.choices
+
+
+def test_suspension_from_bounce_frequency() -> None:
+    s = Settings()
+    k = s.suspension.stiffness_n_m(s.car.mass_kg)
+    c = s.suspension.damping_n_s_m(s.car.mass_kg)
+    # Two springs carry the whole mass: sqrt(2k/m) is the bounce angular frequency.
+    assert math.isclose(math.sqrt(2 * k / s.car.mass_kg) / (2 * math.pi), 1.3, rel_tol=1e-12)
+    assert math.isclose(c, 0.05 * math.sqrt(2 * k * s.car.mass_kg), rel_tol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "fragment"),
+    [
+        ("car.mass_kg", -1.0, ">= 100"),
+        ("structure.loss_factor", float("nan"), "finite"),
+        ("structure.loss_factor", "abc", "number"),
+        ("structure.flexible_modes", 2.5, "integer"),
+        ("structure.rigid", "yes", "true or false"),
+        ("structure.damping_model", "hysteretic", "one of"),
+        ("comfort.positions_m", [0.0, 14.0], "outside the car"),
+        ("comfort.positions_m", [], "between 1 and"),
+        ("comfort.positions_m", [-1.0], ">= 0"),
+        ("estimation.band_hz", [30.0, 1.0], "below high"),
+        ("estimation.band_hz", [1.0], "between 2 and 2"),
+        ("estimation.window_s", 2.0, "estimation.segment_s"),
+        ("track.omega_r_rad_m", 0.9, "track.omega_c_rad_m"),
+        ("speed.fixed_mps", 0.0, "> 0"),
+        ("publish_period_s", float("inf"), "finite"),
+        ("no.such_parameter", 1.0, "unknown parameter"),
+    ],
+)
+def test_bad_values_name_parameter_and_value(name: str, value: object, fragment: str) -> None:
+    with pytest.raises(ParameterError) as info:
+        Settings().replace({name: value})
+    message = str(info.value)
+    assert fragment in message
+    assert message.startswith(name) or info.value.name in message
+
+
+def test_zero_modes_needs_rigid_car() -> None:
+    with pytest.raises(ParameterError, match="structure.flexible_modes"):
+        Settings().replace({"structure.flexible_modes": 0})
+    rigid = Settings().replace({"structure.flexible_modes": 0, "structure.rigid": True})
+    assert rigid.structure.bending_modes == 0
+
+
+def test_replace_coerces_strings_and_keeps_the_rest() -> None:
+    s = Settings().replace({"structure.loss_factor": "0.02", "estimation.band_hz": "[2, 20]",
+                            "structure.rigid": "true", "structure.flexible_modes": "8"})
+    assert s.structure.loss_factor == 0.02
+    assert s.estimation.band_hz == (2.0, 20.0)
+    assert s.structure.rigid is True and s.structure.flexible_modes == 8
+    assert s.car == Settings().car
+    assert s.changed_groups(Settings()) == {"structure", "estimation"}
+
+
+def test_parse_assignment() -> None:
+    assert parse_assignment("car.mass_kg = 20000") == ("car.mass_kg", "20000")
+    with pytest.raises(ParameterError, match="NAME=VALUE"):
+        parse_assignment("car.mass_kg")
+    with pytest.raises(ParameterError, match="unknown"):
+        parse_assignment("car.weight=1")
+
+
+def test_params_file_forms(tmp_path) -> None:
+    nested = tmp_path / "nested.yaml"
+    nested.write_text("/**:\n  ros__parameters:\n    use_sim_time: true\n"
+                      "    structure:\n      loss_factor: 0.05\n")
+    assert load_params_file(nested) == {"use_sim_time": True, "structure.loss_factor": 0.05}
+    assert settings_from_params_file(nested).structure.loss_factor == 0.05
+    dotted = tmp_path / "dotted.yaml"
+    dotted.write_text("/train/beam_comfort:\n  ros__parameters:\n    car.length_m: 12.0\n"
+                      "other_node:\n  ros__parameters:\n    car.length_m: 99.0\n")
+    assert settings_from_params_file(dotted).car.length_m == 12.0
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("beam_comfort: [1, 2\n")
+    with pytest.raises(ParameterError, match="cannot read params file"):
+        load_params_file(broken)
+    with pytest.raises(ParameterError, match="positions"):
+        bad = tmp_path / "bad.yaml"
+        bad.write_text("beam_comfort:\n  ros__parameters:\n    comfort:\n"
+                       "      positions_m: [0.0, 20.0]\n")
+        settings_from_params_file(bad)
+
+
+def test_default_positions_follow_car_length_explicit_ones_do_not() -> None:
+    s = Settings().replace({"car.length_m": 20.0})
+    assert s.comfort.positions_m[-1] == 20.0 and len(s.comfort.positions_m) == 9
+    explicit = Settings().replace({"comfort.positions_m": [0.0, 6.5]})
+    assert explicit.replace({"car.length_m": 20.0}).comfort.positions_m == (0.0, 6.5)
+    with pytest.raises(ParameterError, match="outside the car"):
+        explicit.replace({"car.length_m": 5.0})
