@@ -1,0 +1,106 @@
+"""``beam-comfort study`` through the command-line entry point."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from beam_comfort_ros.cli.main import main
+from beam_comfort_ros.core.model import comfort_profile
+from beam_comfort_ros.core.params import PARAMETERS, Settings
+
+
+def test_f3_sweep_json_matches_model(tmp_path, capsys):
+    out = tmp_path / "sweep.json"
+    png = tmp_path / "sweep.png"
+    rc = main(["study", "structure.first_bending_frequency_hz", "8", "9", "0.5",
+               "--positions", "0,6.5", "--set", "structure.loss_factor=0.02",
+               "--json", str(out), "--plot", str(png)])
+    assert rc == 0
+    doc = json.loads(out.read_text())
+    assert set(doc) == {"parameter", "values", "positions_m", "comfort_index", "settings"}
+    assert doc["parameter"] == "structure.first_bending_frequency_hz"
+    assert doc["values"] == [8.0, 8.5, 9.0]
+    assert doc["positions_m"] == [0.0, 6.5]
+    assert np.shape(doc["comfort_index"]) == (3, 2)
+    assert set(doc["settings"]) == set(PARAMETERS)
+    assert doc["settings"]["structure.loss_factor"] == 0.02
+    base = Settings().replace({"structure.loss_factor": 0.02, "comfort.positions_m": [0, 6.5]})
+    for value, row in zip(doc["values"], doc["comfort_index"], strict=True):
+        direct = comfort_profile(base.replace({"structure.first_bending_frequency_hz": value}))
+        np.testing.assert_allclose(row, direct.comfort_index, rtol=1e-12)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = capsys.readouterr().out
+    assert "x=6.5m" in table and len(table.strip().splitlines()) == 2 + 3
+
+
+def test_speed_and_track_sweeps(tmp_path):
+    out = tmp_path / "v.json"
+    assert main(["study", "speed.fixed_mps", "50", "80", "10", "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["values"] == [50.0, 60.0, 70.0, 80.0]
+    assert len(doc["positions_m"]) == 9
+    for v, row in zip(doc["values"], doc["comfort_index"], strict=True):
+        np.testing.assert_allclose(row, comfort_profile(Settings(), speed_mps=v).comfort_index,
+                                   rtol=1e-12)
+    out2 = tmp_path / "a.json"
+    assert main(["study", "track.a_v_m_rad", "1e-7", "4e-7", "3e-7", "--json", str(out2)]) == 0
+    rows = np.array(json.loads(out2.read_text())["comfort_index"])
+    np.testing.assert_allclose(rows[1], 2 * rows[0], rtol=1e-9)  # c_I ~ sqrt(A_v)
+
+
+def test_integer_parameter_sweep(tmp_path):
+    out = tmp_path / "n.json"
+    assert main(["study", "structure.flexible_modes", "2", "6", "2", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["values"] == [2, 4, 6]
+
+
+@pytest.mark.parametrize("argv", [
+    ["study", "no.such_parameter", "0", "1", "1"],
+    ["study", "structure.damping_model", "0", "1", "1"],
+    ["study", "structure.rigid", "0", "1", "1"],
+    ["study", "car.mass_kg", "-10", "10", "10"],
+    ["study", "car.mass_kg", "1000", "2000", "0"],
+    ["study", "car.mass_kg", "1000", "2000", "500", "--set", "structure.loss_factor=abc"],
+    ["study", "car.mass_kg", "1000", "2000", "500", "--positions", "0,20"],
+])
+def test_bad_requests_exit_2_with_one_line(argv, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("beam-comfort study: error:")
+    assert len(err.splitlines()) == 1
+
+
+def test_figures_subset_png_and_json(tmp_path):
+    out = tmp_path / "figs"
+    assert main(["figures", "--out", str(out), "--only", "2,4,5"]) == 0
+    for n in (2, 4, 5):
+        assert (out / f"figure-{n:02d}.png").read_bytes()[:4] == b"\x89PNG"
+    fig4 = json.loads((out / "figure-04.json").read_text())
+    f = np.array(fig4["x"])
+    by_x = {s["position_m"]: np.array(s["values"]) for s in fig4["series"]}
+    assert sorted(by_x) == [0.0, 3.25, 4.875, 6.5]
+    np.testing.assert_allclose(by_x[0.0], 1.0, atol=1e-5)
+    closed = np.abs(0.5 + 0.5 * np.exp(-2j * np.pi * f * 13.0 / (300 / 3.6)))
+    np.testing.assert_allclose(by_x[6.5], closed, atol=1e-5)
+    fig5 = json.loads((out / "figure-05.json").read_text())
+    assert fig5["parameters"]["structure.rigid"] is True
+    assert fig5["x"][0] == 0.5 and fig5["x"][-1] == 2.0
+    assert max(s["values"][0] for s in fig5["series"]) < 0.5
+    assert main(["figures", "--out", str(out), "--only", "1"]) == 2
+
+
+def test_demo_table_function(capsys):
+    from beam_comfort_ros.cli.demo import format_profile_table, run_model_demo
+
+    assert run_model_demo(None) == 0
+    text = capsys.readouterr().out
+    direct = comfort_profile(Settings().replace({"speed.fixed_mps": 300 / 3.6}))
+    assert f"{direct.comfort_index[0]:8.3f} very uncomfortable" in text
+    assert "medium" in text and "N_MV" in text
+    table = format_profile_table([0.0, 6.5], [1.2, 3.0], extra={"measured": [1.1, 2.9]})
+    lines = table.splitlines()
+    assert "very comfortable" in lines[2] and "medium" in lines[3]
+    assert "1.100" in lines[2]
