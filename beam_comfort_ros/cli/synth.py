@@ -1,10 +1,131 @@
-"""`beam-comfort synth` (placeholder while the subcommand is being built)."""
+"""``beam-comfort synth OUT``: a synthetic rosbag2 recording of a known track.
+
+Topics: ``/journal_box/front/imu`` and ``/journal_box/rear/imu`` (``sensor_msgs/msg/Imu``,
+``linear_acceleration.z`` = specific force, frame ids ``journal_box_front`` /
+``journal_box_rear``) and ``/speed`` (``geometry_msgs/msg/TwistStamped``, frame id
+``base_link``, 10 Hz). Header stamp = log time = acquisition time. The arrays come from
+:func:`beam_comfort_ros.core.synth.synthesize`.
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+from typing import Any
+
+FRONT_TOPIC = "/journal_box/front/imu"
+REAR_TOPIC = "/journal_box/rear/imu"
+SPEED_TOPIC = "/speed"
+FRAMES = {FRONT_TOPIC: "journal_box_front", REAR_TOPIC: "journal_box_rear",
+          SPEED_TOPIC: "base_link"}
+
+
+def _dropout(text: str) -> tuple[float, float]:
+    start, sep, duration = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        out = (float(start), float(duration))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected START:DURATION in seconds, got {text!r}")\
+            from None
+    if out[1] <= 0:
+        raise argparse.ArgumentTypeError(f"dropout duration must be > 0 s, got {text!r}")
+    return out
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("synth", help="(not available yet)")
-    p.set_defaults(func=lambda args: print("beam-comfort synth: not available yet") or 2)
+    p = sub.add_parser(
+        "synth", help="write a synthetic recording of a known ORE track",
+        description="Synthesise front/rear journal-box accelerations over a random ORE B176 "
+        "track realisation (rear = front delayed by l/v) and the train speed, and write "
+        "them as a rosbag2 (MCAP) bag.")
+    p.add_argument("out", metavar="OUT", help="bag directory to create (or .mcap file with "
+                   "--bare-mcap)")
+    p.add_argument("--a-v", type=float, default=6.0e-7, metavar="X",
+                   help="ORE track level A_v, m rad (default 6e-7, ORE mid)")
+    speed = p.add_mutually_exclusive_group()
+    speed.add_argument("--speed-mps", type=float, default=None, metavar="V",
+                       help="constant speed, m/s (default 83.333 = 300 km/h)")
+    speed.add_argument("--speed-profile", metavar="FILE", default=None,
+                       help="CSV time_s,speed_mps (piecewise linear, held outside its range)")
+    p.add_argument("--seconds", type=float, default=90.0, metavar="T",
+                   help="duration, s (default 90)")
+    p.add_argument("--rate-hz", type=float, default=500.0, metavar="F",
+                   help="IMU sample rate, Hz (default 500)")
+    p.add_argument("--noise", type=float, default=0.02, metavar="X",
+                   help="white measurement noise, m/s^2 rms (default 0.02)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
+    p.add_argument("--car-length-m", type=float, default=13.0, metavar="L",
+                   help="distance between the journal boxes, m (default 13)")
+    p.add_argument("--feature-wavelength-m", type=float, default=None, metavar="W",
+                   help="add a periodic irregularity of this wavelength, m")
+    p.add_argument("--feature-amplitude-m", type=float, default=0.0, metavar="A",
+                   help="amplitude of the periodic irregularity, m (default 0)")
+    p.add_argument("--dropout", type=_dropout, action="append", default=[],
+                   metavar="START:DURATION", help="remove the IMU samples of this time span "
+                   "(s from the start); repeatable")
+    p.add_argument("--start-stamp", type=float, default=None, metavar="S",
+                   help="stamp of the first sample, s since the epoch (default 1.7e9)")
+    p.add_argument("--bare-mcap", action="store_true",
+                   help="write a single .mcap file instead of a bag directory")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.set_defaults(func=run)
+
+
+def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
+              overwrite: bool = False) -> Path:
+    """Write a :class:`~beam_comfort_ros.core.synth.SynthRecording` as a bag; return its
+    path."""
+    import numpy as np
+
+    from ..bag.cdr import encode_imu_batch, encode_twist_stamped_batch
+    from ..bag.writer import BagWriter
+
+    imu_ns = np.asarray(rec.imu_stamps_ns, dtype=np.int64)
+    spd_ns = np.asarray(rec.speed_stamps_ns, dtype=np.int64)
+    streams = [
+        (FRONT_TOPIC, imu_ns, encode_imu_batch(imu_ns, FRAMES[FRONT_TOPIC], rec.front_mps2)),
+        (REAR_TOPIC, imu_ns, encode_imu_batch(imu_ns, FRAMES[REAR_TOPIC], rec.rear_mps2)),
+        (SPEED_TOPIC, spd_ns, encode_twist_stamped_batch(spd_ns, FRAMES[SPEED_TOPIC],
+                                                         rec.speed_mps)),
+    ]
+    # one time-ordered sequence over the three topics (stable: front, rear, speed at a tie)
+    times = np.concatenate([s[1] for s in streams])
+    which = np.concatenate([np.full(s[1].size, i) for i, s in enumerate(streams)])
+    index = np.concatenate([np.arange(s[1].size) for s in streams])
+    order = np.lexsort((which, times))
+    with BagWriter(out, bare_mcap=bare_mcap, overwrite=overwrite) as bag:
+        bag.add_topic(FRONT_TOPIC, "sensor_msgs/msg/Imu")
+        bag.add_topic(REAR_TOPIC, "sensor_msgs/msg/Imu")
+        bag.add_topic(SPEED_TOPIC, "geometry_msgs/msg/TwistStamped")
+        names = [s[0] for s in streams]
+        datas = [s[2] for s in streams]
+        write = bag.write
+        for w, i, t in zip(which[order].tolist(), index[order].tolist(),
+                           times[order].tolist(), strict=True):
+            write(names[w], datas[w][i], t)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import sys
+    import time
+
+    from ..core.synth import DEFAULT_START_STAMP_S, load_speed_profile, synthesize
+
+    t0 = time.monotonic()
+    profile = load_speed_profile(args.speed_profile) if args.speed_profile else None
+    rec = synthesize(
+        a_v_m_rad=args.a_v, seconds=args.seconds, rate_hz=args.rate_hz,
+        speed_mps=83.333 if args.speed_mps is None else args.speed_mps,
+        speed_profile=profile, noise_mps2=args.noise, seed=args.seed,
+        car_length_m=args.car_length_m, feature_wavelength_m=args.feature_wavelength_m,
+        feature_amplitude_m=args.feature_amplitude_m, dropouts=args.dropout,
+        start_stamp_s=DEFAULT_START_STAMP_S if args.start_stamp is None else args.start_stamp)
+    out = write_bag(rec, Path(args.out), bare_mcap=args.bare_mcap, overwrite=args.overwrite)
+    n = rec.imu_stamps_s.size
+    print(f"beam-comfort synth: wrote {out} ({n} samples x 2 journal boxes at "
+          f"{rec.rate_hz:g} Hz, {rec.speed_mps.size} speed samples, A_v = {rec.a_v_m_rad:g} "
+          f"m rad, seed {rec.seed}) in {time.monotonic() - t0:.1f} s", file=sys.stderr)
+    return 0

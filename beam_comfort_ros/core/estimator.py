@@ -1,0 +1,458 @@
+"""Track irregularity level A_v from Welch segments of the journal-box accelerations.
+
+Conversion
+    For a segment with mean speed ``v`` and acceleration periodogram ``P_a(f)`` (one-sided,
+    (m/s^2)^2/Hz), the spatial PSD of the rail is
+    ``S_z(Omega) = P_a(f) v / (2 pi) / (2 pi f)^4`` at ``Omega = 2 pi f / v`` (m^2/(rad/m)).
+
+Fit
+    ``A_v = mean of S_z(Omega) / g(Omega)`` over all kept (segment, bin) pairs with ``f`` in
+    ``estimation.band_hz`` (both journal boxes pooled; the DC and Nyquist bins never used),
+    ``g`` the ORE shape. Each ratio has mean A_v; for a Gaussian track each is
+    ``A_v chi^2_2 / 2`` (variance A_v^2).
+
+95 % interval (effective degrees of freedom)
+    ``A_hat`` is a mean of ``M`` correlated ``chi^2_2/2`` variables, so ``var(A_hat) = A_v^2 /
+    M^2 * sum_ij rho_ij`` and, matching ``A_hat ~ A_v chi^2_nu / nu``, ``nu = 2 M^2 / sum_ij
+    rho_ij``. For a locally white Gaussian process, the correlation of the periodogram values
+    of two Hann segments offset by ``D`` samples, at bins ``k`` and ``k + Delta`` is ``c(D,
+    Delta) = |sum_n w_n w_{n+D} e^{-2 pi i Delta n / N}|^2 / (sum_n w_n^2)^2``: 4/9 and 1/36
+    for bins one and two apart in one segment, (1/6)^2 = 1/36 at the same bin of 50
+    %-overlapping segments, and so on. The rear box sees the front box's rail ``l/v`` later, so
+    a rear segment starting at ``t`` is treated as a front segment starting at ``t - l/v``
+    (full coherence assumed: conservative when noise lowers it). Summing ``c(D_ab, Delta) (n_K
+    - |Delta|)`` over all segment pairs ``(a, b)`` of the window (``n_K`` bins in the band)
+    gives ``sum_ij rho_ij``. Segments of different lengths or rates are taken as uncorrelated.
+    The interval is ``[A_hat nu / chi2_{nu, 0.975}, A_hat nu / chi2_{nu, 0.025}]``. A long
+    window gains almost nothing from the rear box (it repeats the front box's rail); the
+    interval says so.
+
+Fit quality
+    ``fit_residual`` = rms of ``log10(S_z / (A_v g))`` over the cells of the common Omega grid
+    that the band covers (cell-averaged measured PSD, so it shows departures from the ORE shape
+    rather than the chi^2 scatter of single bins).
+
+Measured spatial PSD
+    Each segment's in-band ``S_z`` is mapped onto the fixed log-spaced grid
+    :data:`OMEGA_GRID_RAD_M` (24 points per decade) by :func:`grid_average` (shape-corrected
+    cell averages of the bins, log-log interpolation where a cell holds no bin), then averaged
+    over the segments that cover each cell.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ParameterError
+from .params import EstimationParams, TrackParams
+from .track_spectrum import ore_shape
+from .welch import WelchSegment
+
+#: log-spaced common grid of the measured spatial PSD, rad/m (24 points per decade)
+OMEGA_GRID_RAD_M: NDArray[np.float64] = np.logspace(-3.0, 2.0, 5 * 24 + 1)
+_EDGES = np.sqrt(OMEGA_GRID_RAD_M[1:] * OMEGA_GRID_RAD_M[:-1])
+_EDGES = np.concatenate(([OMEGA_GRID_RAD_M[0] ** 2 / _EDGES[0]], _EDGES,
+                         [OMEGA_GRID_RAD_M[-1] ** 2 / _EDGES[-1]]))
+
+#: fewest segments that make an estimate
+MIN_SEGMENTS = 3
+CHANNELS = ("front", "rear")
+
+_LAG_MAX = 16
+_D_TABLE = np.linspace(-1.0, 1.0, 2001)
+
+
+@lru_cache(maxsize=1)
+def _hann_corr_table() -> NDArray[np.float64]:
+    """``c(D/N, Delta)`` on :data:`_D_TABLE` x ``[-_LAG_MAX, _LAG_MAX]`` (continuous Hann)."""
+    nref = 1024
+    tt = np.arange(nref) / nref
+    w = 0.5 - 0.5 * np.cos(2 * np.pi * tt)
+    norm = float(np.sum(w * w))
+    out = np.empty((_D_TABLE.size, 2 * _LAG_MAX + 1))
+    lag = np.arange(-_LAG_MAX, _LAG_MAX + 1)
+    for i, d in enumerate(_D_TABLE):
+        u = tt + d
+        w2 = np.where((u >= 0) & (u < 1), 0.5 - 0.5 * np.cos(2 * np.pi * u), 0.0)
+        spec = np.fft.fft(w * w2)
+        out[i] = np.abs(spec[lag % nref]) ** 2 / norm ** 2
+    return out
+
+
+def hann_pair_correlation(offset_frac: NDArray[np.float64], n_bins: int) -> NDArray[np.float64]:
+    """Summed periodogram correlation of two Hann segments over a band of ``n_bins`` bins.
+
+    ``sum_{k, k' in band} rho(k, k')`` for segments offset by ``offset_frac`` segment lengths
+    (0 for the same segment, where it is ``n_bins (1 + 2 (4/9) + 2 (1/36))`` less edge terms).
+    """
+    lag = np.arange(-_LAG_MAX, _LAG_MAX + 1)
+    weights = np.clip(n_bins - np.abs(lag), 0, None).astype(float)
+    per_d = _hann_corr_table() @ weights
+    d = np.asarray(offset_frac, dtype=float)
+    out = np.interp(d, _D_TABLE, per_d, left=0.0, right=0.0)
+    return np.where(np.abs(d) >= 1.0, 0.0, out)
+
+
+@dataclass(frozen=True, eq=False)
+class TrackEstimate:
+    """The track estimate of one window.
+
+    Attributes
+    ----------
+    stamp_s : float
+        End of the data window (data time), s.
+    a_v_m_rad : float
+        Fitted ORE level A_v, m rad.
+    a_v_ci95 : (float, float)
+        95 % interval of A_v, m rad.
+    speed_mps : float
+        Speed the comfort is predicted at: mean speed of the most recent segment, m/s.
+    segments : int
+        Segments averaged (both channels).
+    dof : float
+        Effective degrees of freedom of ``a_v_m_rad``.
+    fit_residual : float
+        rms of log10(measured / fitted) over the band's grid cells.
+    omega_rad_m, spatial_psd : ndarray
+        Measured spatial PSD on the common grid (cells the band covers), rad/m and
+        m^2/(rad/m).
+    omega_c_rad_m, omega_r_rad_m : float
+        ORE corner frequencies used (fitted when the shape fit is on), rad/m.
+    speed_source : str
+        ``"topic"``, ``"fixed"`` or ``"delay"``.
+    delay_speed_mps : float
+        Speed from the front/rear delay (NaN when not available), m/s.
+    delay_coherence : float
+        Band-averaged front/rear coherence of that delay estimate (NaN when not available).
+    """
+
+    stamp_s: float
+    a_v_m_rad: float
+    a_v_ci95: tuple[float, float]
+    speed_mps: float
+    segments: int
+    dof: float
+    fit_residual: float
+    omega_rad_m: NDArray[np.float64]
+    spatial_psd: NDArray[np.float64]
+    omega_c_rad_m: float
+    omega_r_rad_m: float
+    speed_source: str
+    delay_speed_mps: float
+    delay_coherence: float
+
+    def spatial_psd_function(self, omega_rad_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The ORE fit as a callable S_z(Omega), m^2/(rad/m)."""
+        return self.a_v_m_rad * ore_shape(np.asarray(omega_rad_m, dtype=float),
+                                          self.omega_c_rad_m, self.omega_r_rad_m)
+
+    def measured_psd_function(self, omega_rad_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The measured S_z(Omega) (log-log interpolation on the grid), the ORE fit outside
+        the measured range, m^2/(rad/m)."""
+        om = np.asarray(omega_rad_m, dtype=float)
+        fit = self.spatial_psd_function(om)
+        if self.omega_rad_m.size < 2:
+            return fit
+        inside = (om >= self.omega_rad_m[0]) & (om <= self.omega_rad_m[-1]) & (om > 0)
+        out = fit.copy()
+        if np.any(inside):
+            out[inside] = np.exp(np.interp(np.log(om[inside]), np.log(self.omega_rad_m),
+                                           np.log(self.spatial_psd)))
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class KeptSegment:
+    """A Welch segment kept by the estimator, with the speed it was measured at."""
+
+    channel: str
+    segment: WelchSegment
+    speed_mps: float  # NaN when unknown
+
+    @property
+    def start_s(self) -> float:
+        return self.segment.start_s
+
+    @property
+    def end_s(self) -> float:
+        return self.segment.end_s
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """A_v fit of a set of segments (no stamp, no speed source)."""
+
+    a_v_m_rad: float
+    a_v_ci95: tuple[float, float]
+    dof: float
+    pairs: int
+    fit_residual: float
+    omega_rad_m: NDArray[np.float64]
+    spatial_psd: NDArray[np.float64]
+    omega_c_rad_m: float
+    omega_r_rad_m: float
+
+
+def spatial_psd_of_segment(freq_hz: NDArray[np.float64], psd: NDArray[np.float64],
+                           speed_mps: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(Omega, S_z)`` of one acceleration periodogram at speed ``speed_mps`` (f > 0 only)."""
+    f = np.asarray(freq_hz, dtype=float)
+    w = 2 * np.pi * f
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_z = np.asarray(psd, dtype=float) * speed_mps / (2 * np.pi) / w ** 4
+    return w / speed_mps, s_z
+
+
+def fit_a_v(segments: Iterable[tuple[str, WelchSegment, float]], band_hz: tuple[float, float],
+            car_length_m: float, omega_c_rad_m: float, omega_r_rad_m: float,
+            fit_shape: bool = False) -> FitResult | None:
+    """Fit A_v (and the interval) to ``(channel, segment, speed_mps)`` triples.
+
+    Returns None when no (segment, bin) pair lies in the band.
+    """
+    items = list(segments)
+    lo, hi = band_hz
+    ratios: list[NDArray[np.float64]] = []
+    omegas: list[NDArray[np.float64]] = []
+    szs: list[NDArray[np.float64]] = []
+    starts: list[float] = []
+    keys: list[tuple[int, float]] = []
+    nbins: list[int] = []
+    chans: list[str] = []
+    speeds: list[float] = []
+    for channel, seg, v in items:
+        f = seg.freq_hz
+        band = (f >= lo) & (f <= hi) & (f > 0) & (f < seg.fs_hz / 2)
+        if not np.any(band):
+            continue
+        om, sz = spatial_psd_of_segment(f[band], seg.psd[band], v)
+        omegas.append(om)
+        szs.append(sz)
+        starts.append(seg.start_s)
+        keys.append((seg.nperseg, seg.fs_hz))
+        nbins.append(int(np.count_nonzero(band)))
+        chans.append(channel)
+        speeds.append(v)
+    if not omegas:
+        return None
+    wc, wr = omega_c_rad_m, omega_r_rad_m
+    if fit_shape:
+        wc, wr = _fit_shape(omegas, szs, wc, wr)
+    for om, sz in zip(omegas, szs, strict=True):
+        ratios.append(sz / ore_shape(om, wc, wr))
+    allr = np.concatenate(ratios)
+    m = allr.size
+    a_v = float(np.mean(allr))
+    # effective degrees of freedom
+    start = np.array(starts)
+    delay = np.where(np.array(chans) == "rear", car_length_m / np.array(speeds), 0.0)
+    u = start - delay
+    rho_sum = 0.0
+    key_arr = np.array([hash(k) for k in keys])
+    for key in np.unique(key_arr):
+        sel = np.flatnonzero(key_arr == key)
+        nperseg, fs = keys[sel[0]]
+        seg_len = nperseg / fs
+        # bins in band are the same for one geometry; use their count
+        nb = nbins[sel[0]]
+        uu = np.sort(u[sel])
+        # only pairs less than one segment length apart are correlated: walk the band of
+        # the sorted start times (C(-D) = C(D), so each off-diagonal pair counts twice)
+        rho_sum += uu.size * float(hann_pair_correlation(np.zeros(1), nb)[0])
+        j = 1
+        while j < uu.size:
+            d = (uu[j:] - uu[:-j]) / seg_len
+            if not np.any(d < 1.0):
+                break
+            rho_sum += 2.0 * float(np.sum(hann_pair_correlation(d, nb)))
+            j += 1
+    dof = 2.0 * m * m / rho_sum
+    ci = chi2_interval(a_v, dof)
+    grid, grid_psd = grid_average(omegas, szs, wc, wr)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        resid = np.log10(grid_psd / (a_v * ore_shape(grid, wc, wr)))
+    resid = resid[np.isfinite(resid)]
+    fit_residual = float(np.sqrt(np.mean(resid ** 2))) if resid.size else math.nan
+    return FitResult(a_v_m_rad=a_v, a_v_ci95=ci, dof=dof, pairs=m, fit_residual=fit_residual,
+                     omega_rad_m=grid, spatial_psd=grid_psd, omega_c_rad_m=wc,
+                     omega_r_rad_m=wr)
+
+
+def chi2_interval(a_v: float, dof: float, level: float = 0.95) -> tuple[float, float]:
+    """Interval of a mean of ``chi^2_dof / dof``-distributed estimates."""
+    from scipy.stats import chi2
+
+    alpha = 1.0 - level
+    lo = a_v * dof / float(chi2.ppf(1 - alpha / 2, dof))
+    hi = a_v * dof / float(chi2.ppf(alpha / 2, dof))
+    return (lo, hi)
+
+
+def grid_average(omegas: list[NDArray[np.float64]], szs: list[NDArray[np.float64]],
+                 omega_c_rad_m: float = 0.8246, omega_r_rad_m: float = 0.0206,
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Average segment spectra onto :data:`OMEGA_GRID_RAD_M` (covered cells only).
+
+    Within a cell, the bins give ``sum S / sum g`` (``g`` the ORE shape), which times
+    ``g(cell centre)`` is the cell's value: exact for an ORE-shaped spectrum however the bins
+    fall in the cell, and a local average otherwise. Cells inside a segment's range without
+    a bin get the log-log interpolation of ``S / g``. Cells are averaged over the segments
+    that cover them.
+    """
+    ncell = OMEGA_GRID_RAD_M.size
+    total = np.zeros(ncell)
+    count = np.zeros(ncell)
+    logg = np.log(OMEGA_GRID_RAD_M)
+    g_grid = ore_shape(OMEGA_GRID_RAD_M, omega_c_rad_m, omega_r_rad_m)
+    for om, sz in zip(omegas, szs, strict=True):
+        ok = np.isfinite(sz) & (sz > 0) & (om > 0)
+        om, sz = om[ok], sz[ok]
+        if om.size < 2:
+            continue
+        g = ore_shape(om, omega_c_rad_m, omega_r_rad_m)
+        cell = np.searchsorted(_EDGES, om) - 1
+        inside = (cell >= 0) & (cell < ncell)
+        s = np.bincount(cell[inside], weights=sz[inside], minlength=ncell)
+        gs = np.bincount(cell[inside], weights=g[inside], minlength=ncell)
+        ratio = np.full(ncell, np.nan)
+        have = gs > 0
+        ratio[have] = s[have] / gs[have]
+        cover = (OMEGA_GRID_RAD_M >= om[0]) & (OMEGA_GRID_RAD_M <= om[-1]) & ~have
+        if np.any(cover):
+            ratio[cover] = np.exp(np.interp(logg[cover], np.log(om), np.log(sz / g)))
+        good = np.isfinite(ratio)
+        total[good] += ratio[good] * g_grid[good]
+        count[good] += 1
+    have = count > 0
+    return OMEGA_GRID_RAD_M[have].copy(), total[have] / count[have]
+
+
+def _fit_shape(omegas: list[NDArray[np.float64]], szs: list[NDArray[np.float64]],
+               wc0: float, wr0: float) -> tuple[float, float]:
+    """Least-squares fit of Omega_c, Omega_r (and a level) to the grid-averaged PSD, log10."""
+    from scipy.optimize import least_squares
+
+    grid, psd = grid_average(omegas, szs, wc0, wr0)
+    if grid.size < 4:
+        return wc0, wr0
+    y = np.log10(psd)
+
+    om2 = grid * grid
+
+    def resid(p: NDArray[np.float64]) -> NDArray[np.float64]:
+        la, lwc, lwr = p
+        wc2, wr2 = 10.0 ** (2 * lwc), 10.0 ** (2 * lwr)
+        return y - (la + np.log10(wc2 / ((om2 + wr2) * (om2 + wc2))))
+
+    a0 = float(np.mean(psd / ore_shape(grid, wc0, wr0)))
+    res = least_squares(resid, x0=[math.log10(a0), math.log10(wc0), math.log10(wr0)],
+                        bounds=([-20, -3, -4], [0, 2, 1]))
+    wc, wr = 10 ** res.x[1], 10 ** res.x[2]
+    if wr > wc:  # same shape up to the level, which the mean of ratios refits
+        wc, wr = wr, wc
+    if not wr < wc:
+        return wc0, wr0
+    return float(wc), float(wr)
+
+
+class TrackEstimator:
+    """Keeps the segments of the last window and fits A_v to them.
+
+    Parameters
+    ----------
+    estimation : EstimationParams
+        Window, band, minimum speed.
+    track : TrackParams
+        ORE corners Omega_c, Omega_r (the level is estimated).
+    car_length_m : float
+        Distance between the journal boxes, m (front/rear correlation in the dof).
+    fit_shape : bool
+        Also fit Omega_c and Omega_r (off by default).
+    """
+
+    def __init__(self, estimation: EstimationParams, track: TrackParams, car_length_m: float,
+                 fit_shape: bool = False) -> None:
+        self.estimation = estimation
+        self.track = track
+        self.car_length_m = float(car_length_m)
+        self.fit_shape = bool(fit_shape)
+        self._kept: list[KeptSegment] = []
+        self.drops: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
+
+    def configure(self, estimation: EstimationParams, track: TrackParams,
+                  car_length_m: float) -> None:
+        """New window/band/minimum speed/corners; the kept segments stay."""
+        self.estimation = estimation
+        self.track = track
+        self.car_length_m = float(car_length_m)
+
+    def clear(self) -> None:
+        self._kept = []
+
+    @property
+    def kept(self) -> tuple[KeptSegment, ...]:
+        return tuple(self._kept)
+
+    def add(self, channel: str, segment: WelchSegment, speed_mps: float) -> None:
+        """Keep one finished segment; a known speed below the minimum is counted
+        (``"low_speed"``) and the segment is not used while the minimum stays above it."""
+        if channel not in CHANNELS:
+            raise ParameterError("channel", channel, f"must be one of {list(CHANNELS)}")
+        if math.isfinite(speed_mps) and speed_mps < self.estimation.min_speed_mps:
+            counts = self.drops[channel]
+            counts["low_speed"] = counts.get("low_speed", 0) + 1
+        self._kept.append(KeptSegment(channel, segment, float(speed_mps)))
+
+    def evict(self, stamp_s: float) -> None:
+        """Forget segments that start before ``stamp_s - window_s``."""
+        t0 = stamp_s - self.estimation.window_s
+        self._kept = [k for k in self._kept if k.start_s >= t0 - 1e-9]
+
+    def window(self, stamp_s: float) -> list[KeptSegment]:
+        """Segments inside the window ending at ``stamp_s``."""
+        t0 = stamp_s - self.estimation.window_s
+        return [k for k in self._kept if k.start_s >= t0 - 1e-9 and k.end_s <= stamp_s]
+
+    def usable(self, stamp_s: float, speed_override_mps: float | None = None,
+               ) -> list[tuple[str, WelchSegment, float]]:
+        """``(channel, segment, speed)`` of the window's segments fast enough to be used."""
+        vmin = self.estimation.min_speed_mps
+        out = []
+        for k in self.window(stamp_s):
+            v = k.speed_mps if speed_override_mps is None else speed_override_mps
+            if math.isfinite(v) and v >= vmin and v > 0:
+                out.append((k.channel, k.segment, v))
+        return out
+
+    def estimate(self, stamp_s: float, *, speed_override_mps: float | None = None,
+                 speed_source: str = "topic", delay_speed_mps: float = math.nan,
+                 delay_coherence: float = math.nan) -> TrackEstimate | str:
+        """The estimate for the window ending at ``stamp_s``, or the reason there is none."""
+        items = self.usable(stamp_s, speed_override_mps)
+        if len(items) < MIN_SEGMENTS:
+            inwin = len(self.window(stamp_s))
+            if inwin >= MIN_SEGMENTS:
+                return (f"only {len(items)} of {inwin} segments in the window have a usable "
+                        f"speed (>= estimation.min_speed_mps={self.estimation.min_speed_mps:g}"
+                        " m/s)")
+            return f"too few segments in the window ({inwin} < {MIN_SEGMENTS})"
+        band = (float(self.estimation.band_hz[0]), float(self.estimation.band_hz[1]))
+        fit = fit_a_v(items, band, self.car_length_m, self.track.omega_c_rad_m,
+                      self.track.omega_r_rad_m, self.fit_shape)
+        if fit is None:
+            return f"no spectral bin inside estimation.band_hz={list(band)}"
+        last = max(items, key=lambda it: it[1].end_s)[1].end_s
+        recent = [v for _, s, v in items if s.end_s == last]
+        return TrackEstimate(
+            stamp_s=float(stamp_s), a_v_m_rad=fit.a_v_m_rad, a_v_ci95=fit.a_v_ci95,
+            speed_mps=float(np.mean(recent)), segments=len(items), dof=fit.dof,
+            fit_residual=fit.fit_residual, omega_rad_m=fit.omega_rad_m,
+            spatial_psd=fit.spatial_psd, omega_c_rad_m=fit.omega_c_rad_m,
+            omega_r_rad_m=fit.omega_r_rad_m, speed_source=speed_source,
+            delay_speed_mps=float(delay_speed_mps), delay_coherence=float(delay_coherence))

@@ -1,0 +1,524 @@
+"""ComfortPipeline: journal-box accelerations and speed in, track estimate and comfort out.
+
+The one object both the live node and the offline replay drive. It is fed numpy chunks of any
+size, in any interleaving of the front, rear and speed streams, and produces one
+:class:`ComfortOutput` per publish boundary ``t_k = k * publish_period_s`` (data time).
+
+Finality of a boundary
+    Boundaries are settled in :meth:`ComfortPipeline.pop_outputs` (never in the pushes), so a
+    caller that pushes a whole recording and then pops gets the same outputs as one that pops
+    after every small push. ``t_k`` is final when every expected stream (front, rear, and the
+    speed topic when ``speed.source`` is ``"topic"``) has data at or past ``t_k``, or when any
+    stream is more than :data:`GRACE_S` past it (a silent stream cannot hold the outputs back).
+    The outputs are therefore independent of chunking and interleaving as long as no stream
+    lags another by more than the grace time.
+
+What a boundary does
+    Welch segments (see :mod:`.welch`) that end at or before ``t_k`` get their speed and join
+    the :class:`~.estimator.TrackEstimator`; segments that start before ``t_k - window_s`` are
+    forgotten; A_v is fitted to the window; comfort is predicted at the mean speed of the most
+    recent segment, rounded to 0.01 m/s (so the model's per-speed cache is hit at steady
+    speed), from the ORE fit and from the measured S_z (the ORE fit outside the measured
+    Omega range). The output stamp is ``t_k``, the end of the data window.
+
+Speed
+    ``"topic"``: a segment's speed is the time average over the segment of the linearly
+    interpolated speed samples; it needs samples no more than :data:`SPEED_STALE_S` apart
+    over the segment (else the segment is counted as ``"no_speed"`` and not used). With no
+    speed sample within :data:`SPEED_STALE_S` before ``t_k``, there is no output (the speed
+    is stale). ``"fixed"``: ``speed.fixed_mps``. ``"delay"``: the front/rear delay speed of
+    the window (:mod:`.speed_estimation`), applied to all its segments. The delay speed is
+    computed in every mode as a cross-check.
+
+Settings changes (:meth:`ComfortPipeline.apply_settings`)
+    car, suspension, structure, comfort: the model is rebuilt at the next output, the kept
+    segments stay. track corners, estimation window/band/minimum speed, speed source: the
+    next output is evaluated from the kept segments with the new values (segments already
+    forgotten by a shorter window do not come back). estimation.segment_s/overlap: the Welch
+    streams restart and the kept segments are cleared (their geometry no longer matches).
+    publish_period_s: boundaries continue on the new period after the last one settled.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import DataError, ParameterError
+from .estimator import CHANNELS, TrackEstimate, TrackEstimator
+from .params import Settings
+from .speed_estimation import DelayEstimate, estimate_delay
+from .welch import TIME_JUMP_S, StreamingWelch, WelchSegment
+
+__all__ = ["ChannelStatus", "ComfortOutput", "ComfortPipeline", "PipelineStatus",
+           "SpeedStatus", "TrackEstimate", "GRACE_S", "SPEED_STALE_S"]
+
+#: a stream more than this past a boundary settles it, s
+GRACE_S = 2.0
+#: speed samples further apart than this (or older at a boundary) are stale, s
+SPEED_STALE_S = 2.0
+
+
+@dataclass(frozen=True, eq=False)
+class ComfortOutput:
+    """One published result.
+
+    Attributes
+    ----------
+    stamp_s : float
+        End of the data window, s.
+    estimate : TrackEstimate
+        The track estimate it rests on.
+    positions_m : ndarray
+        Positions along the car, m.
+    comfort_index : ndarray
+        c_I from the ORE fit at each position.
+    comfort_index_measured_psd : ndarray
+        c_I from the measured spatial PSD at each position.
+    """
+
+    stamp_s: float
+    estimate: TrackEstimate
+    positions_m: NDArray[np.float64]
+    comfort_index: NDArray[np.float64]
+    comfort_index_measured_psd: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ChannelStatus:
+    """State of one journal-box stream."""
+
+    last_stamp_s: float | None
+    sample_rate_hz: float | None
+    samples_used: int
+    samples_in: int
+    segments: int
+    drops: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SpeedStatus:
+    """State of the speed input."""
+
+    source: str
+    value_mps: float | None
+    age_s: float | None
+    last_stamp_s: float | None
+    delay_speed_mps: float | None
+    delay_coherence: float | None
+    drops: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PipelineStatus:
+    """Snapshot for diagnostics.
+
+    ``reason`` says why there is no estimate (None when the latest boundary had one).
+    """
+
+    channels: dict[str, ChannelStatus]
+    speed: SpeedStatus
+    segments_in_window: int
+    estimate: TrackEstimate | None
+    reason: str | None
+    last_output_stamp_s: float | None
+    outputs: int
+
+
+class ComfortPipeline:
+    """Streaming track estimation and comfort prediction (see the module docstring).
+
+    Parameters
+    ----------
+    settings : Settings
+        All settings; see :meth:`apply_settings` for changes while running.
+    """
+
+    def __init__(self, settings: Settings) -> None:
+        if not isinstance(settings, Settings):
+            raise ParameterError("settings", type(settings).__name__, "must be a Settings")
+        self._settings = settings
+        self._welch: dict[str, StreamingWelch] = {}
+        self._old_drops: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
+        self._new_streams()
+        self._pending: dict[str, list[WelchSegment]] = {c: [] for c in CHANNELS}
+        self._estimator = TrackEstimator(settings.estimation, settings.track,
+                                         settings.car.length_m)
+        self._speed_t = np.empty(0)
+        self._speed_v = np.empty(0)
+        self._speed_last_t = -math.inf
+        self._speed_received = 0
+        self._speed_drops: dict[str, int] = {}
+        self._seg_drops: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
+        self._next_k: int | None = None
+        self._first_stamp: float | None = None
+        self._settled_stamp: float | None = None
+        self._outputs: list[ComfortOutput] = []
+        self._n_outputs = 0
+        self._last_output_stamp: float | None = None
+        self._latest: TrackEstimate | None = None
+        self._reason: str | None = "no data yet"
+        self._delay: DelayEstimate | None = None
+        self._model: Any = None
+        self._model_key: tuple[Any, ...] | None = None
+        self._epoch = 0
+        self._stream_epoch = {"front": 0, "rear": 0, "speed": 0}
+
+    # -- inputs --------------------------------------------------------------------------
+    def push_imu(self, channel: str, stamps_s: ArrayLike, accel_z_mps2: ArrayLike) -> None:
+        """Add journal-box samples (specific force, gravity included, m/s^2).
+
+        Raises
+        ------
+        ParameterError
+            For an unknown channel.
+        DataError
+            For arrays of different lengths.
+        """
+        if channel not in CHANNELS:
+            raise ParameterError("channel", channel, f"must be one of {list(CHANNELS)}")
+        w = self._welch[channel]
+        restarts = w.restarts
+        segs = w.push(stamps_s, accel_z_mps2)
+        if w.restarts > restarts:
+            # stamps jumped back: only what follows the jump belongs to the new time line
+            last = w.last_stamp_s if w.last_stamp_s is not None else -math.inf
+            segs = [g for g in segs if g.end_s <= last]
+            self._pending[channel] = []
+            self._restart_stream(channel, stamps_s)
+        elif self._stream_epoch[channel] < self._epoch:
+            # this stream has not jumped back yet: its data belong to the old time line
+            for _ in segs:
+                self._count_seg(channel, "time_jump")
+            return
+        self._note_first(stamps_s)
+        self._pending[channel].extend(segs)
+
+    def push_speed(self, stamps_s: ArrayLike, speed_mps: ArrayLike) -> None:
+        """Add speed samples (m/s). NaN, negative, duplicate and out-of-order samples are
+        dropped and counted."""
+        t = np.asarray(stamps_s, dtype=np.float64).ravel()
+        v = np.asarray(speed_mps, dtype=np.float64).ravel()
+        if t.shape != v.shape:
+            raise DataError(f"speed stamps ({t.size}) and values ({v.size}) differ in length")
+        if t.size == 0:
+            return
+        self._speed_received += t.size
+        fin = np.isfinite(t)
+        run_max = np.maximum.accumulate(np.concatenate(([self._speed_last_t],
+                                                        np.where(fin, t, -np.inf))))[:-1]
+        jump = np.flatnonzero(fin & (t < run_max - TIME_JUMP_S))
+        if jump.size:
+            i = int(jump[0])
+            self._push_speed_samples(t[:i], v[:i])
+            self._count_speed("time_jump", 1)
+            self._speed_t = np.empty(0)
+            self._speed_v = np.empty(0)
+            self._speed_last_t = -math.inf
+            self._restart_stream("speed", t[i:])
+            self.push_speed(t[i:], v[i:])
+            return
+        if self._stream_epoch["speed"] < self._epoch:
+            self._count_speed("time_jump", int(t.size))
+            return
+        self._push_speed_samples(t, v)
+
+    def _push_speed_samples(self, t: NDArray[np.float64], v: NDArray[np.float64]) -> None:
+        if t.size == 0:
+            return
+        ok = np.ones(t.size, dtype=bool)
+        for reason, mask in (("bad_stamp", ~np.isfinite(t)), ("nan", np.isnan(v)),
+                             ("inf", np.isinf(v)), ("negative", v < 0)):
+            mask = mask & ok
+            self._count_speed(reason, int(np.sum(mask)))
+            ok &= ~mask
+        idx = np.flatnonzero(ok)
+        tt, vv = t[idx], v[idx]
+        prev = np.maximum.accumulate(np.concatenate(([self._speed_last_t], tt)))[:-1]
+        dup = tt == prev
+        late = tt < prev
+        self._count_speed("duplicate", int(np.sum(dup)))
+        self._count_speed("out_of_order", int(np.sum(late)))
+        good = ~(dup | late)
+        self._note_first(tt)
+        if np.any(good):
+            self._speed_t = np.concatenate((self._speed_t, tt[good]))
+            self._speed_v = np.concatenate((self._speed_v, vv[good]))
+            self._speed_last_t = float(self._speed_t[-1])
+
+    # -- outputs -------------------------------------------------------------------------
+    def pop_outputs(self) -> list[ComfortOutput]:
+        """Settle every boundary the data has passed; return their outputs (oldest first)."""
+        self._settle()
+        out, self._outputs = self._outputs, []
+        return out
+
+    @property
+    def drops(self) -> dict[str, dict[str, int]]:
+        """``{channel: {reason: count}}`` for ``"front"``, ``"rear"`` and ``"speed"``.
+
+        IMU counts are in segments (see :mod:`.welch` for the reasons, plus ``"no_speed"`` and
+        ``"low_speed"``); speed counts are in samples.
+        """
+        out: dict[str, dict[str, int]] = {}
+        for c in CHANNELS:
+            merged: dict[str, int] = dict(self._old_drops[c])
+            for src in (self._welch[c].drops, self._seg_drops[c], self._estimator.drops[c]):
+                for k, n in src.items():
+                    merged[k] = merged.get(k, 0) + n
+            out[c] = merged
+        out["speed"] = dict(self._speed_drops)
+        return out
+
+    def status(self, now_s: float | None = None) -> PipelineStatus:
+        """A snapshot; ages are relative to ``now_s`` (default: the latest data stamp)."""
+        drops = self.drops
+        chans = {}
+        for c in CHANNELS:
+            w = self._welch[c]
+            chans[c] = ChannelStatus(last_stamp_s=w.last_stamp_s, sample_rate_hz=w.fs_hz,
+                                     samples_used=w.samples_used, samples_in=w.samples_in,
+                                     segments=w.segments_out, drops=drops[c])
+        stamps = [s for s in (self._welch["front"].last_stamp_s,
+                              self._welch["rear"].last_stamp_s) if s is not None]
+        if math.isfinite(self._speed_last_t):
+            stamps.append(self._speed_last_t)
+        ref = now_s if now_s is not None else (max(stamps) if stamps else None)
+        src = self._settings.speed.source
+        if src == "fixed":
+            value: float | None = self._settings.speed.fixed_mps
+            age = None
+            last = None
+        elif src == "delay":
+            value = self._delay.speed_mps if self._delay is not None else None
+            last = self._settled_stamp
+            age = None if (ref is None or last is None) else ref - last
+        else:
+            have = self._speed_v.size > 0
+            value = float(self._speed_v[-1]) if have else None
+            last = self._speed_last_t if have else None
+            age = None if (ref is None or last is None) else ref - last
+        d = self._delay
+        speed = SpeedStatus(source=src, value_mps=value, age_s=age, last_stamp_s=last,
+                            delay_speed_mps=None if d is None else d.speed_mps,
+                            delay_coherence=None if d is None else d.coherence,
+                            drops=drops["speed"])
+        win = 0 if self._settled_stamp is None else len(
+            self._estimator.window(self._settled_stamp))
+        return PipelineStatus(channels=chans, speed=speed, segments_in_window=win,
+                              estimate=self._latest, reason=self._reason,
+                              last_output_stamp_s=self._last_output_stamp,
+                              outputs=self._n_outputs)
+
+    @property
+    def settings(self) -> Settings:
+        return self._settings
+
+    # -- settings ------------------------------------------------------------------------
+    def apply_settings(self, settings: Settings) -> None:
+        """Adopt new settings (see the module docstring for what each change does)."""
+        if not isinstance(settings, Settings):
+            raise ParameterError("settings", type(settings).__name__, "must be a Settings")
+        old = self._settings
+        self._settings = settings
+        if (old.estimation.segment_s != settings.estimation.segment_s
+                or old.estimation.overlap != settings.estimation.overlap):
+            for c in CHANNELS:
+                for k, n in self._welch[c].drops.items():
+                    self._old_drops[c][k] = self._old_drops[c].get(k, 0) + n
+            self._new_streams()
+            self._pending = {c: [] for c in CHANNELS}
+            self._estimator.clear()
+        self._estimator.configure(settings.estimation, settings.track, settings.car.length_m)
+        if old.publish_period_s != settings.publish_period_s and self._settled_stamp is not None:
+            p = settings.publish_period_s
+            self._next_k = int(math.floor(self._settled_stamp / p + 1e-9)) + 1
+
+    # -- internals -----------------------------------------------------------------------
+    def _new_streams(self) -> None:
+        est = self._settings.estimation
+        self._welch = {c: StreamingWelch(est.segment_s, est.overlap) for c in CHANNELS}
+
+    def _restart_stream(self, stream: str, stamps_s: ArrayLike) -> None:
+        """A stream's stamps jumped back. The first stream to do so starts a new time line:
+        kept segments, pending segments and speeds of the old one are forgotten, boundaries
+        start again; the other streams join it when they jump back too (until then they count
+        as silent, and their data as ``"time_jump"`` drops)."""
+        if self._stream_epoch[stream] == self._epoch:
+            self._epoch += 1
+            self._estimator.clear()
+            for c in CHANNELS:
+                for _ in self._pending[c]:
+                    self._count_seg(c, "time_jump")
+                self._pending[c] = []
+            self._next_k = None
+            self._first_stamp = None
+            self._settled_stamp = None
+            self._fail("input stamps jumped back: estimation restarted")
+        self._stream_epoch[stream] = self._epoch
+        t = np.asarray(stamps_s, dtype=np.float64).ravel()
+        t = t[np.isfinite(t)]
+        if t.size:
+            first = float(np.min(t))
+            if self._first_stamp is None or first < self._first_stamp:
+                self._first_stamp = first
+
+    def _note_first(self, stamps_s: ArrayLike) -> None:
+        t = np.asarray(stamps_s, dtype=np.float64).ravel()
+        t = t[np.isfinite(t)]
+        if t.size:
+            first = float(np.min(t))
+            if self._first_stamp is None or first < self._first_stamp:
+                self._first_stamp = first
+
+    def _count_speed(self, reason: str, n: int) -> None:
+        if n > 0:
+            self._speed_drops[reason] = self._speed_drops.get(reason, 0) + n
+
+    def _count_seg(self, channel: str, reason: str) -> None:
+        d = self._seg_drops[channel]
+        d[reason] = d.get(reason, 0) + 1
+
+    def _stream_ends(self) -> tuple[list[float], float | None]:
+        """Last stamps of the expected streams (-inf if silent) and the latest of any."""
+        vals = []
+        for c in CHANNELS:
+            e = self._welch[c].last_stamp_s
+            old = self._stream_epoch[c] < self._epoch
+            vals.append(-math.inf if (e is None or old) else e)
+        if self._settings.speed.source == "topic":
+            old = self._stream_epoch["speed"] < self._epoch
+            vals.append(-math.inf if old else self._speed_last_t)
+        finite = [v for v in vals if math.isfinite(v)]
+        return vals, (max(finite) if finite else None)
+
+    def _settle(self) -> None:
+        vals, latest = self._stream_ends()
+        if latest is None:
+            return
+        p = self._settings.publish_period_s
+        if self._next_k is None:
+            first = self._first_stamp if self._first_stamp is not None else latest
+            self._next_k = int(math.floor(first / p + 1e-9)) + 1
+        lowest = min(vals)
+        while True:
+            t_k = self._next_k * p
+            if not (lowest >= t_k or latest - GRACE_S > t_k):
+                break
+            self._boundary(t_k)
+            self._next_k += 1
+            p = self._settings.publish_period_s
+        self._trim_speed()
+
+    def _trim_speed(self) -> None:
+        if self._speed_t.size < 2 or self._settled_stamp is None:
+            return
+        oldest = self._settled_stamp - self._settings.estimation.segment_s - SPEED_STALE_S
+        for c in CHANNELS:
+            if self._pending[c]:
+                oldest = min(oldest, self._pending[c][0].start_s - SPEED_STALE_S)
+        i = int(np.searchsorted(self._speed_t, oldest)) - 1
+        if i > 0:
+            self._speed_t = self._speed_t[i:]
+            self._speed_v = self._speed_v[i:]
+
+    def _segment_speed(self, seg: WelchSegment) -> float:
+        s = self._settings.speed
+        if s.source == "fixed":
+            return float(s.fixed_mps)
+        if s.source == "delay":
+            return math.nan
+        ts, vs = self._speed_t, self._speed_v
+        a, b = seg.start_s, seg.end_s
+        lo = int(np.searchsorted(ts, a - SPEED_STALE_S, side="left"))
+        hi = int(np.searchsorted(ts, b + SPEED_STALE_S, side="right"))
+        q = ts[lo:hi]
+        if q.size == 0:
+            return math.nan
+        gaps = np.concatenate(([q[0] - a], np.diff(q), [b - q[-1]]))
+        if float(np.max(gaps)) > SPEED_STALE_S:
+            return math.nan
+        inner = q[(q > a) & (q < b)]
+        xs = np.concatenate(([a], inner, [b]))
+        vx = np.interp(xs, ts, vs)
+        if b <= a:
+            return float(vx[0])
+        return float(np.sum(0.5 * (vx[1:] + vx[:-1]) * np.diff(xs)) / (b - a))
+
+    def _boundary(self, t_k: float) -> None:
+        settings = self._settings
+        for c in CHANNELS:
+            pend = self._pending[c]
+            done = [s for s in pend if s.end_s <= t_k]
+            if not done:
+                continue
+            self._pending[c] = [s for s in pend if s.end_s > t_k]
+            for seg in done:
+                v = self._segment_speed(seg)
+                if settings.speed.source == "topic" and not math.isfinite(v):
+                    self._count_seg(c, "no_speed")
+                self._estimator.add(c, seg, v)
+        self._estimator.evict(t_k)
+        self._settled_stamp = t_k
+        win = self._estimator.window(t_k)
+        band = (float(settings.estimation.band_hz[0]), float(settings.estimation.band_hz[1]))
+        self._delay = estimate_delay([k.segment for k in win if k.channel == "front"],
+                                     [k.segment for k in win if k.channel == "rear"],
+                                     settings.car.length_m, band)
+        d = self._delay
+        d_speed = d.speed_mps if d is not None else math.nan
+        d_coh = d.coherence if d is not None else math.nan
+        override: float | None = None
+        src = settings.speed.source
+        if src == "topic":
+            if self._speed_t.size == 0:
+                self._fail("no speed received on the speed topic")
+                return
+            age = t_k - float(self._speed_t[np.searchsorted(self._speed_t, t_k,
+                                                            side="right") - 1]) \
+                if self._speed_t[0] <= t_k else math.inf
+            if age > SPEED_STALE_S:
+                self._fail(f"speed is stale: no speed sample in the {SPEED_STALE_S:g} s "
+                           f"before {t_k:.3f} s")
+                return
+        elif src == "delay":
+            if d is None or not math.isfinite(d.speed_mps):
+                self._fail("no front/rear segment pairs for the delay speed")
+                return
+            override = d.speed_mps
+        est = self._estimator.estimate(t_k, speed_override_mps=override, speed_source=src,
+                                       delay_speed_mps=d_speed, delay_coherence=d_coh)
+        if isinstance(est, str):
+            self._fail(est)
+            return
+        model = self._model_for(settings)
+        v = round(est.speed_mps, 2)
+        fit = model.comfort_index(v, est.spatial_psd_function)
+        meas = model.comfort_index(v, est.measured_psd_function)
+        self._latest = est
+        self._reason = None
+        self._last_output_stamp = t_k
+        self._n_outputs += 1
+        self._outputs.append(ComfortOutput(
+            stamp_s=t_k, estimate=est, positions_m=np.asarray(fit.positions_m, dtype=float),
+            comfort_index=np.asarray(fit.comfort_index, dtype=float),
+            comfort_index_measured_psd=np.asarray(meas.comfort_index, dtype=float)))
+
+    def _fail(self, reason: str) -> None:
+        self._reason = reason
+        self._latest = None
+
+    def _model_for(self, settings: Settings) -> Any:
+        key = (settings.car, settings.suspension, settings.structure, settings.comfort)
+        if self._model is None or key != self._model_key:
+            from .model import CarBodyModel
+
+            self._model = CarBodyModel(settings.car, settings.suspension, settings.structure,
+                                       settings.comfort.positions_m,
+                                       f_max_hz=settings.comfort.f_max_hz)
+            self._model_key = key
+        return self._model

@@ -1,0 +1,300 @@
+"""ComfortPipeline: determinism, comfort from fit and measured PSD, settings, speed sources,
+drops and status."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from beam_comfort_ros.core.errors import DataError, ParameterError
+from beam_comfort_ros.core.model import CarBodyModel
+from beam_comfort_ros.core.params import Settings
+from beam_comfort_ros.core.pipeline import (
+    ComfortOutput,
+    ComfortPipeline,
+    PipelineStatus,
+    TrackEstimate,
+)
+from beam_comfort_ros.core.synth import synthesize
+
+FAST = {"estimation.window_s": 20.0}
+
+
+def _feed(p: ComfortPipeline, rec, speed=True):
+    p.push_imu("front", rec.imu_stamps_s, rec.front_mps2)
+    p.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+    if speed:
+        p.push_speed(rec.speed_stamps_s, rec.speed_mps)
+    return p.pop_outputs()
+
+
+def _feed_interleaved(p: ComfortPipeline, rec, seed=0):
+    rng = np.random.default_rng(seed)
+    outs: list[ComfortOutput] = []
+    n = rec.imu_stamps_s.size
+    i = j = 0
+    while i < n:
+        c = int(rng.integers(1, 150))
+        order = ["front", "rear"] if rng.random() < 0.5 else ["rear", "front"]
+        for ch in order:
+            x = rec.front_mps2 if ch == "front" else rec.rear_mps2
+            p.push_imu(ch, rec.imu_stamps_s[i:i + c], x[i:i + c])
+            outs += p.pop_outputs()
+        t_end = rec.imu_stamps_s[min(i + c, n) - 1]
+        k = int(np.searchsorted(rec.speed_stamps_s, t_end + rng.uniform(-0.5, 0.5)))
+        if k > j:
+            p.push_speed(rec.speed_stamps_s[j:k], rec.speed_mps[j:k])
+            j = k
+        outs += p.pop_outputs()
+        i += c
+    p.push_speed(rec.speed_stamps_s[j:], rec.speed_mps[j:])
+    return outs + p.pop_outputs()
+
+
+def test_outputs_independent_of_chunking_and_interleaving():
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=1)
+    s = Settings().replace(FAST)
+    big = _feed(ComfortPipeline(s), rec)
+    small = _feed_interleaved(ComfortPipeline(s), rec)
+    assert len(big) > 10
+    assert [o.stamp_s for o in big] == [o.stamp_s for o in small]
+    for a, b in zip(big, small, strict=True):
+        ea, eb = a.estimate, b.estimate
+        assert ea.a_v_m_rad == eb.a_v_m_rad
+        assert ea.a_v_ci95 == eb.a_v_ci95
+        assert ea.dof == eb.dof and ea.segments == eb.segments
+        assert ea.speed_mps == eb.speed_mps
+        np.testing.assert_array_equal(ea.spatial_psd, eb.spatial_psd)
+        np.testing.assert_array_equal(a.comfort_index, b.comfort_index)
+        np.testing.assert_array_equal(a.comfort_index_measured_psd,
+                                      b.comfort_index_measured_psd)
+
+
+def test_output_fields_and_stamps():
+    rec = synthesize(seconds=30.0, rate_hz=200.0, seed=2)
+    s = Settings().replace(FAST)
+    outs = _feed(ComfortPipeline(s), rec)
+    stamps = [o.stamp_s for o in outs]
+    assert all(abs(t - round(t)) < 1e-6 for t in stamps)  # multiples of 1 s
+    assert np.all(np.diff(stamps) == pytest.approx(1.0))
+    o = outs[-1]
+    e = o.estimate
+    assert isinstance(e, TrackEstimate)
+    assert e.stamp_s == o.stamp_s
+    lo, hi = e.a_v_ci95
+    assert lo < e.a_v_m_rad < hi
+    assert e.speed_source == "topic"
+    assert e.speed_mps == pytest.approx(83.333, rel=1e-9)
+    assert e.delay_speed_mps == pytest.approx(83.333, rel=0.01)
+    assert 0.8 < e.delay_coherence <= 1.0
+    np.testing.assert_array_equal(o.positions_m, s.comfort.positions_m)
+    # comfort from the ORE fit equals the model's ORE comfort at that A_v
+    model = CarBodyModel(s.car, s.suspension, s.structure, s.comfort.positions_m)
+    ref = model.comfort_index_ore(round(e.speed_mps, 2), e.a_v_m_rad)
+    np.testing.assert_allclose(o.comfort_index, ref.comfort_index, rtol=1e-12)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        o.stamp_s = 0.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_measured_psd_comfort_matches_ore_fit_on_an_ore_track(seed):
+    rec = synthesize(seconds=1210.0, rate_hz=100.0, seed=seed)
+    s = Settings().replace({"estimation.window_s": 1200.0, "publish_period_s": 60.0})
+    o = _feed(ComfortPipeline(s), rec)[-1]
+    np.testing.assert_allclose(o.comfort_index_measured_psd, o.comfort_index, rtol=0.02)
+
+
+def test_measured_psd_comfort_departs_on_a_periodic_feature():
+    """Same long window as the ORE test above (where the two agree within 2 %): a 10.4 m
+    wavelength at 300 km/h (8 Hz, the first bending mode) is seen by the measured PSD only."""
+    rec = synthesize(seconds=1210.0, rate_hz=100.0, seed=0, feature_wavelength_m=83.333 / 8,
+                     feature_amplitude_m=0.3e-3)
+    s = Settings().replace({"estimation.window_s": 1200.0, "publish_period_s": 60.0})
+    o = _feed(ComfortPipeline(s), rec)[-1]
+    ratio = o.comfort_index_measured_psd / o.comfort_index
+    assert np.max(ratio) > 1.10
+    # the line stands out of the measured spectrum at Omega = 2 pi / wavelength
+    e = o.estimate
+    i = int(np.argmin(np.abs(np.log(e.omega_rad_m / (2 * np.pi * 8 / 83.333)))))
+    assert e.spatial_psd[i] / e.spatial_psd_function(e.omega_rad_m[i:i + 1])[0] > 1.4
+
+
+def test_apply_settings_loss_factor_keeps_estimate_changes_comfort():
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=3)
+    half = rec.imu_stamps_s < rec.imu_stamps_s[0] + 30.0
+    s = Settings().replace(FAST)
+    p = ComfortPipeline(s)
+    sp = rec.speed_stamps_s < rec.imu_stamps_s[0] + 30.0
+    p.push_imu("front", rec.imu_stamps_s[half], rec.front_mps2[half])
+    p.push_imu("rear", rec.imu_stamps_s[half], rec.rear_mps2[half])
+    p.push_speed(rec.speed_stamps_s[sp], rec.speed_mps[sp])
+    before = p.pop_outputs()[-1]
+    kept = p.status().segments_in_window
+    p.apply_settings(s.replace({"structure.loss_factor": 0.2}))
+    rest = ~half
+    p.push_imu("front", rec.imu_stamps_s[rest], rec.front_mps2[rest])
+    p.push_imu("rear", rec.imu_stamps_s[rest], rec.rear_mps2[rest])
+    p.push_speed(rec.speed_stamps_s[~sp], rec.speed_mps[~sp])
+    after = p.pop_outputs()
+    ref_outs = {o.stamp_s: o for o in _feed(ComfortPipeline(s), rec)}
+    first = after[0]
+    assert first.stamp_s == before.stamp_s + 1.0
+    assert kept > 0
+    r = ref_outs[first.stamp_s]
+    # the track estimate is the one the old settings give: segments were kept
+    assert first.estimate.a_v_m_rad == r.estimate.a_v_m_rad
+    assert first.estimate.segments == r.estimate.segments
+    # the comfort is not: the car changed
+    assert np.max(np.abs(first.comfort_index / r.comfort_index - 1)) > 0.01
+
+
+def test_window_change_reevaluates_from_kept_segments():
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=4)
+    s = Settings().replace(FAST)
+    p = ComfortPipeline(s)
+    cut = rec.imu_stamps_s < rec.imu_stamps_s[0] + 35.0
+    p.push_imu("front", rec.imu_stamps_s[cut], rec.front_mps2[cut])
+    p.push_imu("rear", rec.imu_stamps_s[cut], rec.rear_mps2[cut])
+    sp = rec.speed_stamps_s < rec.imu_stamps_s[0] + 35.0
+    p.push_speed(rec.speed_stamps_s[sp], rec.speed_mps[sp])
+    n_before = p.pop_outputs()[-1].estimate.segments
+    p.apply_settings(s.replace({"estimation.window_s": 10.0, "estimation.band_hz": [2, 20]}))
+    p.push_imu("front", rec.imu_stamps_s[~cut][:200], rec.front_mps2[~cut][:200])
+    p.push_imu("rear", rec.imu_stamps_s[~cut][:200], rec.rear_mps2[~cut][:200])
+    p.push_speed(rec.speed_stamps_s[~sp], rec.speed_mps[~sp])
+    out = p.pop_outputs()[0]
+    assert out.estimate.segments < n_before
+    assert out.estimate.segments >= 6
+    om = out.estimate.omega_rad_m
+    assert om.max() <= 2 * np.pi * 20 / 83.333 * 1.1
+
+
+def test_segment_change_restarts_streams():
+    rec = synthesize(seconds=30.0, rate_hz=200.0, seed=5)
+    s = Settings().replace(FAST)
+    p = ComfortPipeline(s)
+    _feed(p, rec)
+    assert p.status().segments_in_window > 0
+    p.apply_settings(s.replace({"estimation.segment_s": 2.0}))
+    assert p.status().channels["front"].segments == 0
+    more = synthesize(seconds=30.0, rate_hz=200.0, seed=5, start_stamp_s=rec.imu_stamps_s[-1]
+                      + 0.005)
+    outs = _feed(p, more)
+    assert outs and outs[-1].estimate.segments > 0
+
+
+def test_fixed_and_delay_speed_sources():
+    rec = synthesize(seconds=30.0, rate_hz=500.0, speed_mps=70.0, seed=6)
+    fixed = _feed(ComfortPipeline(Settings().replace(
+        {**FAST, "speed.source": "fixed", "speed.fixed_mps": 70.0})), rec, speed=False)
+    assert fixed and fixed[-1].estimate.speed_mps == 70.0
+    assert fixed[-1].estimate.speed_source == "fixed"
+    delay = _feed(ComfortPipeline(Settings().replace({**FAST, "speed.source": "delay"})),
+                  rec, speed=False)
+    assert delay and delay[-1].estimate.speed_source == "delay"
+    assert delay[-1].estimate.speed_mps == pytest.approx(70.0, rel=0.01)
+    assert delay[-1].estimate.a_v_m_rad == pytest.approx(fixed[-1].estimate.a_v_m_rad,
+                                                         rel=0.05)
+
+
+def test_stale_speed_stops_outputs_and_says_why():
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=7)
+    s = Settings().replace(FAST)
+    p = ComfortPipeline(s)
+    early = rec.speed_stamps_s < rec.speed_stamps_s[0] + 25.0
+    p.push_speed(rec.speed_stamps_s[early], rec.speed_mps[early])
+    p.push_imu("front", rec.imu_stamps_s, rec.front_mps2)
+    p.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+    outs = p.pop_outputs()
+    last_speed = rec.speed_stamps_s[early][-1]
+    assert outs and max(o.stamp_s for o in outs) <= last_speed + 2.0
+    st = p.status()
+    assert st.estimate is None and "stale" in st.reason
+    assert st.speed.age_s == pytest.approx(rec.imu_stamps_s[-1] - last_speed)
+    assert p.drops["front"].get("no_speed", 0) > 0
+
+
+def test_no_speed_at_all_and_no_data():
+    p = ComfortPipeline(Settings().replace(FAST))
+    assert p.pop_outputs() == []
+    assert p.status().reason
+    rec = synthesize(seconds=15.0, rate_hz=200.0, seed=8)
+    assert _feed(p, rec, speed=False) == []
+    assert "no speed" in p.status().reason
+
+
+def test_low_speed_and_bad_speed_samples_are_counted():
+    rec = synthesize(seconds=30.0, rate_hz=200.0, speed_mps=3.0, seed=9)
+    p = ComfortPipeline(Settings().replace(FAST))
+    p.push_speed([rec.speed_stamps_s[0] - 0.05, rec.speed_stamps_s[0] - 0.04,
+                  rec.speed_stamps_s[0] - 0.03], [np.nan, -1.0, np.inf])
+    assert _feed(p, rec) == []
+    p.push_speed([rec.speed_stamps_s[-1], rec.speed_stamps_s[-1] - 0.5], [3.0, 3.0])
+    drops = p.drops
+    assert set(drops) == {"front", "rear", "speed"}
+    assert drops["front"]["low_speed"] > 0 and drops["rear"]["low_speed"] > 0
+    assert drops["speed"] == {"nan": 1, "negative": 1, "inf": 1, "duplicate": 1,
+                              "out_of_order": 1}
+    assert "min_speed" in p.status().reason
+
+
+def test_imu_drops_reach_the_pipeline():
+    rec = synthesize(seconds=30.0, rate_hz=200.0, seed=10)
+    x = rec.front_mps2.copy()
+    x[3000] = np.nan
+    p = ComfortPipeline(Settings().replace(FAST))
+    p.push_imu("front", rec.imu_stamps_s, x)
+    p.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+    p.push_speed(rec.speed_stamps_s, rec.speed_mps)
+    outs = p.pop_outputs()
+    assert outs
+    assert p.drops["front"] == {"nan": 2}
+    assert p.drops["rear"] == {}
+
+
+def test_status_snapshot():
+    rec = synthesize(seconds=30.0, rate_hz=200.0, seed=11)
+    p = ComfortPipeline(Settings().replace(FAST))
+    _feed(p, rec)
+    st = p.status(now_s=rec.imu_stamps_s[-1] + 1.0)
+    assert isinstance(st, PipelineStatus)
+    ch = st.channels["front"]
+    assert ch.sample_rate_hz == 200.0
+    assert ch.last_stamp_s == rec.imu_stamps_s[-1]
+    assert ch.samples_used == rec.imu_stamps_s.size
+    assert st.speed.source == "topic"
+    assert st.speed.value_mps == pytest.approx(83.333)
+    assert st.speed.age_s == pytest.approx(rec.imu_stamps_s[-1] + 1.0 - rec.speed_stamps_s[-1])
+    assert st.estimate is not None and st.reason is None
+    assert st.segments_in_window == st.estimate.segments
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        st.reason = "x"  # type: ignore[misc]
+
+
+def test_bad_calls():
+    p = ComfortPipeline(Settings())
+    with pytest.raises(ParameterError):
+        p.push_imu("middle", [0.0], [1.0])
+    with pytest.raises(DataError):
+        p.push_speed([0.0, 1.0], [1.0])
+    with pytest.raises(ParameterError):
+        ComfortPipeline({"car.length_m": 13})  # type: ignore[arg-type]
+
+
+def test_stamps_jumping_back_restart_the_estimation():
+    """A recording played twice (stamps jump back): the second pass gives the first pass's
+    outputs again, and the jump is counted."""
+    rec = synthesize(seconds=30.0, rate_hz=200.0, seed=12)
+    p = ComfortPipeline(Settings().replace(FAST))
+    first = _feed_interleaved(p, rec, seed=1)
+    second = _feed_interleaved(p, rec, seed=2)
+    assert first and len(second) == len(first)
+    for a, b in zip(first, second, strict=True):
+        assert a.stamp_s == b.stamp_s
+        assert a.estimate.a_v_m_rad == b.estimate.a_v_m_rad
+        np.testing.assert_array_equal(a.comfort_index, b.comfort_index)
+    drops = p.drops
+    assert drops["front"]["time_jump"] >= 1 and drops["rear"]["time_jump"] >= 1
+    assert drops["speed"]["time_jump"] == 1

@@ -1,0 +1,144 @@
+"""Synthetic recordings: track statistics, kinematics, and the bag written by the CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from beam_comfort_ros.cli.main import main
+from beam_comfort_ros.core.errors import DataError, ParameterError
+from beam_comfort_ros.core.synth import (
+    G_MPS2,
+    load_speed_profile,
+    synthesize,
+    track_realisation,
+)
+from beam_comfort_ros.core.track_spectrum import ORE_LOW_A_V_M_RAD, band_sigma_m
+
+
+def test_track_band_sigma_matches_the_spec_check_value():
+    """One-sided integral over wavelengths 3-25 m: sigma = 0.98 mm for ORE low."""
+    rng = np.random.default_rng(11)
+    tr = track_realisation(200_000.0, ORE_LOW_A_V_M_RAD, 5.0, rng)
+    n = tr.z_m.size
+    spec = np.fft.rfft(tr.z_m)
+    om = 2 * np.pi * np.arange(spec.size) / (n * tr.dx_m)
+    band = (om >= 2 * np.pi / 25) & (om <= 2 * np.pi / 3)
+    var = 2 * np.sum(np.abs(spec[band]) ** 2) / n ** 2
+    assert np.sqrt(var) == pytest.approx(0.98e-3, rel=0.03)
+    assert np.sqrt(var) == pytest.approx(band_sigma_m(ORE_LOW_A_V_M_RAD, 3.0, 25.0), rel=0.03)
+
+
+def test_rear_is_front_delayed_by_l_over_v():
+    # l / v = 13 / 65 = 0.2 s = 40 samples at 200 Hz
+    rec = synthesize(seconds=20.0, rate_hz=200.0, speed_mps=65.0, noise_mps2=0.0, seed=2)
+    np.testing.assert_allclose(rec.rear_mps2[40:], rec.front_mps2[:-40], rtol=0, atol=1e-9)
+    assert np.max(np.abs(rec.front_mps2 - G_MPS2)) > 0.1  # not trivially equal
+
+
+def test_specific_force_at_rest_level_and_noise():
+    rec = synthesize(a_v_m_rad=1e-30, seconds=20.0, rate_hz=200.0, speed_mps=50.0,
+                     noise_mps2=0.05, seed=3)
+    assert np.mean(rec.front_mps2) == pytest.approx(G_MPS2, abs=0.005)
+    assert np.std(rec.front_mps2) == pytest.approx(0.05, rel=0.05)
+
+
+def test_acceleration_is_second_time_derivative_with_varying_speed():
+    """A sinusoidal feature under a strong ramp (20 -> 70 m/s in 10 s): the recorded
+    acceleration equals d^2 z(s(t))/dt^2 from finite differences, z'' v^2 + z' a included."""
+    rate = 2000.0
+    rec = synthesize(a_v_m_rad=1e-30, seconds=10.0, rate_hz=rate,
+                     speed_profile=([0.0, 10.0], [20.0, 70.0]), noise_mps2=0.0, seed=4,
+                     feature_wavelength_m=20.0, feature_amplitude_m=1e-3)
+    z = rec.front_z_m
+    fd = (z[2:] - 2 * z[1:-1] + z[:-2]) * rate ** 2
+    acc = rec.front_mps2[1:-1] - G_MPS2
+    rms = np.sqrt(np.mean(acc ** 2))
+    assert np.sqrt(np.mean((fd - acc) ** 2)) < 2e-3 * rms
+    # the z' a term is needed: its rms (A k a / sqrt 2) is several times the tolerance above
+    k = 2 * np.pi / 20.0
+    assert 1e-3 * k * 5.0 / np.sqrt(2) > 3 * 2e-3 * rms
+
+
+def test_dropout_and_profile(tmp_path):
+    csv = tmp_path / "profile.csv"
+    csv.write_text("time_s,speed_mps\n0,30\n10,60\n")
+    t, v = load_speed_profile(csv)
+    np.testing.assert_array_equal(t, [0, 10])
+    rec = synthesize(seconds=10.0, rate_hz=100.0, speed_profile=(t, v), dropouts=[(2.0, 1.0)])
+    assert rec.imu_stamps_s.size == 900
+    assert np.max(np.diff(rec.imu_stamps_s)) == pytest.approx(1.01, abs=1e-6)
+    np.testing.assert_allclose(rec.speed_mps, 30 + 3 * np.arange(100) / 10.0)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,speed_mps\n0,30\n0,40\n")
+    with pytest.raises(DataError):
+        load_speed_profile(bad)
+    with pytest.raises(ParameterError):
+        synthesize(seconds=-1.0)
+
+
+def _read(path):
+    from beam_comfort_ros.bag.cdr import decode_imu_batch, decode_twist_stamped_batch
+    from beam_comfort_ros.bag.reader import BagReader
+
+    reader = BagReader(path)
+    msgs = {}
+    for m in reader.messages():
+        msgs.setdefault(m.topic, []).append(m)
+    out = {}
+    for topic, items in msgs.items():
+        datas = [m.data for m in items]
+        log = np.array([m.log_time_ns for m in items])
+        if topic.endswith("/imu"):
+            out[topic] = (decode_imu_batch(datas), log)
+        else:
+            out[topic] = (decode_twist_stamped_batch(datas), log)
+    return reader, out
+
+
+def test_cli_writes_a_readable_bag(tmp_path):
+    out = tmp_path / "run"
+    rc = main(["synth", str(out), "--seconds", "5", "--rate-hz", "200", "--seed", "9",
+               "--noise", "0.01", "--speed-mps", "70"])
+    assert rc == 0
+    assert (out / "metadata.yaml").exists() and (out / "run_0.mcap").exists()
+    reader, msgs = _read(out)
+    assert set(reader.topics) == {"/journal_box/front/imu", "/journal_box/rear/imu",
+                                  "/speed"}
+    rec = synthesize(seconds=5.0, rate_hz=200.0, seed=9, noise_mps2=0.01, speed_mps=70.0)
+    front, log = msgs["/journal_box/front/imu"]
+    assert len(log) == 1000
+    np.testing.assert_array_equal(front.accel_mps2[:, 2], rec.front_mps2)
+    np.testing.assert_array_equal(front.stamps_ns, log)  # header stamp = log time
+    assert set(front.frame_ids) == {"journal_box_front"}
+    rear, _ = msgs["/journal_box/rear/imu"]
+    np.testing.assert_array_equal(rear.accel_mps2[:, 2], rec.rear_mps2)
+    speed, slog = msgs["/speed"]
+    assert len(slog) == 50
+    np.testing.assert_allclose(speed.linear_mps[:, 0], 70.0)
+    # messages in time order over all topics
+    all_times = [m.log_time_ns for m in reader.messages()]
+    assert all_times == sorted(all_times)
+
+
+def test_cli_bare_mcap_and_dropout(tmp_path):
+    out = tmp_path / "run.mcap"
+    assert main(["synth", str(out), "--seconds", "4", "--rate-hz", "100", "--bare-mcap",
+                 "--dropout", "1:0.5"]) == 0
+    assert out.is_file()
+    _, msgs = _read(out)
+    assert len(msgs["/journal_box/front/imu"][1]) == 350
+
+
+def test_cli_speed_profile_and_existing_output(tmp_path, capsys):
+    csv = tmp_path / "ramp.csv"
+    csv.write_text("time_s,speed_mps\n0,40\n4,80\n")
+    out = tmp_path / "ramp"
+    assert main(["synth", str(out), "--seconds", "4", "--rate-hz", "100",
+                 "--speed-profile", str(csv)]) == 0
+    _, msgs = _read(out)
+    speed, _ = msgs["/speed"]
+    np.testing.assert_allclose(speed.linear_mps[:, 0], 40 + 10 * np.arange(40) / 10.0)
+    # writing over an existing bag is refused with a one-line error, not a traceback
+    assert main(["synth", str(out), "--seconds", "1"]) == 1
+    assert "error" in capsys.readouterr().err

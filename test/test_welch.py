@@ -1,0 +1,259 @@
+"""Streaming Welch: equality with scipy, Parseval, drops, resynchronisation, rate changes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.signal as ss
+
+from beam_comfort_ros.core.errors import DataError, ParameterError
+from beam_comfort_ros.core.welch import StreamingWelch, estimate_period_s
+
+FS = 200.0
+T0 = 1.7e9
+
+
+def _push(w: StreamingWelch, t, x, chunks):
+    segs, i = [], 0
+    for c in chunks:
+        segs += w.push(t[i:i + c], x[i:i + c])
+        i += c
+    segs += w.push(t[i:], x[i:])
+    return segs
+
+
+def _signal(n, seed=0):
+    rng = np.random.default_rng(seed)
+    t = T0 + np.arange(n) / FS
+    # coloured signal plus an offset like gravity
+    x = ss.lfilter([1.0], [1.0, -0.7], rng.normal(size=n)) + 9.80665
+    return t, x
+
+
+def _scipy(x, nperseg, noverlap):
+    return ss.welch(x, FS, window="hann", nperseg=nperseg, noverlap=noverlap,
+                    detrend="constant")
+
+
+@pytest.mark.parametrize("segment_s,overlap", [(1.0, 0.5), (1.005, 0.0), (0.8, 0.75)])
+def test_equals_scipy_for_any_chunking(segment_s, overlap):
+    n = 3000
+    t, x = _signal(n)
+    nperseg = int(round(segment_s * FS))
+    noverlap = int(round(overlap * nperseg))
+    f_ref, p_ref = _scipy(x, nperseg, noverlap)
+    rng = np.random.default_rng(5)
+    for chunks in ([n], [1] * n, list(rng.integers(1, 400, size=40))):
+        w = StreamingWelch(segment_s, overlap)
+        segs = _push(w, t, x, chunks)
+        assert w.fs_hz == FS
+        assert len(segs) == (n - nperseg) // (nperseg - noverlap) + 1
+        p = np.mean([s.psd for s in segs], axis=0)
+        np.testing.assert_allclose(segs[0].freq_hz, f_ref, rtol=1e-12)
+        np.testing.assert_allclose(p, p_ref, rtol=1e-10, atol=0)
+        assert not w.drops
+
+
+def test_parseval_white_noise():
+    sigma = 0.7
+    n = 200 * 400
+    rng = np.random.default_rng(2)
+    t = T0 + np.arange(n) / FS
+    x = rng.normal(0.0, sigma, n)
+    w = StreamingWelch(4.0, 0.5)
+    segs = w.push(t, x)
+    df = FS / segs[0].nperseg
+    # exact identity per segment: sum of the one-sided density = windowed mean square
+    win = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(800) / 800)
+    s0 = segs[0]
+    xs = x[:800] - x[:800].mean()
+    assert np.sum(s0.psd) * df == pytest.approx(np.sum((xs * win) ** 2) / np.sum(win ** 2),
+                                                rel=1e-12)
+    # statistical: the integral of the averaged PSD is the variance
+    integral = np.sum(np.mean([s.psd for s in segs], axis=0)) * df
+    # relative sd of one segment's windowed mean square: sqrt(2 sum w^4 / (sum w^2)^2);
+    # 50 %-overlapping Hann segments: at most half of them independent
+    rel_sd = np.sqrt(2 * np.sum(win ** 4) / np.sum(win ** 2) ** 2) / np.sqrt(len(segs) / 2)
+    assert abs(integral / sigma ** 2 - 1) < 4 * rel_sd
+    assert rel_sd < 0.02  # the tolerance is tight enough to mean something
+
+
+def _clean_segments_after(t, x, start, segment_s=1.0, overlap=0.5):
+    nperseg = int(round(segment_s * FS))
+    hop = nperseg - int(round(overlap * nperseg))
+    xs = x[start:]
+    k = (xs.size - nperseg) // hop + 1
+    return [ss.periodogram(xs[i * hop:i * hop + nperseg], FS, window="hann",
+                           detrend="constant")[1] for i in range(k)]
+
+
+def test_gap_drops_segments_and_resynchronises():
+    t, x = _signal(2000)
+    t = t.copy()
+    t[1000:] += 0.5  # a 0.5 s gap before sample 1000
+    w = StreamingWelch(1.0, 0.5)
+    segs = _push(w, t, x, [7] * 300)
+    assert w.drops == {"gap": 1}  # the one segment started at sample 800 (900 not started)
+    after = [s for s in segs if s.start_s >= t[1000]]
+    ref = _clean_segments_after(t, x, 1000)
+    assert len(after) == len(ref)
+    assert after[0].start_s == t[1000]
+    for s, r in zip(after, ref, strict=True):
+        np.testing.assert_allclose(s.psd, r, rtol=1e-10)
+    before = [s for s in segs if s.end_s < t[1000]]
+    assert len(before) == 9  # segments starting at 0, 100, ..., 800 -> 0..700 complete
+
+
+@pytest.mark.parametrize("value,reason", [(np.nan, "nan"), (np.inf, "inf"), (-np.inf, "inf")])
+def test_bad_value_drops_the_segments_holding_it(value, reason):
+    t, x = _signal(2000)
+    x = x.copy()
+    x[1050] = value
+    w = StreamingWelch(1.0, 0.5)
+    segs = w.push(t, x)
+    assert w.drops == {reason: 2}  # two 50 %-overlapping segments hold sample 1050
+    assert len(segs) == 19 - 2
+    assert all(not (s.start_s <= t[1050] <= s.end_s) for s in segs)
+    assert all(np.all(np.isfinite(s.psd)) for s in segs)
+
+
+def test_clipped_run_at_running_extreme():
+    t, x = _signal(2000)
+    x = x.copy()
+    top = x.max() + 1.0
+    x[1020:1030] = top  # saturated for 10 samples at a new maximum
+    w = StreamingWelch(1.0, 0.5, clip_run=5)
+    w.push(t, x)
+    assert w.drops == {"clipped": 2}
+    # the same run of equal values not at the extreme is not clipping
+    y = x.copy()
+    y[1020:1030] = np.median(x)
+    w2 = StreamingWelch(1.0, 0.5, clip_run=5)
+    w2.push(t, y)
+    assert w2.drops == {}
+    # a run shorter than clip_run at the extreme is kept
+    z2 = _signal(2000)[1].copy()
+    z2[1020:1024] = z2.max() + 1.0
+    w4 = StreamingWelch(1.0, 0.5, clip_run=5)
+    w4.push(t, z2)
+    assert w4.drops == {}
+
+
+def test_saturation_value():
+    t, x = _signal(2000)
+    x = x.copy()
+    x[500] = 50.0
+    w = StreamingWelch(1.0, 0.5, saturation_mps2=40.0)
+    w.push(t, x)
+    assert w.drops == {"clipped": 2}
+
+
+@pytest.mark.parametrize("kind", ["duplicate", "out_of_order"])
+def test_bad_stamps(kind):
+    t, x = _signal(2000)
+    if kind == "duplicate":
+        t = np.insert(t, 1000, t[999])
+    else:
+        t = np.insert(t, 1000, t[990])
+    x = np.insert(x, 1000, 0.0)
+    w = StreamingWelch(1.0, 0.5)
+    segs = _push(w, t, x, [13] * 200)
+    # the segment started at 800 ended at sample 999; the one started at 900 was in progress
+    assert w.drops == {kind: 1}
+    assert w.samples_discarded == 1
+    # resynchronised: the next segment starts at the sample after the bad one
+    after = [s for s in segs if s.start_s > t[999]]
+    assert after[0].start_s == t[1001]
+    ref = _clean_segments_after(t, x, 1001)
+    for s, r in zip(after, ref, strict=True):
+        np.testing.assert_allclose(s.psd, r, rtol=1e-10)
+
+
+def test_drops_independent_of_chunking():
+    t, x = _signal(4000)
+    t, x = t.copy(), x.copy()
+    x[300] = np.nan
+    x[1500:1510] = np.nanmax(x) + 2
+    t[2500:] += 0.3
+    t = np.insert(t, 3000, t[2990])
+    x = np.insert(x, 3000, 1.0)
+    results = []
+    for chunks in ([t.size], [1] * t.size, [37] * 110):
+        w = StreamingWelch(1.0, 0.5)
+        segs = _push(w, t, x, chunks)
+        results.append((dict(w.drops), [s.start_s for s in segs],
+                        np.array([s.psd for s in segs])))
+    for r in results[1:]:
+        assert r[0] == results[0][0]
+        assert r[1] == results[0][1]
+        np.testing.assert_array_equal(r[2], results[0][2])
+    assert set(results[0][0]) == {"nan", "clipped", "gap", "out_of_order"}
+
+
+def test_rate_change_detected_and_followed():
+    t1 = T0 + np.arange(2000) / 200.0
+    t2 = t1[-1] + (1 + np.arange(4000)) / 400.0
+    t = np.concatenate((t1, t2))
+    x = np.random.default_rng(3).normal(size=t.size)
+    w = StreamingWelch(1.0, 0.5)
+    segs = _push(w, t, x, [50] * 120)
+    assert w.rate_changes == 1
+    assert w.drops.get("rate_change", 0) >= 1
+    assert w.fs_hz == 400.0
+    late = [s for s in segs if s.start_s > t1[-1]]
+    assert late and all(s.fs_hz == 400.0 and s.nperseg == 400 for s in late)
+    # no segment mixes the two rates
+    for s in segs:
+        assert s.end_s - s.start_s == pytest.approx((s.nperseg - 1) / s.fs_hz, rel=1e-6)
+
+
+def test_rate_halving_is_not_an_endless_gap():
+    t1 = T0 + np.arange(1000) / 200.0
+    t2 = t1[-1] + (1 + np.arange(1000)) / 100.0
+    t = np.concatenate((t1, t2))
+    w = StreamingWelch(1.0, 0.5)
+    segs = w.push(t, np.random.default_rng(4).normal(size=t.size))
+    assert w.fs_hz == 100.0
+    assert w.drops.get("gap", 0) <= 10
+    assert any(s.fs_hz == 100.0 for s in segs)
+
+
+def test_memory_bounded_by_window():
+    t, x = _signal(20000)
+    w = StreamingWelch(1.0, 0.5)
+    for i in range(0, 20000, 250):
+        w.push(t[i:i + 250], x[i:i + 250])
+        assert w._run.t.size < w.nperseg + 250
+
+
+def test_bad_arguments():
+    with pytest.raises(DataError):
+        StreamingWelch(1.0, 0.5).push(np.arange(3.0), np.arange(4.0))
+    with pytest.raises(ParameterError):
+        StreamingWelch(0.0, 0.5)
+    with pytest.raises(ParameterError):
+        StreamingWelch(1.0, 1.0)
+
+
+def test_period_estimate_robust_and_snapped():
+    d = np.full(31, 1 / 500.0)
+    d[5] = 0.3  # a gap
+    assert estimate_period_s(d) == 1 / 500.0
+    assert estimate_period_s(np.full(31, 1 / 512.37)) == pytest.approx(1 / 512.37, rel=1e-12)
+
+
+def test_time_jump_back_restarts_the_stream():
+    t, x = _signal(2000)
+    t2 = np.concatenate((t, t[:1500]))  # played again from the start
+    x2 = np.concatenate((x, x[:1500]))
+    w = StreamingWelch(1.0, 0.5)
+    segs = _push(w, t2, x2, [64] * 60)
+    assert w.restarts == 1
+    assert w.drops == {"time_jump": 1}
+    first = [s for s in segs[:19]]
+    again = segs[19:]
+    assert len(again) == 14
+    for a, b in zip(first, again, strict=False):
+        assert a.start_s == b.start_s
+        np.testing.assert_array_equal(a.psd, b.psd)
+    assert w.fs_hz == FS
