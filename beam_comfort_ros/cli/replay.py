@@ -1,10 +1,465 @@
-"""`beam-comfort replay` (placeholder while the subcommand is being built)."""
+"""``beam-comfort replay BAG --out DIR``: the comfort pipeline over a recording, offline.
+
+No DDS: the bag is read chunk by chunk (:meth:`BagReader.message_batches`), the journal-box
+and speed messages are decoded in bulk by :mod:`beam_comfort_ros.bag.cdr` and fed to the same
+:class:`~beam_comfort_ros.core.pipeline.ComfortPipeline` the live node drives, so the outputs
+equal the node's for the same recording. Written to ``DIR``:
+
+``summary.json``
+    ``positions_m``, ``final`` (last output), ``timeline`` (every output), ``inputs`` (per
+    topic: ``messages`` read, ``used`` = handed to the pipeline and not dropped by it,
+    ``dropped`` = messages by reason: ``wrong_type``, ``undecodable``, and for the speed the
+    pipeline's sample reasons; for the journal boxes ``segments_dropped`` = Welch segments the
+    pipeline dropped, by reason), ``parameters`` (flat settings); also ``bag`` (what was read)
+    and ``notes`` (everything that was skipped, cut or dropped, in words).
+``comfort/``
+    A rosbag2 bag of ``/comfort/profile`` and ``/track/estimate`` (JointState), log time =
+    the output's data stamp.
+``comfort_heatmap.png``, ``a_v.png``
+    c_I along the car over time; A_v over time with its 95 % interval.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..core.errors import BagError, ParameterError
+
+DEFAULT_FRONT_TOPIC = "/journal_box/front/imu"
+DEFAULT_REAR_TOPIC = "/journal_box/rear/imu"
+DEFAULT_SPEED_TOPIC = "/speed"
+#: streams further apart than this (data time) hold the outputs back until they catch up, s
+LAG_S = 1.0
+PROFILE_TOPIC = "/comfort/profile"
+ESTIMATE_TOPIC = "/track/estimate"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="(not available yet)")
-    p.set_defaults(func=lambda args: print("beam-comfort replay: not available yet") or 2)
+    p = sub.add_parser(
+        "replay", help="run the comfort estimate over a recording, offline and fast",
+        description="Replay a rosbag2/MCAP recording through the comfort pipeline without "
+        "DDS, as fast as the machine allows. Writes DIR/summary.json, DIR/comfort/ (a bag of "
+        "the output topics) and plots.")
+    p.add_argument("bag", metavar="BAG", help="bag directory or .mcap file")
+    p.add_argument("--params", metavar="FILE", help="ROS 2 params file (config/comfort.yaml)")
+    p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
+                   dest="assignments", help="override one parameter (repeatable)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--front-topic", default=DEFAULT_FRONT_TOPIC, metavar="T",
+                   help=f"front journal-box Imu topic (default {DEFAULT_FRONT_TOPIC})")
+    p.add_argument("--rear-topic", default=DEFAULT_REAR_TOPIC, metavar="T",
+                   help=f"rear journal-box Imu topic (default {DEFAULT_REAR_TOPIC})")
+    p.add_argument("--speed-topic", default=DEFAULT_SPEED_TOPIC, metavar="T",
+                   help=f"TwistStamped speed topic (default {DEFAULT_SPEED_TOPIC})")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=run)
+
+
+def load_settings(params: str | None, assignments: list[str]) -> Any:
+    """Settings from an optional params file and ``NAME=VALUE`` overrides (ParameterError)."""
+    from ..core.params import Settings, parse_assignment, settings_from_params_file
+
+    settings = settings_from_params_file(params) if params else Settings()
+    if assignments:
+        settings = settings.replace(dict(parse_assignment(a) for a in assignments))
+    return settings
+
+
+def make_pipeline(settings: Any) -> Any:
+    """The pipeline replay drives (a function, so that tests can substitute it)."""
+    from ..core.pipeline import ComfortPipeline
+
+    return ComfortPipeline(settings)
+
+
+@dataclass
+class _Input:
+    topic: str
+    expected_type: str
+    channel: str
+    messages: int = 0
+    decoded: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+
+    def drop(self, reason: str, n: int) -> None:
+        if n:
+            self.dropped[reason] = self.dropped.get(reason, 0) + int(n)
+
+
+def _finite(value: Any) -> Any:
+    """JSON-safe: NaN/inf -> None, numpy -> Python, recursively."""
+    if isinstance(value, Mapping):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if hasattr(value, "tolist"):
+        return _finite(value.tolist())
+    if isinstance(value, bool) or value is None or isinstance(value, str | int):
+        return value
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    return number if math.isfinite(number) else None
+
+
+def _pipeline_drops(pipeline: Any) -> dict[str, dict[str, int]]:
+    """The pipeline's drop counters as ``{channel: {reason: n}}`` (shape-tolerant)."""
+    drops = getattr(pipeline, "drops", None)
+    if callable(drops):
+        drops = drops()
+    out: dict[str, dict[str, int]] = {}
+    if not isinstance(drops, Mapping):
+        return out
+    for key, value in drops.items():
+        if isinstance(value, Mapping):
+            for reason, n in value.items():
+                out.setdefault(str(key), {})[str(reason)] = int(n)
+        elif isinstance(key, tuple) and len(key) == 2:
+            out.setdefault(str(key[0]), {})[str(key[1])] = int(value)
+        else:
+            out.setdefault("", {})[str(key)] = int(value)
+    return out
+
+
+def _with_fallback(batch: Any, channel: str, decoded: Any, stamps_ns: Any, values: Any
+                   ) -> tuple[Any, Any, list[str]]:
+    """Add the messages the fast decoder rejected and rclpy can read; return the reasons of
+    those neither can read."""
+    import numpy as np
+    from rclpy.serialization import deserialize_message
+
+    if channel == "speed":
+        from geometry_msgs.msg import TwistStamped as cls
+    else:
+        from sensor_msgs.msg import Imu as cls
+    extra_index, extra_stamps, extra_values, failed = [], [], [], []
+    datas = batch.datas
+    for i, reason in decoded.errors:
+        try:
+            msg = deserialize_message(datas[i], cls)
+        except Exception:  # noqa: BLE001 - rclpy raises its own error types
+            failed.append(reason)
+            continue
+        extra_index.append(i)
+        extra_stamps.append(int(msg.header.stamp.sec) * 1_000_000_000
+                            + int(msg.header.stamp.nanosec))
+        extra_values.append(msg.twist.linear.x if channel == "speed"
+                            else msg.linear_acceleration.z)
+    if not extra_index:
+        return stamps_ns, values, failed
+    index = np.concatenate([decoded.index, np.array(extra_index, dtype=np.int64)])
+    order = np.argsort(index, kind="stable")
+    stamps = np.concatenate([stamps_ns, np.array(extra_stamps, dtype=np.int64)])[order]
+    vals = np.concatenate([values, np.array(extra_values, dtype=np.float64)])[order]
+    return stamps, vals, failed
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """Figures of one replay."""
+
+    summary: dict[str, Any]
+    messages: int
+    wall_s: float
+    data_s: float
+    outputs: int
+
+    @property
+    def messages_per_s(self) -> float:
+        return self.messages / self.wall_s if self.wall_s > 0 else math.inf
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.data_s / self.wall_s if self.wall_s > 0 else math.inf
+
+
+def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
+           front_topic: str = DEFAULT_FRONT_TOPIC, rear_topic: str = DEFAULT_REAR_TOPIC,
+           speed_topic: str = DEFAULT_SPEED_TOPIC, plots: bool = True,
+           on_progress: Any = None) -> ReplayResult:
+    """Replay ``bag`` through the pipeline and write the outputs to ``out_dir``.
+
+    ``on_progress(done_messages, total_messages, outputs)`` is called after every chunk.
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be read, lacks the journal-box topics, or ``out_dir`` cannot be
+        written.
+    """
+    import numpy as np
+
+    from ..bag import cdr
+    from ..bag.reader import BagReader
+    from ..bag.writer import BagWriter
+    from ..ros import conversions
+
+    if len({front_topic, rear_topic, speed_topic}) != 3:
+        raise ParameterError("--front-topic/--rear-topic/--speed-topic",
+                             [front_topic, rear_topic, speed_topic],
+                             "the three input topics must differ")
+    t_start = time.perf_counter()
+    reader = BagReader(bag)
+    inputs = {
+        front_topic: _Input(front_topic, cdr.IMU_TYPE, "front"),
+        rear_topic: _Input(rear_topic, cdr.IMU_TYPE, "rear"),
+        speed_topic: _Input(speed_topic, cdr.TWIST_STAMPED_TYPE, "speed"),
+    }
+    notes = list(reader.problems)
+    missing = [t for t in (front_topic, rear_topic) if t not in reader.topics]
+    if missing:
+        listed = ", ".join(sorted(reader.topics)) or "none"
+        raise BagError(f"{bag}: no topic {' or '.join(missing)} in the recording "
+                       f"(topics: {listed}); choose them with --front-topic/--rear-topic")
+    if speed_topic not in reader.topics:
+        notes.append(f"no topic {speed_topic} in the recording; speed.source="
+                     f"{settings.speed.source}")
+    for topic, inp in inputs.items():
+        info = reader.topics.get(topic)
+        if info is not None and info.msgtype != inp.expected_type:
+            notes.append(f"topic {topic} has type {info.msgtype}, expected "
+                         f"{inp.expected_type}: its {info.message_count} messages are dropped")
+
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BagError(f"{out}: cannot create output directory: {exc}") from None
+
+    pipeline = make_pipeline(settings)
+    outputs: list[Any] = []
+    writer = BagWriter(out / "comfort", overwrite=True)
+    writer.add_topic(PROFILE_TOPIC, "sensor_msgs/msg/JointState")
+    writer.add_topic(ESTIMATE_TOPIC, "sensor_msgs/msg/JointState")
+
+    def emit() -> None:
+        for output in pipeline.pop_outputs():
+            outputs.append(output)
+            sec, nanosec = conversions.split_seconds(output.stamp_s)
+            log_ns = max(0, sec * 1_000_000_000 + nanosec)
+            writer.write(PROFILE_TOPIC, conversions.serialize(
+                conversions.comfort_profile_msg(output)), log_ns)
+            writer.write(ESTIMATE_TOPIC, conversions.serialize(
+                conversions.track_estimate_msg(output)), log_ns)
+
+    total = sum(reader.topics[t].message_count for t in inputs if t in reader.topics)
+    done = 0
+    noted: set[str] = set()
+    # Outputs are popped after a whole chunk has been pushed, and only while the input
+    # streams that still have messages to come are within LAG_S of each other: the pipeline
+    # settles a boundary once one stream is far past it, which in a recording only means
+    # that the others come later in the file.
+    expected = {t: reader.topics[t].message_count for t in inputs
+                if t in reader.topics and reader.topics[t].msgtype == inputs[t].expected_type
+                and (inputs[t].channel != "speed" or settings.speed.source == "topic")}
+    heads: dict[str, float] = {}
+    block = None
+
+    def maybe_emit() -> None:
+        pending = [heads.get(t, -math.inf) for t, n in expected.items()
+                   if inputs[t].messages < n]
+        lead = max((heads.get(t, -math.inf) for t in expected), default=-math.inf)
+        if not pending or lead - min(pending) <= LAG_S:
+            emit()
+
+    try:
+        for batch in reader.message_batches(list(inputs)):
+            if batch.block != block:
+                if block is not None:
+                    maybe_emit()
+                    if on_progress is not None:
+                        on_progress(done, total, len(outputs))
+                block = batch.block
+            inp = inputs[batch.topic]
+            n = len(batch)
+            inp.messages += n
+            done += n
+            if batch.msgtype != inp.expected_type:
+                inp.drop("wrong_type", n)
+                continue
+            if inp.channel == "speed":
+                decoded = cdr.decode_twist_stamped_buffer(batch.buffer, batch.data_offsets,
+                                                          batch.data_lengths)
+                stamps_ns, values = decoded.stamps_ns, decoded.linear_mps[:, 0]
+            else:
+                decoded = cdr.decode_imu_buffer(batch.buffer, batch.data_offsets,
+                                                batch.data_lengths)
+                stamps_ns, values = decoded.stamps_ns, decoded.accel_mps2[:, 2]
+            if decoded.errors:
+                # What the fixed layout does not cover (another encapsulation, extra bytes)
+                # goes through rclpy, as the live node does; what rclpy cannot read either
+                # is dropped and counted.
+                stamps_ns, values, failed = _with_fallback(batch, inp.channel, decoded,
+                                                           stamps_ns, values)
+                if failed:
+                    inp.drop("undecodable", len(failed))
+                    if batch.topic not in noted:
+                        noted.add(batch.topic)
+                        notes.append(f"topic {batch.topic}: undecodable messages, e.g. "
+                                     f"{failed[0]}")
+            if stamps_ns.size == 0:
+                continue
+            inp.decoded += int(stamps_ns.size)
+            stamps_s = stamps_ns.astype(np.float64) * 1e-9
+            heads[batch.topic] = max(heads.get(batch.topic, -math.inf), float(stamps_s.max()))
+            if inp.channel == "speed":
+                pipeline.push_speed(stamps_s, values)
+            else:
+                pipeline.push_imu(inp.channel, stamps_s, values)
+        emit()
+    finally:
+        writer.close()
+
+    # The pipeline counts speed drops in samples (= messages) and journal-box drops in Welch
+    # segments; the latter are reported apart, under "segments_dropped".
+    drops = _pipeline_drops(pipeline)
+    inputs_json = {}
+    for topic, inp in inputs.items():
+        pipeline_drops = {r: n for r, n in drops.get(inp.channel, {}).items() if n}
+        entry: dict[str, Any] = {"messages": inp.messages}
+        if inp.channel == "speed":
+            for reason, n in pipeline_drops.items():
+                inp.drop(reason, n)
+            entry["used"] = max(0, inp.decoded - sum(pipeline_drops.values()))
+        else:
+            entry["used"] = inp.decoded
+        entry["dropped"] = dict(sorted(inp.dropped.items()))
+        if inp.channel != "speed":
+            entry["segments_dropped"] = dict(sorted(pipeline_drops.items()))
+            if pipeline_drops:
+                notes.append(f"topic {topic}: Welch segments dropped: " + ", ".join(
+                    f"{n} {reason}" for reason, n in sorted(pipeline_drops.items())))
+        inputs_json[topic] = entry
+        if inp.dropped:
+            notes.append(f"topic {topic}: messages dropped: " + ", ".join(
+                f"{n} {reason}" for reason, n in sorted(inp.dropped.items())))
+    if not outputs:
+        notes.append("no output: the data never completed an estimation window "
+                     f"(estimation.window_s={settings.estimation.window_s:g} s) with usable "
+                     "speed")
+
+    positions = list(settings.comfort.positions_m)
+    final: dict[str, Any]
+    if outputs:
+        last = outputs[-1]
+        positions = [float(x) for x in np.asarray(last.positions_m)]
+        final = {
+            "stamp_s": last.stamp_s,
+            "a_v_m_rad": last.estimate.a_v_m_rad,
+            "a_v_ci95": list(last.estimate.a_v_ci95),
+            "speed_mps": last.estimate.speed_mps,
+            "comfort_index": np.asarray(last.comfort_index).tolist(),
+            "comfort_index_measured_psd": np.asarray(last.comfort_index_measured_psd).tolist(),
+            "segments": last.estimate.segments,
+            "speed_source": getattr(last.estimate, "speed_source", ""),
+        }
+    else:
+        final = {"stamp_s": None, "a_v_m_rad": None, "a_v_ci95": [None, None],
+                 "speed_mps": None, "comfort_index": [None] * len(positions),
+                 "comfort_index_measured_psd": [None] * len(positions)}
+    timeline = [{"stamp_s": o.stamp_s, "a_v_m_rad": o.estimate.a_v_m_rad,
+                 "a_v_ci95": list(o.estimate.a_v_ci95), "speed_mps": o.estimate.speed_mps,
+                 "comfort_index": np.asarray(o.comfort_index).tolist()} for o in outputs]
+    data_s = reader.duration_ns * 1e-9
+    summary = {
+        "positions_m": positions,
+        "final": final,
+        "timeline": timeline,
+        "inputs": inputs_json,
+        "parameters": settings.to_flat(),
+        "bag": {"path": str(bag), "files": [str(f) for f in reader.files],
+                "messages": reader.message_count, "duration_s": data_s,
+                "start_time_ns": reader.start_time_ns},
+        "notes": notes,
+    }
+    try:
+        (out / "summary.json").write_text(json.dumps(_finite(summary), indent=2,
+                                                     allow_nan=False) + "\n")
+    except OSError as exc:
+        raise BagError(f"{out / 'summary.json'}: cannot write: {exc}") from None
+    if plots and outputs:
+        write_plots(out, outputs)
+    wall = time.perf_counter() - t_start
+    return ReplayResult(summary=summary, messages=done, wall_s=wall, data_s=data_s,
+                        outputs=len(outputs))
+
+
+def write_plots(out: Path, outputs: list[Any]) -> None:
+    """``comfort_heatmap.png`` (c_I over position and time) and ``a_v.png`` (A_v, 95 %)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    t0 = outputs[0].stamp_s
+    t = np.array([o.stamp_s - t0 for o in outputs])
+    x = np.asarray(outputs[-1].positions_m, dtype=float)
+    ci = np.array([np.asarray(o.comfort_index, dtype=float) for o in outputs])
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    if len(t) > 1 and len(x) > 1:
+        mesh = ax.pcolormesh(t, x, ci.T, shading="nearest", cmap="viridis")
+    else:
+        mesh = ax.scatter(np.repeat(t, len(x)), np.tile(x, len(t)), c=ci.ravel(),
+                          cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="comfort index c_I (ORE fit)")
+    ax.set_xlabel(f"data time since {t0:.3f} s [s]")
+    ax.set_ylabel("position along the car x [m]")
+    ax.set_title("Predicted comfort index along the car")
+    fig.tight_layout()
+    fig.savefig(out / "comfort_heatmap.png", dpi=110)
+    plt.close(fig)
+
+    a_v = np.array([o.estimate.a_v_m_rad for o in outputs], dtype=float)
+    lo = np.array([o.estimate.a_v_ci95[0] for o in outputs], dtype=float)
+    hi = np.array([o.estimate.a_v_ci95[1] for o in outputs], dtype=float)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.fill_between(t, lo, hi, alpha=0.3, label="95 % interval")
+    ax.plot(t, a_v, label="A_v estimate")
+    ax.set_xlabel(f"data time since {t0:.3f} s [s]")
+    ax.set_ylabel("A_v [m rad]")
+    ax.set_title("Track irregularity level A_v (ORE B176)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "a_v.png", dpi=110)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .progress import Progress
+
+    settings = load_settings(args.params, args.assignments)
+    bars: list[Progress] = []
+
+    def on_progress(done: int, total: int, outputs: int) -> None:
+        if not bars:
+            bars.append(Progress(total, "replay", unit="messages"))
+        bars[0].update(done, f"{outputs} outputs")
+
+    try:
+        result = replay(args.bag, args.out, settings, front_topic=args.front_topic,
+                        rear_topic=args.rear_topic, speed_topic=args.speed_topic,
+                        plots=not args.no_plots, on_progress=on_progress)
+    finally:
+        for bar in bars:
+            bar.__exit__(None, None, None)
+    for note in result.summary["notes"]:
+        print(f"note: {note}", file=sys.stderr)
+    print(f"replayed {result.messages} messages ({result.data_s:.1f} s of data) in "
+          f"{result.wall_s:.2f} s: {result.messages_per_s:,.0f} messages/s, "
+          f"{result.real_time_factor:,.1f}x real time; {result.outputs} outputs -> "
+          f"{args.out}")
+    if result.outputs == 0:
+        print(f"beam-comfort replay: error: {args.bag}: no output could be computed "
+              "(see the notes above)", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,242 @@
+"""The node's outputs as standard ``sensor_msgs/msg/JointState`` messages, and back.
+
+Two mappings (SPEC section 4), chosen so that ``ros2 topic echo`` shows named numbers:
+
+``comfort/profile``
+    ``name[i]`` = ``"x=<metres>m"`` (:func:`position_name`, e.g. ``"x=1.625m"``),
+    ``position[i]`` = x_i in m, ``effort[i]`` = comfort index c_I from the ORE fit,
+    ``velocity[i]`` = c_I from the measured spatial PSD; frame ``car_body``.
+``track/estimate``
+    ``name`` = :data:`ESTIMATE_NAMES`, ``position`` = the values in the same order (SI units
+    as the names say; ``NaN`` where a value is not available), ``velocity`` and ``effort``
+    empty; frame ``track``.
+
+Both header stamps are the end of the data window the output covers (``output.stamp_s``),
+converted to ``builtin_interfaces/Time`` by :func:`stamp_from_seconds`.
+No DDS is involved: the functions build and read message objects only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..core.errors import DataError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..core.pipeline import ComfortOutput, TrackEstimate
+
+PROFILE_FRAME_ID = "car_body"
+ESTIMATE_FRAME_ID = "track"
+
+#: Names of ``track/estimate``, in the order of ``position``.
+ESTIMATE_NAMES: tuple[str, ...] = (
+    "a_v_m_rad", "a_v_low_m_rad", "a_v_high_m_rad", "speed_mps", "segments", "fit_residual",
+    "dof", "omega_c_rad_m", "omega_r_rad_m", "delay_speed_mps", "delay_coherence",
+)
+
+_NS_PER_S = 1_000_000_000
+
+
+# --- stamps ------------------------------------------------------------------------------------
+
+def split_seconds(stamp_s: float) -> tuple[int, int]:
+    """Float seconds -> ``(sec, nanosec)``, ``0 <= nanosec < 1e9``, rounded to the nearest ns.
+
+    The fractional part is taken from the float exactly (``stamp_s - floor(stamp_s)`` is exact
+    in binary floating point), so ``1.625`` gives ``(1, 625000000)`` and ``2.3`` gives
+    ``(2, 300000000)``; a fraction that rounds up to a whole second carries into ``sec``.
+
+    Raises
+    ------
+    DataError
+        If the stamp is not finite or ``sec`` does not fit an int32.
+    """
+    stamp_s = float(stamp_s)
+    if not math.isfinite(stamp_s):
+        raise DataError(f"stamp {stamp_s!r} s is not a finite time")
+    sec = math.floor(stamp_s)
+    nanosec = round((stamp_s - sec) * 1e9)
+    if nanosec >= _NS_PER_S:
+        sec, nanosec = sec + 1, nanosec - _NS_PER_S
+    if not -(2**31) <= sec < 2**31:
+        raise DataError(f"stamp {stamp_s!r} s does not fit builtin_interfaces/Time")
+    return int(sec), int(nanosec)
+
+
+def stamp_from_seconds(stamp_s: float) -> Any:
+    """``builtin_interfaces.msg.Time`` of a float stamp (see :func:`split_seconds`)."""
+    from builtin_interfaces.msg import Time
+
+    sec, nanosec = split_seconds(stamp_s)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def seconds_from_stamp(stamp: Any) -> float:
+    """Float seconds of a ``builtin_interfaces/Time``."""
+    return int(stamp.sec) + int(stamp.nanosec) * 1e-9
+
+
+def stamp_ns(stamp: Any) -> int:
+    """Integer nanoseconds of a ``builtin_interfaces/Time``."""
+    return int(stamp.sec) * _NS_PER_S + int(stamp.nanosec)
+
+
+# --- comfort/profile ---------------------------------------------------------------------------
+
+def position_name(x_m: float) -> str:
+    """``"x=<metres>m"`` with up to 6 significant digits: ``1.625 -> "x=1.625m"``."""
+    return f"x={float(x_m):g}m"
+
+
+def comfort_profile_msg(output: ComfortOutput, frame_id: str = PROFILE_FRAME_ID) -> Any:
+    """``sensor_msgs/msg/JointState`` of ``comfort/profile`` from a pipeline output."""
+    from sensor_msgs.msg import JointState
+
+    positions = np.asarray(output.positions_m, dtype=np.float64).ravel()
+    fit = np.asarray(output.comfort_index, dtype=np.float64).ravel()
+    measured = np.asarray(output.comfort_index_measured_psd, dtype=np.float64).ravel()
+    if not fit.size == measured.size == positions.size:
+        raise DataError(f"comfort output: {positions.size} positions but {fit.size} fitted "
+                        f"and {measured.size} measured comfort indices")
+    msg = JointState()
+    msg.header.stamp = stamp_from_seconds(output.stamp_s)
+    msg.header.frame_id = frame_id
+    msg.name = [position_name(x) for x in positions]
+    msg.position = positions.tolist()
+    msg.velocity = measured.tolist()
+    msg.effort = fit.tolist()
+    return msg
+
+
+@dataclass(frozen=True)
+class ProfileReading:
+    """A ``comfort/profile`` message read back (see the module docstring)."""
+
+    stamp_s: float
+    stamp_ns: int
+    frame_id: str
+    names: tuple[str, ...]
+    positions_m: np.ndarray
+    comfort_index: np.ndarray
+    comfort_index_measured_psd: np.ndarray
+
+
+def profile_from_msg(msg: Any) -> ProfileReading:
+    """Read a ``comfort/profile`` JointState.
+
+    Raises
+    ------
+    DataError
+        If the arrays do not have one entry per name.
+    """
+    n = len(msg.name)
+    if not len(msg.position) == len(msg.velocity) == len(msg.effort) == n:
+        raise DataError(f"comfort/profile: {n} names but {len(msg.position)} positions, "
+                        f"{len(msg.velocity)} velocities, {len(msg.effort)} efforts")
+    return ProfileReading(
+        stamp_s=seconds_from_stamp(msg.header.stamp), stamp_ns=stamp_ns(msg.header.stamp),
+        frame_id=str(msg.header.frame_id), names=tuple(str(s) for s in msg.name),
+        positions_m=np.asarray(msg.position, dtype=np.float64),
+        comfort_index=np.asarray(msg.effort, dtype=np.float64),
+        comfort_index_measured_psd=np.asarray(msg.velocity, dtype=np.float64),
+    )
+
+
+# --- track/estimate ----------------------------------------------------------------------------
+
+def _number(value: Any) -> float:
+    if value is None:
+        return math.nan
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def estimate_values(estimate: TrackEstimate) -> dict[str, float]:
+    """The named values of ``track/estimate`` (NaN for a value that is not available)."""
+    lo, hi = estimate.a_v_ci95
+    values = {
+        "a_v_m_rad": estimate.a_v_m_rad, "a_v_low_m_rad": lo, "a_v_high_m_rad": hi,
+        "speed_mps": estimate.speed_mps, "segments": estimate.segments,
+        "fit_residual": estimate.fit_residual, "dof": estimate.dof,
+        "omega_c_rad_m": estimate.omega_c_rad_m, "omega_r_rad_m": estimate.omega_r_rad_m,
+        "delay_speed_mps": getattr(estimate, "delay_speed_mps", None),
+        "delay_coherence": getattr(estimate, "delay_coherence", None),
+    }
+    return {name: _number(values[name]) for name in ESTIMATE_NAMES}
+
+
+def track_estimate_msg(output: ComfortOutput | TrackEstimate,
+                       frame_id: str = ESTIMATE_FRAME_ID) -> Any:
+    """``sensor_msgs/msg/JointState`` of ``track/estimate``.
+
+    Accepts a ``ComfortOutput`` (its ``estimate`` is used, stamped with ``output.stamp_s``)
+    or a ``TrackEstimate``.
+    """
+    from sensor_msgs.msg import JointState
+
+    estimate = getattr(output, "estimate", output)
+    stamp_s = output.stamp_s
+    values = estimate_values(estimate)
+    msg = JointState()
+    msg.header.stamp = stamp_from_seconds(stamp_s)
+    msg.header.frame_id = frame_id
+    msg.name = list(ESTIMATE_NAMES)
+    msg.position = [values[n] for n in ESTIMATE_NAMES]
+    return msg
+
+
+@dataclass(frozen=True)
+class EstimateReading:
+    """A ``track/estimate`` message read back: ``values[name]`` for every name it holds."""
+
+    stamp_s: float
+    stamp_ns: int
+    frame_id: str
+    values: dict[str, float]
+
+    def __getitem__(self, name: str) -> float:
+        return self.values[name]
+
+    @property
+    def a_v_m_rad(self) -> float:
+        return self.values.get("a_v_m_rad", math.nan)
+
+    @property
+    def a_v_ci95(self) -> tuple[float, float]:
+        return (self.values.get("a_v_low_m_rad", math.nan),
+                self.values.get("a_v_high_m_rad", math.nan))
+
+    @property
+    def speed_mps(self) -> float:
+        return self.values.get("speed_mps", math.nan)
+
+
+def estimate_from_msg(msg: Any) -> EstimateReading:
+    """Read a ``track/estimate`` JointState (names may come in any order; extras are kept).
+
+    Raises
+    ------
+    DataError
+        If ``position`` does not have one value per name.
+    """
+    if len(msg.position) != len(msg.name):
+        raise DataError(f"track/estimate: {len(msg.name)} names but {len(msg.position)} "
+                        "values")
+    return EstimateReading(
+        stamp_s=seconds_from_stamp(msg.header.stamp), stamp_ns=stamp_ns(msg.header.stamp),
+        frame_id=str(msg.header.frame_id),
+        values={str(n): float(v) for n, v in zip(msg.name, msg.position, strict=True)},
+    )
+
+
+def serialize(msg: Any) -> bytes:
+    """CDR bytes of a message (``rclpy.serialization``; no DDS)."""
+    from rclpy.serialization import serialize_message
+
+    return bytes(serialize_message(msg))

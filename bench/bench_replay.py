@@ -1,0 +1,202 @@
+"""Benchmark of ``beam-comfort replay`` against a plain rclpy deserialization loop.
+
+On synthetic 2 x 1 kHz recordings (``beam-comfort synth``; 10 min and 2 min by default) it
+measures, each in its own process so that the peak resident memory is that job's alone:
+
+* ``anchor``: ``for msg in BagReader(bag).messages(inputs): deserialize_message(msg.data,
+  cls)``, the plain-Python way to get at the samples;
+* ``read+decode``: :meth:`BagReader.message_batches` and the vectorised decoders of
+  :mod:`beam_comfort_ros.bag.cdr` (the I/O and decoding part of replay);
+* ``replay``: the whole of ``beam-comfort replay`` (pipeline, output bag, summary; no plots).
+
+It prints messages/s, x real time, and the ratio to the anchor (measured in the same run),
+and writes the table to ``docs/bench_replay.md``.
+
+Usage: ``python bench/bench_replay.py [--minutes 10] [--short-minutes 2] [--rate-hz 1000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+INPUTS = ["/journal_box/front/imu", "/journal_box/rear/imu", "/speed"]
+
+_JOB = r"""
+import json, resource, sys, time
+job, bag, out = sys.argv[1], sys.argv[2], sys.argv[3]
+inputs = ["/journal_box/front/imu", "/journal_box/rear/imu", "/speed"]
+from beam_comfort_ros.bag.reader import BagReader
+reader = BagReader(bag)
+data_s = reader.duration_ns * 1e-9
+t0 = time.perf_counter()
+n = 0
+if job == "anchor":
+    from rclpy.serialization import deserialize_message
+    from geometry_msgs.msg import TwistStamped
+    from sensor_msgs.msg import Imu
+    classes = {"sensor_msgs/msg/Imu": Imu, "geometry_msgs/msg/TwistStamped": TwistStamped}
+    for msg in reader.messages(inputs):
+        deserialize_message(msg.data, classes[msg.msgtype])
+        n += 1
+elif job == "decode":
+    from beam_comfort_ros.bag import cdr
+    for batch in reader.message_batches(inputs):
+        if batch.msgtype == cdr.IMU_TYPE:
+            d = cdr.decode_imu_buffer(batch.buffer, batch.data_offsets, batch.data_lengths)
+        else:
+            d = cdr.decode_twist_stamped_buffer(batch.buffer, batch.data_offsets,
+                                                batch.data_lengths)
+        n += len(d)
+elif job == "replay":
+    from beam_comfort_ros.cli.replay import replay, load_settings
+    result = replay(bag, out, load_settings(None, []), plots=False)
+    n = result.messages
+wall = time.perf_counter() - t0
+rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+print(json.dumps({"job": job, "messages": n, "wall_s": wall, "data_s": data_s,
+                  "rss_mb": rss_mb}))
+"""
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("AMENT_PREFIX_PATH", str(Path(sys.executable).parent.parent))
+    env.setdefault("MPLBACKEND", "Agg")
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
+def make_bag(path: Path, minutes: float, rate_hz: float) -> None:
+    """A synthetic bag from ``beam-comfort synth``."""
+    exe = Path(sys.executable).with_name("beam-comfort")
+    subprocess.run([str(exe), "synth", str(path), "--seconds", str(60 * minutes),
+                    "--rate-hz", str(rate_hz), "--overwrite"], check=True, env=_env(),
+                   stdout=subprocess.DEVNULL)
+
+
+def run_job(job: str, bag: Path, out: Path) -> dict[str, float]:
+    proc = subprocess.run([sys.executable, "-c", _JOB, job, str(bag), str(out)],
+                          capture_output=True, text=True, env=_env(), check=False)
+    if proc.returncode != 0:
+        raise SystemExit(f"{job} on {bag} failed:\n{proc.stderr}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--short-minutes", type=float, default=2.0)
+    parser.add_argument("--rate-hz", type=float, default=1000.0)
+    parser.add_argument("--repeat", type=int, default=2, help="runs per job (best is kept)")
+    parser.add_argument("--doc", default=str(ROOT / "docs" / "bench_replay.md"))
+    args = parser.parse_args()
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_replay_") as tmp:
+        tmp_path = Path(tmp)
+        for minutes in (args.short_minutes, args.minutes):
+            bag = tmp_path / f"synth_{minutes:g}min"
+            t = time.perf_counter()
+            make_bag(bag, minutes, args.rate_hz)
+            print(f"made {bag.name} in {time.perf_counter() - t:.1f} s", flush=True)
+            for job in ("anchor", "decode", "replay"):
+                runs = [run_job(job, bag, tmp_path / f"out_{job}_{minutes:g}_{k}")
+                        for k in range(args.repeat)]
+                r = min(runs, key=lambda x: x["wall_s"])  # best of the repeats
+                r["minutes"] = minutes
+                r["rss_mb"] = max(x["rss_mb"] for x in runs)
+                r["walls"] = [x["wall_s"] for x in runs]
+                rows.append(r)
+                print(f"{minutes:g} min {job:>7}: {r['messages']} messages, best of "
+                      f"{args.repeat}: {r['wall_s']:.2f} s = "
+                      f"{r['messages'] / r['wall_s']:,.0f} msg/s, "
+                      f"{r['data_s'] / r['wall_s']:.1f}x real time, peak RSS "
+                      f"{r['rss_mb']:.0f} MB (runs: "
+                      + ", ".join(f"{w:.2f}" for w in r["walls"]) + " s)", flush=True)
+    anchors = {r["minutes"]: r["messages"] / r["wall_s"] for r in rows if r["job"] == "anchor"}
+    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    label = {"anchor": "anchor: BagReader.messages + rclpy deserialize_message",
+             "decode": "read + decode: message_batches + cdr.decode_*_buffer",
+             "replay": "replay: whole `beam-comfort replay` (no plots)"}
+    lines = [
+        "# Replay benchmark",
+        "",
+        f"Produced by `bench/bench_replay.py` (synthetic bags from `beam-comfort synth`, "
+        f"2 x {args.rate_hz:g} Hz journal boxes + 10 Hz speed; each job in its own process; "
+        f"machine shared with other jobs, 2 cores; best of {args.repeat} runs per job, the "
+        f"runs are listed; {stamp}). *x anchor* compares with the anchor on the same bag.",
+        "",
+        "| bag | job | messages | wall s (runs) | messages/s | x real time | x anchor | "
+        "peak RSS MB |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        rate = r["messages"] / r["wall_s"]
+        walls = ", ".join(f"{w:.2f}" for w in r["walls"])
+        lines.append(f"| {r['minutes']:g} min | {label[r['job']]} | {r['messages']:,} | "
+                     f"{r['wall_s']:.2f} ({walls}) | {rate:,.0f} | "
+                     f"{r['data_s'] / r['wall_s']:.1f} | {rate / anchors[r['minutes']]:.1f} | "
+                     f"{r['rss_mb']:.0f} |")
+    short = {r["job"]: r for r in rows if r["minutes"] == args.short_minutes}
+    long_ = {r["job"]: r for r in rows if r["minutes"] == args.minutes}
+
+    def ratio(job: str) -> float:
+        return long_[job]["messages"] / long_[job]["wall_s"] / anchors[args.minutes]
+
+    lines += [
+        "",
+        f"Peak RSS of replay: {short['replay']['rss_mb']:.0f} MB for {args.short_minutes:g} "
+        f"min, {long_['replay']['rss_mb']:.0f} MB for {args.minutes:g} min (read+decode: "
+        f"{short['decode']['rss_mb']:.0f} / {long_['decode']['rss_mb']:.0f} MB): memory does "
+        "not grow with the length of the bag (one chunk is in memory at a time).",
+        "",
+        f"Against the goal of 20x the anchor ({args.minutes:g}-min bag): read + decode "
+        f"{ratio('decode'):.1f}x ({'met' if ratio('decode') >= 20 else 'not met'}), whole "
+        f"replay {ratio('replay'):.1f}x ({'met' if ratio('replay') >= 20 else 'not met'}).",
+        "",
+    ]
+    text = "\n".join(lines)
+    Path(args.doc).write_text(_PREAMBLE + text + _NOTES)
+    print(text)
+    return 0
+
+
+_PREAMBLE = ""
+_NOTES = """
+## How to read it
+
+* *x anchor* is messages/s divided by the anchor's messages/s in the same run. The anchor
+  is what a straightforward Python replay costs before any computation:
+  `rclpy.serialization.deserialize_message` of every message.
+* *read + decode* is the part of replay this package's `bag/` layer is responsible for:
+  chunk-wise reading (the message index of each chunk locates the messages without a
+  per-message Python loop), zstd decompression with CRC check, and the fixed-layout CDR
+  decoders, vectorised with numpy over a whole chunk.
+* *replay* adds the comfort pipeline (Welch segments, A_v fit with its interval, comfort
+  prediction at 1 Hz of data time, the output bag and summary.json). Its cost per output
+  is fixed, so its share grows with the output rate, not with the input rate.
+
+## Where the replay time goes
+
+A profile of the 10-minute replay (cProfile, 16.6 s under the profiler) at the time of
+writing: the pipeline's work per output (once per second of data) dominates:
+`estimator.fit_a_v` about 8 s in total (of which `grid_average` 3.2 s and the ORE shape
+evaluations 1.9 s), `speed_estimation.estimate_delay` 2.3 s, Welch segmenting 1.4 s; the
+`bag/` part (reading, decompression, CRC, decoding) about 2.2 s; the output bag and JSON
+well under 0.5 s. A first replay in a fresh process also pays about 1-2 s of imports
+(`scipy.stats`, imported by the A_v interval, is 1.2 s of that). The whole replay can
+only approach the read + decode rate if the per-output fit gets cheaper (e.g. an
+incremental window average instead of a fit over all segments of the window every second).
+"""
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,219 @@
+"""``beam-comfort replay``: summary.json, the output bag, plots, drops and user errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+
+from beam_comfort_ros.bag import cdr
+from beam_comfort_ros.bag.reader import BagReader
+from beam_comfort_ros.bag.writer import BagWriter
+from beam_comfort_ros.cli.main import main
+from beam_comfort_ros.core.params import Settings
+from beam_comfort_ros.core.pipeline import ComfortPipeline
+from beam_comfort_ros.core.synth import synthesize
+from beam_comfort_ros.ros import conversions
+
+FRONT, REAR, SPEED = "/journal_box/front/imu", "/journal_box/rear/imu", "/speed"
+SETS = ["estimation.window_s=12", "estimation.segment_s=2"]
+SETTINGS = {"estimation.window_s": 12.0, "estimation.segment_s": 2.0}
+
+
+def _synthetic(seconds: float = 30.0, rate_hz: float = 200.0):
+    return synthesize(seconds=seconds, rate_hz=rate_hz, seed=5, a_v_m_rad=6e-7)
+
+
+def _write_bag(path: Path, rec, *, bad_speed: dict[int, bytes] | None = None,
+               speed_type: str = cdr.TWIST_STAMPED_TYPE, one_topic_after_another: bool = False
+               ) -> None:
+    imu_ns = np.round(rec.imu_stamps_s * 1e9).astype(np.int64)
+    sp_ns = np.round(rec.speed_stamps_s * 1e9).astype(np.int64)
+    front = cdr.encode_imu_batch(imu_ns, "journal_box_front", rec.front_mps2)
+    rear = cdr.encode_imu_batch(imu_ns, "journal_box_rear", rec.rear_mps2)
+    speed = cdr.encode_twist_stamped_batch(sp_ns, "base_link", rec.speed_mps)
+    for i, data in (bad_speed or {}).items():
+        speed[i] = data
+    with BagWriter(path) as bag:
+        bag.add_topic(FRONT, cdr.IMU_TYPE)
+        bag.add_topic(REAR, cdr.IMU_TYPE)
+        bag.add_topic(SPEED, speed_type)
+        bag.add_topic("/other", "std_msgs/msg/String")
+        step = imu_ns.size if one_topic_after_another else int(rec.rate_hz)
+        j = 0
+        for i in range(0, imu_ns.size, step):  # one second of each stream at a time
+            bag.write_many(FRONT, front[i:i + step], imu_ns[i:i + step])
+            bag.write_many(REAR, rear[i:i + step], imu_ns[i:i + step])
+            k = int(np.searchsorted(sp_ns, imu_ns[min(i + step, imu_ns.size - 1)]))
+            bag.write_many(SPEED, speed[j:k], sp_ns[j:k])
+            j = k
+        bag.write_many(SPEED, speed[j:], sp_ns[j:])
+        bag.write("/other", b"\x00\x01\x00\x00\x01\x00\x00\x00\x00", int(imu_ns[0]))
+
+
+@pytest.fixture(scope="module")
+def replayed(tmp_path_factory):
+    """A synthetic bag with a few bad speed messages, replayed once for the module."""
+    tmp = tmp_path_factory.mktemp("replay")
+    rec = _synthetic()
+    good = cdr.encode_twist_stamped(int(rec.speed_stamps_s[7] * 1e9), "base_link",
+                                    float(rec.speed_mps[7]))
+    bad = {3: good[:-5],  # cut: nobody can read it
+           5: b"\x00\x07" + good[2:30],  # XCDR2 header, short
+           7: good + b"\x00" * 8}  # trailing bytes: the fast path refuses, rclpy reads it
+    _write_bag(tmp / "bag", rec, bad_speed=bad)
+    rc = main(["replay", str(tmp / "bag"), "--out", str(tmp / "out"), *sum(
+        (["--set", s] for s in SETS), [])])
+    return tmp, rec, rc
+
+
+def test_summary_has_every_spec_key(replayed) -> None:
+    tmp, rec, rc = replayed
+    assert rc == 0
+    summary = json.loads((tmp / "out" / "summary.json").read_text())
+    assert {"positions_m", "final", "timeline", "inputs", "parameters"} <= set(summary)
+    assert summary["positions_m"] == list(Settings().comfort.positions_m)
+    final = summary["final"]
+    assert {"a_v_m_rad", "a_v_ci95", "speed_mps", "comfort_index",
+            "comfort_index_measured_psd"} <= set(final)
+    assert len(final["a_v_ci95"]) == 2 and final["a_v_ci95"][0] < final["a_v_m_rad"] < \
+        final["a_v_ci95"][1]
+    assert len(final["comfort_index"]) == len(final["comfort_index_measured_psd"]) == 9
+    assert summary["timeline"]
+    for entry in summary["timeline"]:
+        assert {"stamp_s", "a_v_m_rad", "speed_mps", "comfort_index"} <= set(entry)
+        assert len(entry["comfort_index"]) == 9
+    assert summary["timeline"][-1]["a_v_m_rad"] == final["a_v_m_rad"]
+    assert summary["parameters"] == Settings.from_flat(SETTINGS).to_flat() | {
+        k: v for k, v in summary["parameters"].items() if k == "comfort.positions_m"}
+    assert summary["parameters"]["estimation.window_s"] == 12.0
+    n_imu, n_speed = rec.imu_stamps_s.size, rec.speed_stamps_s.size
+    inputs = summary["inputs"]
+    assert set(inputs) == {FRONT, REAR, SPEED}
+    for topic in (FRONT, REAR):
+        assert inputs[topic]["messages"] == inputs[topic]["used"] == n_imu
+        assert inputs[topic]["dropped"] == {}
+    assert inputs[SPEED]["messages"] == n_speed
+    assert inputs[SPEED]["dropped"] == {"undecodable": 2}
+    assert inputs[SPEED]["used"] == n_speed - 2
+    assert any(SPEED in note and "undecodable" in note for note in summary["notes"])
+
+
+def test_replay_equals_the_pipeline_driven_directly(replayed) -> None:
+    tmp, rec, _ = replayed
+    summary = json.loads((tmp / "out" / "summary.json").read_text())
+    pipeline = ComfortPipeline(Settings.from_flat(SETTINGS))
+    imu_s = np.round(rec.imu_stamps_s * 1e9).astype(np.int64) * 1e-9
+    sp_s = np.round(rec.speed_stamps_s * 1e9).astype(np.int64) * 1e-9
+    keep = np.ones(sp_s.size, dtype=bool)
+    keep[[3, 5]] = False  # the two unreadable speed messages
+    pipeline.push_imu("front", imu_s, rec.front_mps2)
+    pipeline.push_imu("rear", imu_s, rec.rear_mps2)
+    pipeline.push_speed(sp_s[keep], rec.speed_mps[keep])
+    outputs = pipeline.pop_outputs()
+    assert [o.stamp_s for o in outputs] == [e["stamp_s"] for e in summary["timeline"]]
+    np.testing.assert_allclose([o.estimate.a_v_m_rad for o in outputs],
+                               [e["a_v_m_rad"] for e in summary["timeline"]], rtol=1e-12)
+    np.testing.assert_allclose(outputs[-1].comfort_index, summary["final"]["comfort_index"],
+                               rtol=1e-12)
+
+
+def test_topics_one_after_another_give_the_same_outputs(replayed, tmp_path: Path) -> None:
+    """A bag holding all front, then all rear, then all speed messages replays like one in
+    time order: outputs wait for the streams that come later in the file."""
+    tmp, rec, _ = replayed
+    _write_bag(tmp_path / "seq", rec)
+    _write_bag(tmp_path / "seq2", rec, one_topic_after_another=True)
+    sets = sum((["--set", s] for s in SETS), [])
+    assert main(["replay", str(tmp_path / "seq"), "--out", str(tmp_path / "a"), "--no-plots",
+                 *sets]) == 0
+    assert main(["replay", str(tmp_path / "seq2"), "--out", str(tmp_path / "b"), "--no-plots",
+                 *sets]) == 0
+    a = json.loads((tmp_path / "a" / "summary.json").read_text())["timeline"]
+    b = json.loads((tmp_path / "b" / "summary.json").read_text())["timeline"]
+    assert len(a) > 5 and a == b
+
+
+def test_output_bag_reads_back(replayed) -> None:
+    tmp, _, _ = replayed
+    summary = json.loads((tmp / "out" / "summary.json").read_text())
+    reader = BagReader(tmp / "out" / "comfort")
+    assert reader.problems == []
+    n = len(summary["timeline"])
+    assert {k: (v.msgtype, v.message_count) for k, v in reader.topics.items()} == {
+        "/comfort/profile": ("sensor_msgs/msg/JointState", n),
+        "/track/estimate": ("sensor_msgs/msg/JointState", n)}
+    profiles = [(m.log_time_ns, conversions.profile_from_msg(
+        deserialize_message(m.data, JointState))) for m in reader.messages(["/comfort/profile"])]
+    for (log_ns, p), entry in zip(profiles, summary["timeline"], strict=True):
+        assert log_ns == p.stamp_ns  # log time = data stamp
+        assert p.stamp_s == pytest.approx(entry["stamp_s"], abs=1e-9)
+        assert p.comfort_index.tolist() == entry["comfort_index"]
+    estimates = [conversions.estimate_from_msg(deserialize_message(m.data, JointState))
+                 for m in reader.messages(["/track/estimate"])]
+    assert [e.a_v_m_rad for e in estimates] == [e["a_v_m_rad"] for e in summary["timeline"]]
+    for png in ("comfort_heatmap.png", "a_v.png"):
+        assert (tmp / "out" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_wrong_type_is_counted_as_dropped(tmp_path: Path, capsys) -> None:
+    rec = _synthetic(seconds=16.0)
+    _write_bag(tmp_path / "bag", rec, speed_type="std_msgs/msg/String")
+    rc = main(["replay", str(tmp_path / "bag"), "--out", str(tmp_path / "out"), "--no-plots",
+               "--set", "speed.source=fixed", *sum((["--set", s] for s in SETS), [])])
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    n_speed = rec.speed_stamps_s.size
+    assert summary["inputs"][SPEED] == {"messages": n_speed, "used": 0,
+                                        "dropped": {"wrong_type": n_speed}}
+    assert any("std_msgs/msg/String" in note for note in summary["notes"])
+    assert rc == 0 and summary["timeline"]  # speed.source=fixed: outputs without the topic
+    assert "messages/s" in capsys.readouterr().out
+
+
+def test_user_errors(tmp_path: Path, capsys) -> None:
+    rc = main(["replay", str(tmp_path / "nope"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 1 and str(tmp_path / "nope") in err and "\n" not in err
+    assert err.startswith("beam-comfort replay: error:")
+    # a bag without the journal-box topics
+    with BagWriter(tmp_path / "other") as bag:
+        bag.add_topic("/chatter", "std_msgs/msg/String")
+    rc = main(["replay", str(tmp_path / "other"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 1 and FRONT in err and "/chatter" in err and "\n" not in err
+    # parameter errors exit with 2
+    rc = main(["replay", str(tmp_path / "other"), "--out", str(tmp_path / "o"),
+               "--set", "car.mass_kg=-1"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "car.mass_kg" in err and "\n" not in err
+    rc = main(["replay", str(tmp_path / "other"), "--out", str(tmp_path / "o"),
+               "--params", str(tmp_path / "missing.yaml")])
+    assert rc == 2 and "missing.yaml" in capsys.readouterr().err
+    rc = main(["replay", str(tmp_path / "other"), "--out", str(tmp_path / "o"),
+               "--front-topic", SPEED])
+    assert rc == 2 and "must differ" in capsys.readouterr().err
+
+
+def test_truncated_bag_is_replayed_up_to_the_cut(replayed, tmp_path: Path) -> None:
+    tmp, rec, _ = replayed
+    _write_bag(tmp_path / "cut", rec)
+    mcap = tmp_path / "cut" / "cut_0.mcap"
+    blob = mcap.read_bytes()
+    mcap.write_bytes(blob[:len(blob) * 2 // 3])
+    (tmp_path / "cut" / "metadata.yaml").unlink()
+    rc = main(["replay", str(tmp_path / "cut"), "--out", str(tmp_path / "out"), "--no-plots",
+               *sum((["--set", s] for s in SETS), [])])
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert rc == 0
+    assert any("truncated at byte" in n for n in summary["notes"])
+    assert any("no metadata.yaml" in n for n in summary["notes"])
+    n_front = summary["inputs"][FRONT]["messages"]
+    assert 0 < n_front < rec.imu_stamps_s.size
+    full = json.loads((tmp / "out" / "summary.json").read_text())["timeline"]
+    cut = summary["timeline"]
+    assert 0 < len(cut) < len(full)
+    assert [e["stamp_s"] for e in cut] == [e["stamp_s"] for e in full[:len(cut)]]
