@@ -1,8 +1,16 @@
-"""``beam-comfort demo [--out DIR]``: the paper's car at 300 km/h on an ORE-mid track.
+"""``beam-comfort demo [--out DIR]``: the live node on the bundled recording, then the paper's
+car at 300 km/h on an ORE-mid track.
 
-Prints the predicted comfort profile (position, c_I, EN 12299 class) and writes the paper's
-figures to ``DIR/figures``. :func:`format_profile_table` and :func:`print_profile` are the
-reusable parts.
+Live part: in its own ROS domain (``ROS_DOMAIN_ID``, default 62) with discovery confined to
+this machine, the node, the monitor and the player run as separate processes; the bundled
+recording ``bags/ore_mid_300kmh`` is played to the node over DDS while the monitor shows its
+outputs; when the player is done all children are stopped with SIGINT and a summary is
+printed: the final A_v with its 95 % interval against the recording's true A_v, and the c_I
+table with EN 12299 classes. Logs go to ``DIR/live``.
+
+Model part: prints the predicted comfort profile (position, c_I, EN 12299 class) and writes
+the paper's figures to ``DIR/figures``. :func:`format_profile_table` and
+:func:`print_profile` are the reusable parts.
 """
 
 from __future__ import annotations
@@ -77,14 +85,204 @@ def run_model_demo(out_dir: Path | None, stream: TextIO | None = None) -> int:
     return 0
 
 
+#: The bundled recording (bags/README.md) and the A_v it was synthesised with.
+BUNDLED_BAG = Path(__file__).resolve().parents[2] / "bags" / "ore_mid_300kmh"
+BUNDLED_TRUE_A_V_M_RAD = 6.0e-7
+DEFAULT_DOMAIN_ID = "62"
+
+
+def demo_environment(base: dict[str, str] | None = None) -> dict[str, str]:
+    """The children's environment: discovery on this machine only, the demo's own domain
+    (``ROS_DOMAIN_ID`` if set, else 62), the environment's prefix for the message files."""
+    import os
+
+    env = dict(os.environ if base is None else base)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env.setdefault("ROS_DOMAIN_ID", DEFAULT_DOMAIN_ID)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+class _Outputs:
+    """The demo's own subscriber to the node's outputs (latest profile and estimate)."""
+
+    def __init__(self, domain_id: int) -> None:
+        import threading
+
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+        from sensor_msgs.msg import JointState
+
+        from ..ros.qos import output_qos
+
+        self.profile = None
+        self.estimate = None
+        self.count = 0
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("beam_comfort_demo", context=self.ctx,
+                                      start_parameter_services=False)
+        self.node.create_subscription(JointState, "/comfort/profile", self._on_profile,
+                                      output_qos(depth=100))
+        self.node.create_subscription(JointState, "/track/estimate", self._on_estimate,
+                                      output_qos(depth=100))
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def _on_profile(self, msg) -> None:
+        from ..ros.conversions import profile_from_msg
+
+        self.profile = profile_from_msg(msg)
+        self.count += 1
+
+    def _on_estimate(self, msg) -> None:
+        from ..ros.conversions import estimate_from_msg
+
+        self.estimate = estimate_from_msg(msg)
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.thread.join(5)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def _stop(proc, timeout_s: float = 15.0) -> int:
+    """SIGINT, wait; SIGTERM as a second try."""
+    import signal
+    import subprocess
+
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            return proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGTERM)
+    return proc.wait(timeout=timeout_s)
+
+
+def run_live_demo(bag: Path, out_dir: Path, rate: float, true_a_v_m_rad: float | None,
+                  stream: TextIO | None = None) -> int:
+    """Node and player as separate processes over localhost DDS, with the monitor showing.
+
+    Returns 0 when the node's outputs came, 1 otherwise.
+    """
+    import os
+    import subprocess
+    import time
+
+    stream = stream if stream is not None else sys.stdout
+    env = demo_environment()
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
+                                           "AMENT_PREFIX_PATH")})
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cli = [sys.executable, "-m", "beam_comfort_ros.cli.main"]
+    tty = bool(getattr(stream, "isatty", lambda: False)())
+    print(f"live demo: node + player of {bag} at x{rate:g} over DDS (ROS_DOMAIN_ID="
+          f"{env['ROS_DOMAIN_ID']}, localhost only); logs in {out_dir}", file=stream)
+    stream.flush()
+    outputs = _Outputs(int(env["ROS_DOMAIN_ID"]))
+    procs: list = []
+    logs = []
+    try:
+        node_log = open(out_dir / "node.log", "wb")  # noqa: SIM115 (closed below)
+        logs.append(node_log)
+        node = subprocess.Popen([*cli, "node"], env=env, stdout=node_log,
+                                stderr=subprocess.STDOUT)
+        procs.append(node)
+        monitor_args = [*cli, "monitor"] + ([] if tty else ["--period", "5"])
+        monitor = subprocess.Popen(monitor_args, env=env, stdout=stream if tty else None)
+        procs.append(monitor)
+        play_log = open(out_dir / "play.log", "wb")  # noqa: SIM115
+        logs.append(play_log)
+        play = subprocess.Popen([*cli, "play", str(bag), "--rate", str(rate),
+                                 "--wait-for-subscribers", "20", "--quiet"], env=env,
+                                stdout=play_log, stderr=subprocess.STDOUT)
+        procs.append(play)
+        play_code = play.wait()
+        time.sleep(1.5)  # the last boundary settles and is published
+    except KeyboardInterrupt:
+        play_code = 130
+    finally:
+        for proc in reversed(procs):
+            _stop(proc)
+        outputs.close()
+        for fh in logs:
+            fh.close()
+    node_lines = (out_dir / "node.log").read_text(errors="replace").strip().splitlines()
+    print("", file=stream)
+    print("=" * 78, file=stream)
+    if node_lines:
+        print(node_lines[-1], file=stream)
+    if play_code != 0:
+        print(f"player exit code {play_code} (see {out_dir / 'play.log'})", file=stream)
+    est, prof = outputs.estimate, outputs.profile
+    if est is None or prof is None:
+        print("no output from the node: see node.log", file=stream)
+        return 1
+    lo, hi = est.a_v_ci95
+    line = (f"final track estimate (data time {est.stamp_s:.0f} s, {outputs.count} outputs): "
+            f"A_v = {est.a_v_m_rad:.3e} m rad, 95 % [{lo:.3e}, {hi:.3e}]")
+    print(line, file=stream)
+    if true_a_v_m_rad is not None:
+        inside = "inside" if lo <= true_a_v_m_rad <= hi else "OUTSIDE"
+        print(f"recording's true A_v = {true_a_v_m_rad:.3e} m rad: {inside} the interval "
+              f"({100 * (est.a_v_m_rad / true_a_v_m_rad - 1):+.1f} %)", file=stream)
+    print(f"speed {est.speed_mps:.2f} m/s, {est.values.get('segments', float('nan')):.0f} "
+          "segments", file=stream)
+    print_profile(list(prof.positions_m), list(prof.comfort_index),
+                  title="Comfort predicted by the live node (ORE fit; measured-PSD column)",
+                  stream=stream,
+                  extra={"c_I measured PSD": list(prof.comfort_index_measured_psd)})
+    print("=" * 78, file=stream)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
-    return run_model_demo(Path(args.out) if args.out else None)
+    from ..core.errors import ParameterError
+
+    out_dir = Path(args.out) if args.out else Path("out/demo")
+    code = 0
+    if not args.no_live:
+        if not args.rate > 0:
+            raise ParameterError("--rate", args.rate, "must be > 0")
+        bag = Path(args.bag) if args.bag else BUNDLED_BAG
+        if not bag.exists():
+            raise ParameterError("--bag", str(bag), "no such recording")
+        true_a_v = args.true_a_v
+        if true_a_v is None and not args.bag:
+            true_a_v = BUNDLED_TRUE_A_V_M_RAD
+        code = run_live_demo(bag, out_dir / "live", args.rate, true_a_v)
+        print()
+    model_code = run_model_demo(None if args.no_figures else out_dir)
+    return code or model_code
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="predicted comfort of the paper's car and its figures",
-                       description="Print the predicted comfort profile of the paper's car "
+    p = sub.add_parser("demo", help="live node demo on the bundled recording, then the "
+                       "paper's car and its figures",
+                       description="Start the node, play the bundled recording to it over "
+                       "localhost DDS with the monitor showing, summarise the estimate and "
+                       "comfort; then print the predicted comfort profile of the paper's car "
                        "at 300 km/h on an ORE-mid track and write the paper's figures.")
     p.add_argument("--out", metavar="DIR", default="out/demo",
-                   help="output directory (figures go to DIR/figures; default out/demo)")
+                   help="output directory (figures go to DIR/figures, logs to DIR/live; "
+                   "default out/demo)")
+    p.add_argument("--bag", metavar="BAG", help="recording to play (default: the bundled "
+                   "bags/ore_mid_300kmh)")
+    p.add_argument("--true-a-v", type=float, metavar="X",
+                   help="true A_v of the recording for the summary (m rad; known for the "
+                   "bundled one)")
+    p.add_argument("--rate", type=float, default=3.0,
+                   help="playback rate of the live part (default 3)")
+    p.add_argument("--no-live", action="store_true", help="skip the live node part")
+    p.add_argument("--no-figures", action="store_true", help="do not write the figures")
     p.set_defaults(func=run)

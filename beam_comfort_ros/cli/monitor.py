@@ -1,10 +1,227 @@
-"""`beam-comfort monitor` (placeholder while the subcommand is being built)."""
+"""``beam-comfort monitor``: live terminal view of the ``beam_comfort`` node's outputs.
+
+Subscribes to ``comfort/profile``, ``track/estimate`` (under ``--namespace``) and
+``/diagnostics`` and shows c_I per position with its EN 12299 class (from the ORE fit and from
+the measured PSD), A_v with its 95 % interval, speed, segments, and every diagnostic status of
+the node (level and message). On a terminal the view is redrawn in place; otherwise a block is
+appended for every new profile (at most one per ``--period`` seconds). ``--once`` prints the
+first complete view (profile, estimate and diagnostics all received) and exits: 0 when it
+came, 1 after ``--timeout`` without it.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+CLEAR = "\x1b[H\x1b[2J"
+#: Endings of the node's diagnostic status names ("<node name>: inputs", ...).
+CONCERNS = (": inputs", ": speed", ": fit", ": comfort")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("monitor", help="(not available yet)")
-    p.set_defaults(func=lambda args: print("beam-comfort monitor: not available yet") or 2)
+    p = sub.add_parser("monitor", help="live terminal view of the node's outputs",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--once", action="store_true",
+                   help="print the first complete view and exit")
+    p.add_argument("--timeout", type=float, metavar="S",
+                   help="give up after S seconds (exit 1) if nothing complete arrived; with "
+                   "--once the default is 30 s, without it the monitor runs until SIGINT")
+    p.add_argument("--namespace", default="", metavar="NS",
+                   help="namespace of the node (default: the root namespace)")
+    p.add_argument("--refresh", type=float, default=0.5, metavar="S",
+                   help="minimum time between redraws on a terminal (default 0.5 s)")
+    p.add_argument("--period", type=float, default=0.0, metavar="S",
+                   help="when not on a terminal: minimum wall time between appended blocks "
+                   "(default 0: one block per profile)")
+    p.set_defaults(func=run)
+
+
+def _topic(namespace: str, name: str) -> str:
+    ns = namespace.strip("/")
+    return f"/{ns}/{name}" if ns else f"/{name}"
+
+
+@dataclass
+class MonitorState:
+    """What the monitor has received so far (latest of each)."""
+
+    profile: Any = None
+    estimate: Any = None
+    statuses: dict[str, Any] = field(default_factory=dict)
+    diagnostics_stamp_s: float | None = None
+    profiles_received: int = 0
+
+    @property
+    def complete(self) -> bool:
+        return self.profile is not None and self.estimate is not None and bool(self.statuses)
+
+
+def _fmt(value: float, spec: str = ".4g") -> str:
+    return "n/a" if value is None or not math.isfinite(value) else format(value, spec)
+
+
+def _label(c_i: float) -> str:
+    from ..core.weighting import comfort_class
+
+    try:
+        return comfort_class(c_i)
+    except ValueError:
+        return "n/a"
+
+
+def render(state: MonitorState) -> str:
+    """The view as text (no terminal control codes)."""
+    lines: list[str] = []
+    p, e = state.profile, state.estimate
+    if e is not None:
+        lo, hi = e.a_v_ci95
+        lines.append(f"track estimate @ {e.stamp_s:.3f} s")
+        lines.append(f"  A_v      {_fmt(e.a_v_m_rad)} m rad   95 % [{_fmt(lo)}, {_fmt(hi)}]")
+        speed = e.speed_mps
+        kmh = speed * 3.6 if math.isfinite(speed) else math.nan
+        lines.append(f"  speed    {_fmt(speed, '.2f')} m/s ({_fmt(kmh, '.1f')} km/h)")
+        segments = e.values.get("segments", math.nan)
+        lines.append(f"  segments {_fmt(segments, '.0f')}   fit residual (rms log10) "
+                     f"{_fmt(e.values.get('fit_residual', math.nan), '.3f')}")
+    else:
+        lines.append("track estimate: waiting")
+    lines.append("")
+    if p is not None:
+        lines.append(f"comfort profile @ {p.stamp_s:.3f} s")
+        lines.append(f"  {'x [m]':>8}  {'c_I ORE fit':>11}  {'class':<20}  "
+                     f"{'c_I measured':>12}  {'class':<20}")
+        for x, ci, cm in zip(p.positions_m, p.comfort_index, p.comfort_index_measured_psd,
+                             strict=False):
+            lines.append(f"  {x:8.3f}  {_fmt(ci, '.3f'):>11}  {_label(ci):<20}  "
+                         f"{_fmt(cm, '.3f'):>12}  {_label(cm):<20}")
+    else:
+        lines.append("comfort profile: waiting")
+    lines.append("")
+    if state.statuses:
+        lines.append("diagnostics" + (f" @ {state.diagnostics_stamp_s:.3f} s"
+                                      if state.diagnostics_stamp_s is not None else ""))
+        for name in sorted(state.statuses):
+            r = state.statuses[name]
+            lines.append(f"  {r.level_name:<5}  {name}: {r.message}")
+    else:
+        lines.append("diagnostics: waiting")
+    return "\n".join(lines)
+
+
+class Monitor:
+    """Subscriptions and display; see the module docstring."""
+
+    def __init__(self, args: argparse.Namespace, out: TextIO | None = None) -> None:
+        self.args = args
+        self.out = out if out is not None else sys.stdout
+        self.tty = bool(getattr(self.out, "isatty", lambda: False)())
+        self.state = MonitorState()
+        self._dirty = False
+        self._new_profile = False
+
+    def run(self) -> int:
+        import signal
+
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+        from sensor_msgs.msg import JointState
+
+        from ..ros import conversions
+        from ..ros.diagnostics import from_diagnostic_status
+        from ..ros.qos import output_qos
+
+        def on_term(signum, frame):
+            raise KeyboardInterrupt
+
+        previous = signal.signal(signal.SIGTERM, on_term)
+        context = rclpy.Context()
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        node = rclpy.create_node("beam_comfort_monitor", context=context,
+                                 start_parameter_services=False)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        ns = self.args.namespace
+        prefix = _topic(ns, "")  # hardware_id of the node starts with its namespace
+
+        def on_profile(msg) -> None:
+            self.state.profile = conversions.profile_from_msg(msg)
+            self.state.profiles_received += 1
+            self._dirty = self._new_profile = True
+
+        def on_estimate(msg) -> None:
+            self.state.estimate = conversions.estimate_from_msg(msg)
+            self._dirty = True
+
+        def on_diagnostics(msg) -> None:
+            for status in msg.status:
+                if not status.name.endswith(CONCERNS):
+                    continue
+                if ns and not status.hardware_id.startswith(prefix):
+                    continue
+                self.state.statuses[status.name] = from_diagnostic_status(status)
+            self.state.diagnostics_stamp_s = conversions.seconds_from_stamp(msg.header.stamp)
+            self._dirty = True
+
+        qos = output_qos()
+        node.create_subscription(JointState, _topic(ns, "comfort/profile"), on_profile, qos)
+        node.create_subscription(JointState, _topic(ns, "track/estimate"), on_estimate, qos)
+        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, qos)
+        timeout = self.args.timeout
+        if timeout is None and self.args.once:
+            timeout = 30.0
+        start = time.monotonic()
+        last_draw = 0.0
+        last_block = -math.inf
+        code = 0
+        try:
+            while True:
+                executor.spin_once(timeout_sec=0.1)
+                now = time.monotonic()
+                if self.args.once and self.state.complete:
+                    self.out.write(render(self.state) + "\n")
+                    self.out.flush()
+                    break
+                if timeout is not None and not self.state.complete and now - start > timeout:
+                    missing = [n for n, v in (("comfort/profile", self.state.profile),
+                                              ("track/estimate", self.state.estimate),
+                                              ("/diagnostics", self.state.statuses)) if not v]
+                    print(f"beam-comfort monitor: nothing complete after {timeout:g} s "
+                          f"(missing: {', '.join(missing)})", file=sys.stderr)
+                    code = 1
+                    break
+                if self.args.once:
+                    continue
+                if self.tty and self._dirty and now - last_draw >= self.args.refresh:
+                    self.out.write(CLEAR + render(self.state) + "\n")
+                    self.out.flush()
+                    last_draw = now
+                    self._dirty = False
+                elif (not self.tty and self._new_profile and self.state.complete
+                      and now - last_block >= self.args.period):
+                    self.out.write(render(self.state) + "\n\n")
+                    self.out.flush()
+                    self._new_profile = False
+                    last_block = now
+        except KeyboardInterrupt:
+            code = 0
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            signal.signal(signal.SIGTERM, previous)
+        return code
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..core.errors import ParameterError
+
+    if args.timeout is not None and not args.timeout > 0:
+        raise ParameterError("--timeout", args.timeout, "must be > 0")
+    return Monitor(args).run()

@@ -1,10 +1,232 @@
-"""`beam-comfort play` (placeholder while the subcommand is being built)."""
+"""``beam-comfort play BAG``: publish a recording on DDS, like ``ros2 bag play``.
+
+Every message goes out as its recorded CDR bytes (no decoding), on its recorded topic (or the
+``--remap`` target) with the QoS its recorded publishers offered (reliability and durability;
+reliable/volatile when the bag does not say). Messages keep their file order and are paced by
+their log time divided by ``--rate``. With ``--clock``, ``/clock`` (``rosgraph_msgs/Clock``)
+carries the bag time of the play head, about ``--clock-hz`` times a second and before every
+message, so nodes with ``use_sim_time:=true`` follow the recording. Before the first message
+the player waits up to ``--wait-for-subscribers`` seconds for every topic to have a
+subscriber, so the start of the recording is not lost. Exit code 0 at the end of the bag, 130
+when interrupted (SIGINT/SIGTERM), 1 for a bag it cannot read.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+import time
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("play", help="(not available yet)")
-    p.set_defaults(func=lambda args: print("beam-comfort play: not available yet") or 2)
+    p = sub.add_parser("play", help="publish a recording on DDS (like ros2 bag play)",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("bag", metavar="BAG", help="rosbag2 directory or .mcap file")
+    p.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
+    p.add_argument("--loop", action="store_true", help="start again at the end")
+    p.add_argument("--clock", action="store_true", help="publish /clock with the bag time")
+    p.add_argument("--clock-hz", type=float, default=100.0,
+                   help="/clock publication rate with --clock (default 100 Hz)")
+    p.add_argument("--remap", action="append", default=[], metavar="FROM:=TO",
+                   help="publish topic FROM as TO; repeatable")
+    p.add_argument("--topics", nargs="+", metavar="T", help="play only these topics")
+    p.add_argument("--start-offset", type=float, default=0.0, metavar="S",
+                   help="skip the first S seconds of the bag")
+    p.add_argument("--wait-for-subscribers", type=float, default=1.0, metavar="S",
+                   help="wait up to S s for a subscriber on every topic before starting "
+                   "(default 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.set_defaults(func=run)
+
+
+def _normalise(topic: str) -> str:
+    return topic if topic.startswith("/") else "/" + topic
+
+
+def parse_remaps(items: list[str]) -> dict[str, str]:
+    """``["a:=b", ...]`` → ``{"/a": "/b"}``; raises ParameterError on a malformed item."""
+    from ..core.errors import ParameterError
+
+    out: dict[str, str] = {}
+    for item in items:
+        src, sep, dst = item.partition(":=")
+        if not sep or not src.strip() or not dst.strip():
+            raise ParameterError("--remap", item, "expected FROM:=TO")
+        out[_normalise(src.strip())] = _normalise(dst.strip())
+    return out
+
+
+def _offered_profiles(info) -> list:
+    from ..bag.schemas import QosProfile, parse_qos_profiles
+    from ..core.errors import BagError
+
+    raw = getattr(info, "offered_qos_profiles", None)
+    if isinstance(raw, list) and all(isinstance(p, QosProfile) for p in raw):
+        return raw
+    try:
+        return parse_qos_profiles(raw)
+    except BagError:
+        return []
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..core.errors import ParameterError
+
+    if not args.rate > 0:
+        raise ParameterError("--rate", args.rate, "must be > 0")
+    if args.clock and not args.clock_hz > 0:
+        raise ParameterError("--clock-hz", args.clock_hz, "must be > 0")
+    if args.start_offset < 0:
+        raise ParameterError("--start-offset", args.start_offset, "must be >= 0")
+    remaps = parse_remaps(args.remap)
+    return Player(args, remaps).run()
+
+
+class Player:
+    """Publishes one bag; see the module docstring."""
+
+    def __init__(self, args: argparse.Namespace, remaps: dict[str, str]) -> None:
+        from ..bag.reader import BagReader
+
+        self.args = args
+        self.remaps = remaps
+        self.reader = BagReader(args.bag)
+        wanted = {_normalise(t) for t in args.topics} if args.topics else None
+        self.topics = {name: info for name, info in self.reader.topics.items()
+                       if wanted is None or _normalise(name) in wanted}
+        if wanted is not None:
+            missing = wanted - {_normalise(t) for t in self.topics}
+            for name in sorted(missing):
+                print(f"beam-comfort play: topic {name} is not in the bag", file=sys.stderr)
+        for problem in getattr(self.reader, "problems", ()) or ():
+            print(f"beam-comfort play: {args.bag}: {problem}", file=sys.stderr)
+
+    def run(self) -> int:
+        import signal
+
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+
+        from .main import EXIT_INTERRUPTED, EXIT_OK
+
+        def on_term(signum, frame):
+            raise KeyboardInterrupt
+
+        previous = signal.signal(signal.SIGTERM, on_term)
+        context = rclpy.Context()
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        node = None
+        try:
+            node = rclpy.create_node("beam_comfort_player", context=context,
+                                     start_parameter_services=False)
+            publishers = self._publishers(node)
+            if not publishers:
+                print("beam-comfort play: nothing to play", file=sys.stderr)
+                return EXIT_OK
+            clock_pub = None
+            if self.args.clock:
+                from rosgraph_msgs.msg import Clock
+
+                from ..ros.qos import output_qos
+
+                clock_pub = node.create_publisher(Clock, "/clock", output_qos(depth=1))
+            self._wait_for_subscribers(list(publishers.values()))
+            while True:
+                self._play_once(publishers, clock_pub)
+                if not self.args.loop:
+                    break
+            time.sleep(0.5)  # let reliable samples in flight reach their readers
+            return EXIT_OK
+        except KeyboardInterrupt:
+            return EXIT_INTERRUPTED
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            signal.signal(signal.SIGTERM, previous)
+
+    def _publishers(self, node) -> dict[str, object]:
+        from ..bag.reader import message_class
+        from ..bag.schemas import SENSOR_DATA_QOS
+        from ..ros.qos import playback_qos
+
+        publishers: dict[str, object] = {}
+        for name, info in self.topics.items():
+            cls = message_class(info.msgtype)
+            if cls is None:
+                print(f"beam-comfort play: skipping {name}: message type {info.msgtype} is not "
+                      "installed", file=sys.stderr)
+                continue
+            offered = _offered_profiles(info)
+            if not offered and info.msgtype in ("sensor_msgs/msg/Imu",):
+                offered = [SENSOR_DATA_QOS]
+            qos = playback_qos(offered)
+            target = self.remaps.get(_normalise(name), name)
+            publishers[name] = node.create_publisher(cls, target, qos)
+        return publishers
+
+    def _wait_for_subscribers(self, publishers: list) -> None:
+        deadline = time.monotonic() + max(self.args.wait_for_subscribers, 0.0)
+        while time.monotonic() < deadline:
+            if all(p.get_subscription_count() > 0 for p in publishers):
+                time.sleep(0.2)  # discovery of the other side completes
+                return
+            time.sleep(0.02)
+
+    def _play_once(self, publishers: dict[str, object], clock_pub) -> None:
+        from builtin_interfaces.msg import Time
+        from rosgraph_msgs.msg import Clock
+
+        from .progress import Progress
+
+        rate = self.args.rate
+        start_ns = self._start_time_ns()
+        if start_ns is None:
+            return
+        first_ns = start_ns + int(round(self.args.start_offset * 1e9))
+        duration_s = max(self._end_time_ns() - first_ns, 0) / 1e9
+        clock_period = 1.0 / self.args.clock_hz if clock_pub is not None else None
+        clock_msg = Clock(clock=Time())
+        last_clock_ns = -1
+
+        def publish_clock(bag_ns: int) -> None:
+            nonlocal last_clock_ns
+            if bag_ns <= last_clock_ns:
+                return
+            last_clock_ns = bag_ns
+            clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(bag_ns, 1_000_000_000)
+            clock_pub.publish(clock_msg)
+
+        t0 = time.monotonic()
+        next_clock = t0
+        quiet = self.args.quiet
+        with Progress(duration_s / rate, "play", unit="s") as progress:
+            for msg in self.reader.messages(list(publishers)):
+                if msg.log_time_ns < first_ns:
+                    continue
+                target = t0 + (msg.log_time_ns - first_ns) / 1e9 / rate
+                while True:
+                    now = time.monotonic()
+                    if clock_pub is not None and now >= next_clock:
+                        head_ns = first_ns + int((now - t0) * rate * 1e9)
+                        publish_clock(min(head_ns, msg.log_time_ns))
+                        next_clock = now + clock_period
+                    if now >= target:
+                        break
+                    wake = target if clock_period is None else min(target, next_clock)
+                    time.sleep(max(wake - now, 0.0))
+                if clock_pub is not None:
+                    publish_clock(msg.log_time_ns)
+                publishers[msg.topic].publish(bytes(msg.data))
+                if not quiet:
+                    progress.update(time.monotonic() - t0)
+
+    def _start_time_ns(self) -> int | None:
+        if self.reader.start_time_ns is not None:
+            return int(self.reader.start_time_ns)
+        for msg in self.reader.messages(list(self.topics)):  # no summary: first message
+            return int(msg.log_time_ns)
+        return None
+
+    def _end_time_ns(self) -> int:
+        return int(self.reader.end_time_ns or 0)

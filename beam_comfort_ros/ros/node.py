@@ -1,0 +1,515 @@
+"""The ``beam_comfort`` ROS 2 node: journal-box accelerations in, comfort profile out.
+
+Subscriptions (relative names, so namespaces and remaps apply):
+``journal_box/front/imu`` and ``journal_box/rear/imu`` (``sensor_msgs/Imu``, sensor-data QoS)
+and ``speed`` (``geometry_msgs/TwistStamped``, sensor-data QoS). Publications (reliable):
+``comfort/profile`` and ``track/estimate`` (``sensor_msgs/JointState``, see
+:mod:`beam_comfort_ros.ros.conversions`) and ``/diagnostics`` (``DiagnosticArray``, about 1 Hz).
+
+The subscription callbacks only append ``(stamp, value)`` (or the raw CDR bytes) to buffers.
+A worker thread drains the buffers every ``worker_period_s``, pushes the samples into the
+:class:`~beam_comfort_ros.core.pipeline.ComfortPipeline`, publishes every output the pipeline
+has ready (stamped with the data time it covers, never ``now()``) and, once a second of wall
+time, the diagnostics (stamped with the node clock, which follows ``/clock`` when
+``use_sim_time`` is true). The pipeline is touched by the worker thread only, so heavy model
+work never delays the subscriptions, and parameter changes are handed over to it.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import TwistStamped
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import Imu, JointState
+
+from ..core.errors import BeamComfortError, ParameterError
+from ..core.params import Settings
+from . import diagnostics as diag
+from .params import ParameterBinding, declare_all
+from .qos import output_qos, sensor_qos
+
+NODE_NAME = "beam_comfort"
+TOPIC_FRONT = "journal_box/front/imu"
+TOPIC_REAR = "journal_box/rear/imu"
+TOPIC_SPEED = "speed"
+TOPIC_PROFILE = "comfort/profile"
+TOPIC_ESTIMATE = "track/estimate"
+TOPIC_DIAGNOSTICS = "/diagnostics"
+
+#: Wall-clock seconds without a message after which an input counts as silent.
+INPUT_TIMEOUT_S = 2.0
+#: Speed older than this (data time, relative to the journal-box data) is stale (WARN) ...
+SPEED_STALE_S = 2.0
+#: ... and older than this is lost (ERROR).
+SPEED_LOST_S = 10.0
+
+
+@dataclass(frozen=True)
+class _Batch:
+    """Samples of one channel taken from its buffer: data-time stamps and values."""
+
+    stamps_s: np.ndarray
+    values: np.ndarray
+
+
+def _stamp_s(stamp) -> float:
+    """A ``builtin_interfaces/Time`` in seconds (via integer nanoseconds, as the bag decoder)."""
+    return (stamp.sec * 1_000_000_000 + stamp.nanosec) / 1e9
+
+
+def decode_imu_messages(blobs: Sequence[bytes]) -> _Batch:
+    """Header stamps (s) and ``linear_acceleration.z`` (m/s²) of serialized Imu messages.
+
+    The vectorised decoder of :mod:`beam_comfort_ros.bag.cdr` decodes the fixed-layout
+    little-endian payloads; any other payload goes through ``rclpy.serialization``. Both give
+    the same numbers; a payload neither can read is left out.
+    """
+    from ..bag import cdr
+
+    if not blobs:
+        return _Batch(np.empty(0), np.empty(0))
+    batch = cdr.decode_imu_batch(blobs)
+    stamps = batch.stamps_ns / 1e9
+    values = batch.accel_mps2[:, 2]
+    if not batch.errors:
+        return _Batch(stamps, values)
+    index = [int(i) for i in batch.index]
+    extra_stamps, extra_values, extra_index = [], [], []
+    for i, _reason in batch.errors:
+        try:
+            msg = deserialize_message(blobs[i], Imu)
+        except Exception:  # undecodable: left out
+            continue
+        extra_index.append(i)
+        extra_stamps.append(_stamp_s(msg.header.stamp))
+        extra_values.append(msg.linear_acceleration.z)
+    order = np.argsort(np.asarray(index + extra_index), kind="stable")
+    return _Batch(np.concatenate([stamps, extra_stamps])[order],
+                  np.concatenate([values, extra_values])[order])
+
+
+def decode_imu_reference(blobs: Sequence[bytes]) -> _Batch:
+    """As :func:`decode_imu_messages`, one message at a time with ``rclpy.serialization``."""
+    stamps = np.empty(len(blobs))
+    values = np.empty(len(blobs))
+    for i, blob in enumerate(blobs):
+        msg = deserialize_message(blob, Imu)
+        stamps[i] = _stamp_s(msg.header.stamp)
+        values[i] = msg.linear_acceleration.z
+    return _Batch(stamps, values)
+
+
+class _Buffer:
+    """A lock-protected list the callbacks append to and the worker swaps out."""
+
+    __slots__ = ("_items", "_lock", "received")
+
+    def __init__(self) -> None:
+        self._items: list = []
+        self._lock = threading.Lock()
+        self.received = 0
+
+    def append(self, item) -> None:
+        with self._lock:
+            self._items.append(item)
+
+    def take(self) -> list:
+        with self._lock:
+            items, self._items = self._items, []
+        self.received += len(items)
+        return items
+
+
+class ComfortNode(Node):
+    """The ``beam_comfort`` node.
+
+    Parameters
+    ----------
+    context : rclpy.context.Context, optional
+        The context to create the node in (tests give each node its own).
+    raw_imu : bool
+        Subscribe to the journal boxes with raw CDR (decoded in batches by the worker);
+        False uses message objects (the reference path).
+    start_worker : bool
+        Start the worker thread. Tests may drive :meth:`process_pending` and
+        :meth:`publish_diagnostics` themselves instead.
+    worker_period_s : float
+        How often the worker drains the buffers (wall time).
+    diagnostics_period_s : float
+        How often the worker publishes ``/diagnostics`` (wall time).
+    pipeline_factory : callable, optional
+        ``factory(settings)`` making the pipeline; the package's ``ComfortPipeline`` by
+        default.
+    input_timeout_s : float
+        Wall-clock silence after which an input is reported silent.
+    **node_kwargs
+        Passed to :class:`rclpy.node.Node` (``namespace``, ``cli_args``,
+        ``parameter_overrides``, ...).
+    """
+
+    def __init__(self, *, context=None, raw_imu: bool = True, start_worker: bool = True,
+                 worker_period_s: float = 0.02, diagnostics_period_s: float = 1.0,
+                 pipeline_factory: Callable[[Settings], object] | None = None,
+                 input_timeout_s: float = INPUT_TIMEOUT_S, **node_kwargs) -> None:
+        super().__init__(NODE_NAME, context=context, **node_kwargs)
+        settings = declare_all(self)
+        if pipeline_factory is None:
+            from ..core.pipeline import ComfortPipeline
+
+            pipeline_factory = ComfortPipeline
+        self._pipeline = pipeline_factory(settings)
+        self._settings = settings
+        self._pending_settings: Settings | None = None
+        self._pending_lock = threading.Lock()
+        self._binding = ParameterBinding(self, settings, self._on_settings_changed)
+        self._work_lock = threading.Lock()
+        self.raw_imu = raw_imu
+        self.input_timeout_s = input_timeout_s
+        self.worker_period_s = worker_period_s
+        self.diagnostics_period_s = diagnostics_period_s
+
+        self._buffers = {"front": _Buffer(), "rear": _Buffer(), "speed": _Buffer()}
+        self._last_rx: dict[str, float | None] = {"front": None, "rear": None, "speed": None}
+        self._first_rx: dict[str, float | None] = {"front": None, "rear": None, "speed": None}
+        self._rx_in_period = {"front": 0, "rear": 0, "speed": 0}
+        self._drops_at_last_diag: dict[str, dict[str, int]] = {}
+        self._last_output = None
+        #: Called with every output after it is published (embedding, tests).
+        self.output_listeners: list[Callable[[object], None]] = []
+        self.outputs_published = 0
+        self.worker_errors = 0
+        self.hardware_id = self.get_fully_qualified_name()
+
+        qos_in = sensor_qos()
+        self._topics: dict[str, str] = {}
+        self._input_subs: dict[str, object] = {}
+        for channel, topic in (("front", TOPIC_FRONT), ("rear", TOPIC_REAR)):
+            buf = self._buffers[channel]
+            if raw_imu:
+                sub = self.create_subscription(Imu, topic, buf.append, qos_in, raw=True)
+            else:
+                sub = self.create_subscription(Imu, topic, self._imu_callback(buf), qos_in)
+            self._topics[channel] = sub.topic_name
+            self._input_subs[channel] = sub
+        speed_buf = self._buffers["speed"]
+
+        def on_speed(msg: TwistStamped) -> None:
+            speed_buf.append((_stamp_s(msg.header.stamp), msg.twist.linear.x))
+
+        sub = self.create_subscription(TwistStamped, TOPIC_SPEED, on_speed, qos_in)
+        self._topics["speed"] = sub.topic_name
+        self._input_subs["speed"] = sub
+
+        qos_out = output_qos()
+        self._pub_profile = self.create_publisher(JointState, TOPIC_PROFILE, qos_out)
+        self._pub_estimate = self.create_publisher(JointState, TOPIC_ESTIMATE, qos_out)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self._pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, qos_out)
+
+        self._stop = threading.Event()
+        self._worker: threading.Thread | None = None
+        if start_worker:
+            self._worker = threading.Thread(target=self._run_worker, name="beam_comfort_worker",
+                                            daemon=True)
+            self._worker.start()
+        self.get_logger().info(
+            f"listening on {self._topics['front']}, {self._topics['rear']}, "
+            f"{self._topics['speed']}; speed.source={settings.speed.source}, "
+            f"publish_period_s={settings.publish_period_s:g}")
+
+    # -- callbacks (cheap) -----------------------------------------------------------------
+    @staticmethod
+    def _imu_callback(buf: _Buffer) -> Callable[[Imu], None]:
+        def on_imu(msg: Imu) -> None:
+            buf.append((_stamp_s(msg.header.stamp), msg.linear_acceleration.z))
+
+        return on_imu
+
+    def _on_settings_changed(self, old: Settings, new: Settings) -> None:
+        with self._pending_lock:
+            self._pending_settings = new
+        changed = ", ".join(sorted(new.changed_groups(old))) or "none"
+        self.get_logger().info(f"parameters changed (groups: {changed}); applied at the "
+                               "next output")
+
+    # -- accessors -------------------------------------------------------------------------
+    @property
+    def settings(self) -> Settings:
+        """The settings in force (accepted parameter changes included)."""
+        return self._binding.settings
+
+    @property
+    def pipeline(self):
+        """The estimation pipeline (touch it from the worker or with the worker stopped)."""
+        return self._pipeline
+
+    @property
+    def input_subscriptions(self) -> dict[str, object]:
+        """The input subscriptions by channel (``"front"``, ``"rear"``, ``"speed"``)."""
+        return dict(self._input_subs)
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Resolved input topic names by channel."""
+        return dict(self._topics)
+
+    # -- worker ----------------------------------------------------------------------------
+    def _run_worker(self) -> None:
+        next_diag = time.monotonic() + self.diagnostics_period_s
+        while not self._stop.wait(self.worker_period_s):
+            try:
+                self.process_pending()
+                if time.monotonic() >= next_diag:
+                    next_diag = time.monotonic() + self.diagnostics_period_s
+                    self.publish_diagnostics()
+            except Exception as exc:  # keep the node alive; say what happened
+                self.worker_errors += 1
+                if self.worker_errors <= 5 or self.worker_errors % 100 == 0:
+                    self.get_logger().error(
+                        f"processing failed ({self.worker_errors} times): "
+                        f"{type(exc).__name__}: {exc}")
+
+    def process_pending(self) -> int:
+        """Apply pending settings, feed buffered samples, publish ready outputs.
+
+        Returns the number of outputs published.
+        """
+        with self._work_lock:
+            with self._pending_lock:
+                pending, self._pending_settings = self._pending_settings, None
+            if pending is not None:
+                self._pipeline.apply_settings(pending)
+                self._settings = pending
+            now = time.monotonic()
+            for channel in ("front", "rear"):
+                items = self._buffers[channel].take()
+                if not items:
+                    continue
+                self._last_rx[channel] = now
+                if self._first_rx[channel] is None:
+                    self._first_rx[channel] = now
+                self._rx_in_period[channel] += len(items)
+                if self.raw_imu:
+                    batch = decode_imu_messages(items)
+                else:
+                    arr = np.asarray(items, dtype=float)
+                    batch = _Batch(arr[:, 0], arr[:, 1])
+                self._push(lambda b=batch, c=channel: self._pipeline.push_imu(c, b.stamps_s,
+                                                                               b.values))
+            items = self._buffers["speed"].take()
+            if items:
+                self._last_rx["speed"] = now
+                self._rx_in_period["speed"] += len(items)
+                arr = np.asarray(items, dtype=float)
+                self._push(lambda: self._pipeline.push_speed(arr[:, 0], arr[:, 1]))
+            outputs = self._pipeline.pop_outputs()
+            for out in outputs:
+                self._publish_output(out)
+            return len(outputs)
+
+    def _push(self, call: Callable[[], None]) -> None:
+        try:
+            call()
+        except BeamComfortError as exc:
+            self.get_logger().warning(f"samples not used: {exc}",
+                                      throttle_duration_sec=5.0)
+
+    def _publish_output(self, out) -> None:
+        from . import conversions
+
+        self._pub_profile.publish(conversions.comfort_profile_msg(out))
+        self._pub_estimate.publish(conversions.track_estimate_msg(out))
+        self._last_output = out
+        self.outputs_published += 1
+        for listener in self.output_listeners:
+            listener(out)
+
+    # -- diagnostics -----------------------------------------------------------------------
+    def diagnostic_reports(self) -> list[diag.StatusReport]:
+        """The four statuses (inputs, speed, fit, comfort) as of now."""
+        with self._work_lock:
+            return self._reports_locked(time.monotonic())
+
+    def publish_diagnostics(self) -> list[diag.StatusReport]:
+        """Publish ``/diagnostics`` (stamped with the node clock) and return the statuses."""
+        reports = self.diagnostic_reports()
+        stamp = self.get_clock().now().to_msg()
+        self._pub_diag.publish(diag.to_diagnostic_array(reports, stamp, self.hardware_id))
+        return reports
+
+    def _reports_locked(self, now: float) -> list[diag.StatusReport]:
+        prefix = self.get_name()
+        status = self._pipeline.status()
+        drops = _drops_by_channel(self._pipeline)
+        channels = []
+        for channel in ("front", "rear", "speed"):
+            total = dict(drops.get(channel, {}))
+            before = self._drops_at_last_diag.get(channel, {})
+            in_period = {r: n - before.get(r, 0) for r, n in total.items()
+                         if n - before.get(r, 0) > 0}
+            last = self._last_rx[channel]
+            first = self._first_rx[channel]
+            channels.append(diag.ChannelActivity(
+                channel=channel, topic=self._topics[channel],
+                received=self._buffers[channel].received,
+                received_in_period=self._rx_in_period[channel],
+                silent_s=None if last is None else now - last,
+                rate_hz=_channel_rate(status, channel),
+                drops_in_period=in_period, drops_total=total,
+                streaming_for_s=None if first is None else now - first,
+            ))
+            self._rx_in_period[channel] = 0
+        self._drops_at_last_diag = {c: dict(d) for c, d in drops.items()}
+        settings = self._settings
+        imu_active = any(c.silent_s is not None for c in channels[:2])
+        reports = [
+            diag.inputs_status(prefix, channels, self.input_timeout_s),
+            diag.speed_status(prefix, _speed_snapshot(status, settings, imu_active),
+                              SPEED_STALE_S, SPEED_LOST_S),
+            diag.fit_status(prefix, _fit_snapshot(status, settings), imu_active),
+            diag.comfort_status(prefix, _comfort_snapshot(self._last_output)),
+        ]
+        return reports
+
+    # -- shutdown --------------------------------------------------------------------------
+    def stop_worker(self, timeout_s: float = 5.0) -> None:
+        """Stop the worker thread (idempotent)."""
+        self._stop.set()
+        if self._worker is not None and self._worker is not threading.current_thread():
+            self._worker.join(timeout_s)
+        self._worker = None
+
+    def summary(self) -> str:
+        """Messages received per input and outputs published, in words."""
+        received = ", ".join(f"{c} {b.received}" for c, b in self._buffers.items())
+        return (f"received {received} messages; published {self.outputs_published} outputs"
+                + (f"; {self.worker_errors} processing errors" if self.worker_errors else ""))
+
+    def destroy_node(self) -> None:
+        self.stop_worker()
+        super().destroy_node()
+
+
+# -- mapping the pipeline's status onto the diagnostics snapshots ---------------------------
+def _drops_by_channel(pipeline) -> dict[str, dict[str, int]]:
+    drops = pipeline.drops
+    return {str(c): {str(r): int(n) for r, n in d.items()} for c, d in drops.items()}
+
+
+def _finite(value) -> float | None:
+    return None if value is None or not math.isfinite(value) else float(value)
+
+
+def _channel_rate(status, channel: str) -> float | None:
+    info = status.channels.get(channel)
+    return None if info is None else _finite(info.sample_rate_hz)
+
+
+def _speed_snapshot(status, settings: Settings, imu_active: bool) -> diag.SpeedSnapshot:
+    speed = status.speed
+    return diag.SpeedSnapshot(
+        source=str(speed.source),
+        speed_mps=_finite(speed.value_mps),
+        age_s=_finite(speed.age_s),
+        min_speed_mps=settings.estimation.min_speed_mps,
+        imu_active=imu_active,
+    )
+
+
+def segments_in_full_window(settings: Settings) -> int:
+    """How many Welch segments a full averaging window holds (both journal boxes)."""
+    est = settings.estimation
+    hop = est.hop_s
+    per_channel = max(1, int(math.floor((est.window_s - est.segment_s) / hop + 1e-9)) + 1)
+    return 2 * per_channel
+
+
+def _fit_snapshot(status, settings: Settings) -> diag.FitSnapshot:
+    est = status.estimate
+    full = segments_in_full_window(settings)
+    reason = str(status.reason or "")
+    if est is None:
+        return diag.FitSnapshot(None, None, int(status.segments_in_window), full, None,
+                                reason=reason)
+    lo, hi = est.a_v_ci95
+    return diag.FitSnapshot(
+        a_v_m_rad=float(est.a_v_m_rad), a_v_ci95=(float(lo), float(hi)),
+        segments=int(est.segments), segments_full=full,
+        fit_residual=_finite(est.fit_residual), dof=_finite(est.dof), reason=reason,
+    )
+
+
+def _comfort_snapshot(out) -> diag.ComfortSnapshot:
+    if out is None:
+        return diag.ComfortSnapshot(None, (), (), ())
+    return diag.ComfortSnapshot(float(out.stamp_s), tuple(out.positions_m),
+                                tuple(out.comfort_index), tuple(out.comfort_index_measured_psd))
+
+
+# -- process entry point ----------------------------------------------------------------------
+class _Terminated(Exception):
+    """Raised in the main thread by the SIGTERM handler."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise _Terminated()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Run the node until SIGINT/SIGTERM or an external shutdown; return the exit code.
+
+    ``args`` is the full command line (program name first), as ``sys.argv``; ROS arguments
+    (``--ros-args -p NAME:=VALUE --params-file FILE -r FROM:=TO``) are handled by rclpy.
+    """
+    argv = list(sys.argv if args is None else args)
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    node: ComfortNode | None = None
+    code = 0
+    try:
+        rclpy.init(args=argv)
+        node = ComfortNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException, _Terminated):
+        code = 0
+    except ParameterError as exc:
+        print(f"beam_comfort: invalid parameters: {exc}", file=sys.stderr)
+        code = 2
+    except Exception as exc:
+        from rclpy.exceptions import (
+            InvalidParameterTypeException,
+            InvalidParameterValueException,
+        )
+
+        if not isinstance(exc, InvalidParameterValueException | InvalidParameterTypeException):
+            raise
+        print(f"beam_comfort: invalid parameters: {exc}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            try:
+                node.stop_worker()
+                print(f"beam_comfort: {node.summary()}", file=sys.stderr)
+                node.destroy_node()
+            except (KeyboardInterrupt, _Terminated):
+                node.destroy_node()
+        rclpy.try_shutdown()
+        signal.signal(signal.SIGTERM, previous)
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,160 @@
+"""``beam-comfort monitor``: the rendered view carries c_I with EN 12299 classes, A_v with its
+interval, speed, segments and every diagnostic status; as a separate process over DDS it
+prints the first complete view with ``--once``, gives up with exit 1 after ``--timeout``, and
+appends one block per new profile when its output is not a terminal."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import numpy as np
+import pytest
+from conftest import BEAM_COMFORT, Feed, ros_env
+
+from beam_comfort_ros.cli.monitor import MonitorState, render
+from beam_comfort_ros.core.params import Settings
+from beam_comfort_ros.core.pipeline import ComfortPipeline
+from beam_comfort_ros.core.weighting import comfort_class
+from beam_comfort_ros.ros import conversions
+from beam_comfort_ros.ros import diagnostics as d
+
+
+@pytest.fixture(scope="module")
+def outputs() -> list:
+    feed = Feed(seconds=14.0, rate_hz=100.0, seed=2)
+    pipeline = ComfortPipeline(Settings())
+    feed.into_pipeline(pipeline, 0.0, 14.0)
+    outs = pipeline.pop_outputs()
+    assert len(outs) >= 3
+    return outs
+
+
+REPORTS = [d.StatusReport("beam_comfort: inputs", d.OK, "both journal boxes streaming"),
+           d.StatusReport("beam_comfort: fit", d.WARN, "too few segments: 4 of 58"),
+           d.StatusReport("other_node: thing", d.ERROR, "not ours")]
+
+
+def test_render_shows_everything(outputs: list) -> None:
+    out = outputs[-1]
+    state = MonitorState(
+        profile=conversions.profile_from_msg(conversions.comfort_profile_msg(out)),
+        estimate=conversions.estimate_from_msg(conversions.track_estimate_msg(out)),
+        statuses={r.name: r for r in REPORTS[:2]},
+    )
+    text = render(state)
+    for x, ci, cm in zip(out.positions_m, out.comfort_index, out.comfort_index_measured_psd,
+                         strict=True):
+        row = next(line for line in text.splitlines() if line.strip().startswith(f"{x:.3f}"))
+        assert f"{ci:.3f}" in row and comfort_class(ci) in row
+        assert f"{cm:.3f}" in row and comfort_class(cm) in row
+    lo, hi = out.estimate.a_v_ci95
+    assert f"{out.estimate.a_v_m_rad:.4g}" in text
+    assert f"[{lo:.4g}, {hi:.4g}]" in text
+    assert f"{out.estimate.speed_mps:.2f} m/s" in text
+    assert f"segments {out.estimate.segments}" in text
+    assert "WARN   beam_comfort: fit: too few segments: 4 of 58" in text
+    assert "OK     beam_comfort: inputs" in text
+    assert "waiting" not in text
+    assert "waiting" in render(MonitorState())
+
+
+class Publisher:
+    """Publishes the node's three outputs from the test process."""
+
+    def __init__(self, ctx, namespace: str = "") -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+
+        from beam_comfort_ros.ros.qos import output_qos
+
+        self.node = rclpy.create_node("beam_comfort", context=ctx, namespace=namespace)
+        self.hardware_id = self.node.get_fully_qualified_name()
+        self.profile = self.node.create_publisher(JointState, "comfort/profile", output_qos())
+        self.estimate = self.node.create_publisher(JointState, "track/estimate", output_qos())
+        self.diag = self.node.create_publisher(DiagnosticArray, "/diagnostics", output_qos())
+
+    def send(self, out) -> None:
+        from builtin_interfaces.msg import Time
+
+        self.profile.publish(conversions.comfort_profile_msg(out))
+        self.estimate.publish(conversions.track_estimate_msg(out))
+        self.diag.publish(d.to_diagnostic_array(REPORTS, Time(sec=5), self.hardware_id))
+
+
+def test_once_prints_first_complete_view(ros_context, children, domain_id: int,
+                                         outputs: list) -> None:
+    pub = Publisher(ros_context)
+    try:
+        mon = children([BEAM_COMFORT, "monitor", "--once", "--timeout", "30"],
+                       ros_env(domain_id), "monitor")
+        deadline = time.monotonic() + 40
+        while mon.proc.poll() is None and time.monotonic() < deadline:
+            pub.send(outputs[-1])
+            time.sleep(0.2)
+        assert mon.wait(5) == 0, mon.stderr
+    finally:
+        pub.node.destroy_node()
+    text = mon.stdout
+    out = outputs[-1]
+    assert f"{out.estimate.a_v_m_rad:.4g}" in text
+    for ci in out.comfort_index:
+        assert f"{ci:.3f}" in text
+    assert "too few segments" in text
+    assert "not ours" not in text  # statuses of other nodes are not shown
+    assert text.count("comfort profile @") == 1
+    assert "\x1b[" not in text  # not a terminal: no control codes
+
+
+def test_namespace_selects_one_node(ros_context, children, domain_id: int,
+                                    outputs: list) -> None:
+    ours, other = Publisher(ros_context, "car1"), Publisher(ros_context, "car2")
+    try:
+        mon = children([BEAM_COMFORT, "monitor", "--once", "--timeout", "30", "--namespace",
+                        "car1"], ros_env(domain_id), "monitor")
+        deadline = time.monotonic() + 40
+        while mon.proc.poll() is None and time.monotonic() < deadline:
+            ours.send(outputs[-1])
+            other.send(outputs[0])
+            time.sleep(0.2)
+        assert mon.wait(5) == 0, mon.stderr
+    finally:
+        ours.node.destroy_node()
+        other.node.destroy_node()
+    text = mon.stdout
+    assert f"comfort profile @ {outputs[-1].stamp_s:.3f} s" in text
+    assert f"{outputs[0].stamp_s:.3f}" not in text
+    assert "beam_comfort: fit: too few segments" in text
+
+
+def test_timeout_without_node(children, domain_id: int) -> None:
+    mon = children([BEAM_COMFORT, "monitor", "--once", "--timeout", "1"], ros_env(domain_id),
+                   "monitor")
+    assert mon.wait(30) == 1
+    assert "missing: comfort/profile, track/estimate, /diagnostics" in mon.stderr
+
+
+def test_appends_a_block_per_profile(ros_context, children, domain_id: int,
+                                     outputs: list) -> None:
+    pub = Publisher(ros_context)
+    try:
+        mon = children([BEAM_COMFORT, "monitor"], ros_env(domain_id), "monitor")
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and pub.profile.get_subscription_count() == 0:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        for out in outputs[:3]:
+            pub.send(out)
+            time.sleep(0.5)
+        time.sleep(0.5)
+        assert mon.stop(signal.SIGINT) == 0, mon.stderr
+    finally:
+        pub.node.destroy_node()
+    text = mon.stdout
+    stamps = [line for line in text.splitlines() if line.startswith("comfort profile @")]
+    assert len(stamps) >= 2
+    assert [float(s.split("@")[1].split()[0]) for s in stamps] == sorted(
+        float(s.split("@")[1].split()[0]) for s in stamps)
+    assert np.isclose(float(stamps[-1].split("@")[1].split()[0]), outputs[2].stamp_s)
+    assert "Traceback" not in mon.stderr
