@@ -145,9 +145,9 @@ def check_against_replay(listener: Listener, profiles: dict, summary: dict,
         np.testing.assert_allclose(got[stamp].comfort_index, want.comfort_index, rtol=1e-9)
         np.testing.assert_allclose(got[stamp].comfort_index_measured_psd,
                                    want.comfort_index_measured_psd, rtol=1e-9)
-    # ... and, at every stamp the replay has, its comfort values within 1 %.
+    # ... and the outputs of the offline replay: the same stamps, comfort within 1 %.
     assert len(profiles) >= 40
-    assert set(profiles) <= set(got)
+    assert set(profiles) == set(got)
     for stamp, want in profiles.items():
         live = got[stamp]
         np.testing.assert_allclose(live.positions_m, want.positions_m)
