@@ -8,13 +8,14 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
+from ref_paths import REF_BAGS
 from std_msgs.msg import String
 
 from beam_comfort_ros.bag import cdr
 from beam_comfort_ros.bag.reader import BagReader, iter_typed
 from beam_comfort_ros.bag.writer import BagWriter
 
-REF = Path("/work/shared/ref-bags")
+REF = REF_BAGS
 REF_BAGS = sorted(glob.glob(str(REF / "*.mcap"))) + [str(REF / "talker"),
                                                       str(REF / "talker" / "talker.mcap")]
 

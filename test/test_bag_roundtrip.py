@@ -16,6 +16,7 @@ import yaml
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from rclpy.serialization import deserialize_message, serialize_message
+from ref_paths import REF_BAGS
 from sensor_msgs.msg import JointState
 
 from beam_comfort_ros.bag import cdr, schemas
@@ -110,7 +111,7 @@ def test_mcap_structure_like_rosbag2(tmp_path: Path) -> None:
         summary = reader.get_summary()
         meta = list(reader.iter_metadata())
         n_read = sum(1 for _ in reader.iter_messages())
-    with open("/work/shared/ref-bags/only_topics.mcap", "rb") as fh:
+    with open(REF_BAGS / "only_topics.mcap", "rb") as fh:
         ref = make_reader(fh)
         ref_summary = ref.get_summary()
         ref_meta = list(ref.iter_metadata())
@@ -147,7 +148,7 @@ def test_mcap_structure_like_rosbag2(tmp_path: Path) -> None:
 def test_metadata_yaml_fields(tmp_path: Path) -> None:
     _write_example(tmp_path / "run")
     doc = yaml.safe_load((tmp_path / "run" / "metadata.yaml").read_text())
-    talker = yaml.safe_load(Path("/work/shared/ref-bags/talker/metadata.yaml").read_text())
+    talker = yaml.safe_load((REF_BAGS / "talker" / "metadata.yaml").read_text())
     info = doc["rosbag2_bagfile_information"]
     assert set(talker["rosbag2_bagfile_information"]) <= set(info)
     assert info["version"] == 9 and info["storage_identifier"] == "mcap"

@@ -7,11 +7,12 @@ import re
 import pytest
 import yaml
 from mcap.reader import make_reader
+from ref_paths import REF_BAGS
 
 from beam_comfort_ros.bag import schemas
 from beam_comfort_ros.core.errors import BagError
 
-ONLY_TOPICS = "/work/shared/ref-bags/only_topics.mcap"
+ONLY_TOPICS = str(REF_BAGS / "only_topics.mcap")
 SEP = "\n" + "=" * 80 + "\nMSG: "
 
 
@@ -151,7 +152,7 @@ def test_sensor_data_profile_is_best_effort() -> None:
 
 def test_foxy_infinite_durations_read_as_infinite() -> None:
     """The talker bag (Foxy era) writes infinity as 2147483647 s 4294967295 ns."""
-    with open("/work/shared/ref-bags/talker/talker.mcap", "rb") as fh:
+    with open(REF_BAGS / "talker" / "talker.mcap", "rb") as fh:
         summary = make_reader(fh).get_summary()
     text = next(c for c in summary.channels.values() if c.topic == "/topic").metadata[
         "offered_qos_profiles"]

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import TwistStamped
 from rclpy.serialization import deserialize_message, serialize_message
+from ref_paths import REF_BAGS
 from sensor_msgs.msg import Imu
 
 from beam_comfort_ros.bag import cdr
@@ -242,7 +243,7 @@ def test_fast_paths_on_every_bag(tmp_path) -> None:
             if i % 10 == 0:
                 bag.write("/speed", bytes(serialize_message(_twist(i * 1_000_000, fid, rng))),
                           i * 1_000_000)
-    ref_bags = sorted(glob.glob("/work/shared/ref-bags/*.mcap")) + ["/work/shared/ref-bags/talker"]
+    ref_bags = sorted(glob.glob(str(REF_BAGS / "*.mcap"))) + [str(REF_BAGS / "talker")]
     ref_counts = {p: _compare_bag(p) for p in ref_bags}
     assert len(ref_counts) == 3
     for p in ref_bags:
