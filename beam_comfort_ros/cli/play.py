@@ -169,7 +169,7 @@ class Player:
         deadline = time.monotonic() + max(self.args.wait_for_subscribers, 0.0)
         while time.monotonic() < deadline:
             if all(p.get_subscription_count() > 0 for p in publishers):
-                time.sleep(0.2)  # discovery of the other side completes
+                time.sleep(1.0)  # discovery of the other side completes
                 return
             time.sleep(0.02)
 
