@@ -125,28 +125,22 @@ class Monitor:
         self._new_profile = False
 
     def run(self) -> int:
-        import signal
+        from ..ros.session import tool_session
 
-        import rclpy
+        try:
+            with tool_session("beam_comfort_monitor") as (node, executor):
+                return self._watch(node, executor)
+        except KeyboardInterrupt:
+            return 0
+
+    def _watch(self, node, executor) -> int:
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
         from sensor_msgs.msg import JointState
 
         from ..ros import conversions
         from ..ros.diagnostics import from_diagnostic_status
         from ..ros.qos import output_qos
 
-        def on_term(signum, frame):
-            raise KeyboardInterrupt
-
-        previous = signal.signal(signal.SIGTERM, on_term)
-        context = rclpy.Context()
-        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-        node = rclpy.create_node("beam_comfort_monitor", context=context,
-                                 start_parameter_services=False)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
         ns = self.args.namespace
         prefix = _topic(ns, "")  # hardware_id of the node starts with its namespace
 
@@ -180,42 +174,34 @@ class Monitor:
         last_draw = 0.0
         last_block = -math.inf
         code = 0
-        try:
-            while True:
-                executor.spin_once(timeout_sec=0.1)
-                now = time.monotonic()
-                if self.args.once and self.state.complete:
-                    self.out.write(render(self.state) + "\n")
-                    self.out.flush()
-                    break
-                if timeout is not None and not self.state.complete and now - start > timeout:
-                    missing = [n for n, v in (("comfort/profile", self.state.profile),
-                                              ("track/estimate", self.state.estimate),
-                                              ("/diagnostics", self.state.statuses)) if not v]
-                    print(f"beam-comfort monitor: nothing complete after {timeout:g} s "
-                          f"(missing: {', '.join(missing)})", file=sys.stderr)
-                    code = 1
-                    break
-                if self.args.once:
-                    continue
-                if self.tty and self._dirty and now - last_draw >= self.args.refresh:
-                    self.out.write(CLEAR + render(self.state) + "\n")
-                    self.out.flush()
-                    last_draw = now
-                    self._dirty = False
-                elif (not self.tty and self._new_profile and self.state.complete
-                      and now - last_block >= self.args.period):
-                    self.out.write(render(self.state) + "\n\n")
-                    self.out.flush()
-                    self._new_profile = False
-                    last_block = now
-        except KeyboardInterrupt:
-            code = 0
-        finally:
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=context)
-            signal.signal(signal.SIGTERM, previous)
+        while True:
+            executor.spin_once(timeout_sec=0.1)
+            now = time.monotonic()
+            if self.args.once and self.state.complete:
+                self.out.write(render(self.state) + "\n")
+                self.out.flush()
+                break
+            if timeout is not None and not self.state.complete and now - start > timeout:
+                missing = [n for n, v in (("comfort/profile", self.state.profile),
+                                          ("track/estimate", self.state.estimate),
+                                          ("/diagnostics", self.state.statuses)) if not v]
+                print(f"beam-comfort monitor: nothing complete after {timeout:g} s "
+                      f"(missing: {', '.join(missing)})", file=sys.stderr)
+                code = 1
+                break
+            if self.args.once:
+                continue
+            if self.tty and self._dirty and now - last_draw >= self.args.refresh:
+                self.out.write(CLEAR + render(self.state) + "\n")
+                self.out.flush()
+                last_draw = now
+                self._dirty = False
+            elif (not self.tty and self._new_profile and self.state.complete
+                  and now - last_block >= self.args.period):
+                self.out.write(render(self.state) + "\n\n")
+                self.out.flush()
+                self._new_profile = False
+                last_block = now
         return code
 
 

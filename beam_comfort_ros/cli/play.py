@@ -102,48 +102,31 @@ class Player:
             print(f"beam-comfort play: {args.bag}: {problem}", file=sys.stderr)
 
     def run(self) -> int:
-        import signal
-
-        import rclpy
-        from rclpy.signals import SignalHandlerOptions
-
+        from ..ros.session import tool_session
         from .main import EXIT_INTERRUPTED, EXIT_OK
 
-        def on_term(signum, frame):
-            raise KeyboardInterrupt
-
-        previous = signal.signal(signal.SIGTERM, on_term)
-        context = rclpy.Context()
-        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-        node = None
         try:
-            node = rclpy.create_node("beam_comfort_player", context=context,
-                                     start_parameter_services=False)
-            publishers = self._publishers(node)
-            if not publishers:
-                print("beam-comfort play: nothing to play", file=sys.stderr)
+            with tool_session("beam_comfort_player") as (node, _executor):
+                publishers = self._publishers(node)
+                if not publishers:
+                    print("beam-comfort play: nothing to play", file=sys.stderr)
+                    return EXIT_OK
+                clock_pub = None
+                if self.args.clock:
+                    from rosgraph_msgs.msg import Clock
+
+                    from ..ros.qos import output_qos
+
+                    clock_pub = node.create_publisher(Clock, "/clock", output_qos(depth=1))
+                self._wait_for_subscribers(list(publishers.values()))
+                while True:
+                    self._play_once(publishers, clock_pub)
+                    if not self.args.loop:
+                        break
+                time.sleep(0.5)  # let reliable samples in flight reach their readers
                 return EXIT_OK
-            clock_pub = None
-            if self.args.clock:
-                from rosgraph_msgs.msg import Clock
-
-                from ..ros.qos import output_qos
-
-                clock_pub = node.create_publisher(Clock, "/clock", output_qos(depth=1))
-            self._wait_for_subscribers(list(publishers.values()))
-            while True:
-                self._play_once(publishers, clock_pub)
-                if not self.args.loop:
-                    break
-            time.sleep(0.5)  # let reliable samples in flight reach their readers
-            return EXIT_OK
         except KeyboardInterrupt:
             return EXIT_INTERRUPTED
-        finally:
-            if node is not None:
-                node.destroy_node()
-            rclpy.try_shutdown(context=context)
-            signal.signal(signal.SIGTERM, previous)
 
     def _publishers(self, node) -> dict[str, object]:
         from ..bag.reader import message_class

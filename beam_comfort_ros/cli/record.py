@@ -104,58 +104,22 @@ class Recorder:
         self._lock = threading.Lock()
 
     def run(self) -> int:
-        import signal
-
-        import rclpy
-        from rclpy.signals import SignalHandlerOptions
-
-        from .progress import Progress
+        from ..ros.session import tool_session
 
         stop = threading.Event()
-
-        def on_signal(signum, frame):
-            stop.set()
-
-        previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-        context = rclpy.Context()
-        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-        from rclpy.executors import SingleThreadedExecutor
-
-        node = rclpy.create_node("beam_comfort_recorder", context=context,
-                                 start_parameter_services=False)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
         writer = _WriterThread(self.args.out)
         writer.start()
-        t0 = time.monotonic()
-        next_discovery = t0
-        limit = self.args.max_messages
         try:
-            with Progress(self.args.duration or 1.0, "record") as progress:
-                while not stop.is_set():
-                    now = time.monotonic()
-                    if now >= next_discovery:
-                        self._discover(node, writer)
-                        next_discovery = now + self.args.discovery_period
-                    if self.args.duration is not None and now - t0 >= self.args.duration:
-                        break
-                    if limit is not None and self.received >= limit:
-                        break
-                    if writer.error is not None:
-                        break
-                    executor.spin_once(timeout_sec=0.05)
-                    if not self.args.quiet and self.args.duration:
-                        progress.update(now - t0, f"{self.received} messages")
+            with tool_session("beam_comfort_recorder",
+                              on_signal=lambda signum, frame: stop.set()) as (node, executor):
+                try:
+                    self._record(node, executor, writer, stop)
+                finally:
+                    for sub in self.subscriptions.values():
+                        if sub is not None:
+                            node.destroy_subscription(sub)
         finally:
-            for sub in self.subscriptions.values():
-                if sub is not None:
-                    node.destroy_subscription(sub)
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=context)
             writer.finish()
-            for s, handler in previous.items():
-                signal.signal(s, handler)
         if writer.error is not None:
             print(f"beam-comfort record: error: {writer.error}", file=sys.stderr)
             return 1
@@ -163,6 +127,28 @@ class Recorder:
         print(f"beam-comfort record: {writer.written} messages on {topics} topics -> "
               f"{self.args.out}", file=sys.stderr)
         return 0
+
+    def _record(self, node, executor, writer: _WriterThread, stop: threading.Event) -> None:
+        from .progress import Progress
+
+        t0 = time.monotonic()
+        next_discovery = t0
+        limit = self.args.max_messages
+        with Progress(self.args.duration or 1.0, "record") as progress:
+            while not stop.is_set():
+                now = time.monotonic()
+                if now >= next_discovery:
+                    self._discover(node, writer)
+                    next_discovery = now + self.args.discovery_period
+                if self.args.duration is not None and now - t0 >= self.args.duration:
+                    break
+                if limit is not None and self.received >= limit:
+                    break
+                if writer.error is not None:
+                    break
+                executor.spin_once(timeout_sec=0.05)
+                if not self.args.quiet and self.args.duration:
+                    progress.update(now - t0, f"{self.received} messages")
 
     def _discover(self, node, writer: _WriterThread) -> None:
         from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
