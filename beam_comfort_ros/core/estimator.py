@@ -37,6 +37,14 @@ Measured spatial PSD
     :data:`OMEGA_GRID_RAD_M` (24 points per decade) by :func:`grid_average` (shape-corrected
     cell averages of the bins, log-log interpolation where a cell holds no bin), then averaged
     over the segments that cover each cell.
+
+Per-output cost
+    Everything that depends on one segment alone (its in-band ratio sum and bin count, its
+    cells on the common grid) is computed once, the first time the segment is fitted, and kept
+    by :class:`TrackEstimator` while the segment is in the window (recomputed when its speed,
+    the band or the corners change); an output only adds the kept terms up and forms the dof
+    pair sum. :func:`fit_a_v` is the reference that recomputes everything; the two agree to
+    rounding (``test/test_estimator_cache.py``).
 """
 
 from __future__ import annotations
@@ -85,15 +93,23 @@ def _hann_corr_table() -> NDArray[np.float64]:
     return out
 
 
+@lru_cache(maxsize=64)
+def _band_corr(n_bins: int) -> NDArray[np.float64]:
+    """``sum_Delta c(D, Delta) (n_bins - |Delta|)`` on :data:`_D_TABLE` (read-only)."""
+    lag = np.arange(-_LAG_MAX, _LAG_MAX + 1)
+    weights = np.clip(n_bins - np.abs(lag), 0, None).astype(float)
+    per_d = _hann_corr_table() @ weights
+    per_d.setflags(write=False)
+    return per_d
+
+
 def hann_pair_correlation(offset_frac: NDArray[np.float64], n_bins: int) -> NDArray[np.float64]:
     """Summed periodogram correlation of two Hann segments over a band of ``n_bins`` bins.
 
     ``sum_{k, k' in band} rho(k, k')`` for segments offset by ``offset_frac`` segment lengths
     (0 for the same segment, where it is ``n_bins (1 + 2 (4/9) + 2 (1/36))`` less edge terms).
     """
-    lag = np.arange(-_LAG_MAX, _LAG_MAX + 1)
-    weights = np.clip(n_bins - np.abs(lag), 0, None).astype(float)
-    per_d = _hann_corr_table() @ weights
+    per_d = _band_corr(int(n_bins))
     d = np.asarray(offset_frac, dtype=float)
     out = np.interp(d, _D_TABLE, per_d, left=0.0, right=0.0)
     return np.where(np.abs(d) >= 1.0, 0.0, out)
@@ -250,9 +266,24 @@ def fit_a_v(segments: Iterable[tuple[str, WelchSegment, float]], band_hz: tuple[
     m = allr.size
     a_v = float(np.mean(allr))
     # effective degrees of freedom
-    start = np.array(starts)
+    rho_sum = _rho_sum(np.array(starts), chans, speeds, keys, nbins, car_length_m)
+    dof = 2.0 * m * m / rho_sum
+    ci = chi2_interval(a_v, dof)
+    grid, grid_psd = grid_average(omegas, szs, wc, wr)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        resid = np.log10(grid_psd / (a_v * ore_shape(grid, wc, wr)))
+    resid = resid[np.isfinite(resid)]
+    fit_residual = float(np.sqrt(np.mean(resid ** 2))) if resid.size else math.nan
+    return FitResult(a_v_m_rad=a_v, a_v_ci95=ci, dof=dof, pairs=m, fit_residual=fit_residual,
+                     omega_rad_m=grid, spatial_psd=grid_psd, omega_c_rad_m=wc,
+                     omega_r_rad_m=wr)
+
+
+def _rho_sum(start_s: NDArray[np.float64], chans: list[str], speeds: list[float],
+             keys: list[tuple[int, float]], nbins: list[int], car_length_m: float) -> float:
+    """``sum_ij rho_ij`` of the (segment, bin) ratios (see the module docstring)."""
     delay = np.where(np.array(chans) == "rear", car_length_m / np.array(speeds), 0.0)
-    u = start - delay
+    u = start_s - delay
     rho_sum = 0.0
     key_arr = np.array([hash(k) for k in keys])
     for key in np.unique(key_arr):
@@ -272,26 +303,29 @@ def fit_a_v(segments: Iterable[tuple[str, WelchSegment, float]], band_hz: tuple[
                 break
             rho_sum += 2.0 * float(np.sum(hann_pair_correlation(d, nb)))
             j += 1
-    dof = 2.0 * m * m / rho_sum
-    ci = chi2_interval(a_v, dof)
-    grid, grid_psd = grid_average(omegas, szs, wc, wr)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        resid = np.log10(grid_psd / (a_v * ore_shape(grid, wc, wr)))
-    resid = resid[np.isfinite(resid)]
-    fit_residual = float(np.sqrt(np.mean(resid ** 2))) if resid.size else math.nan
-    return FitResult(a_v_m_rad=a_v, a_v_ci95=ci, dof=dof, pairs=m, fit_residual=fit_residual,
-                     omega_rad_m=grid, spatial_psd=grid_psd, omega_c_rad_m=wc,
-                     omega_r_rad_m=wr)
+    return rho_sum
 
 
 def chi2_interval(a_v: float, dof: float, level: float = 0.95) -> tuple[float, float]:
     """Interval of a mean of ``chi^2_dof / dof``-distributed estimates."""
-    from scipy.stats import chi2
-
     alpha = 1.0 - level
-    lo = a_v * dof / float(chi2.ppf(1 - alpha / 2, dof))
-    hi = a_v * dof / float(chi2.ppf(alpha / 2, dof))
+    lo = a_v * dof / chi2_quantile(1 - alpha / 2, dof)
+    hi = a_v * dof / chi2_quantile(alpha / 2, dof)
     return (lo, hi)
+
+
+def chi2_quantile(p: float, dof: float) -> float:
+    """Quantile ``p`` of the chi^2 distribution with ``dof`` degrees of freedom.
+
+    ``2 gammaincinv(dof / 2, p)``, the expression ``scipy.stats.chi2.ppf`` evaluates, without
+    importing ``scipy.stats`` (slow to import). NaN outside ``0 <= p <= 1`` or for
+    ``dof <= 0``.
+    """
+    from scipy.special import gammaincinv
+
+    if not (0.0 <= p <= 1.0) or not dof > 0:
+        return math.nan
+    return float(2.0 * gammaincinv(0.5 * dof, p))
 
 
 def grid_average(omegas: list[NDArray[np.float64]], szs: list[NDArray[np.float64]],
@@ -308,29 +342,225 @@ def grid_average(omegas: list[NDArray[np.float64]], szs: list[NDArray[np.float64
     ncell = OMEGA_GRID_RAD_M.size
     total = np.zeros(ncell)
     count = np.zeros(ncell)
-    logg = np.log(OMEGA_GRID_RAD_M)
-    g_grid = ore_shape(OMEGA_GRID_RAD_M, omega_c_rad_m, omega_r_rad_m)
     for om, sz in zip(omegas, szs, strict=True):
-        ok = np.isfinite(sz) & (sz > 0) & (om > 0)
-        om, sz = om[ok], sz[ok]
-        if om.size < 2:
+        terms = _grid_terms(om, sz, omega_c_rad_m, omega_r_rad_m)
+        if terms is None:
             continue
-        g = ore_shape(om, omega_c_rad_m, omega_r_rad_m)
-        cell = np.searchsorted(_EDGES, om) - 1
-        inside = (cell >= 0) & (cell < ncell)
-        s = np.bincount(cell[inside], weights=sz[inside], minlength=ncell)
-        gs = np.bincount(cell[inside], weights=g[inside], minlength=ncell)
-        ratio = np.full(ncell, np.nan)
-        have = gs > 0
-        ratio[have] = s[have] / gs[have]
-        cover = (OMEGA_GRID_RAD_M >= om[0]) & (OMEGA_GRID_RAD_M <= om[-1]) & ~have
-        if np.any(cover):
-            ratio[cover] = np.exp(np.interp(logg[cover], np.log(om), np.log(sz / g)))
-        good = np.isfinite(ratio)
-        total[good] += ratio[good] * g_grid[good]
-        count[good] += 1
+        total += terms[0]
+        count += terms[1]
     have = count > 0
     return OMEGA_GRID_RAD_M[have].copy(), total[have] / count[have]
+
+
+@lru_cache(maxsize=16)
+def _grid_shape(omega_c_rad_m: float, omega_r_rad_m: float) -> NDArray[np.float64]:
+    """ORE shape on :data:`OMEGA_GRID_RAD_M` (read-only)."""
+    g = ore_shape(OMEGA_GRID_RAD_M, omega_c_rad_m, omega_r_rad_m)
+    g.setflags(write=False)
+    return g
+
+
+_LOG_GRID = np.log(OMEGA_GRID_RAD_M)
+
+
+def _grid_terms(om: NDArray[np.float64], sz: NDArray[np.float64], omega_c_rad_m: float,
+                omega_r_rad_m: float) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """One segment's contribution to :func:`grid_average`: ``(value, count)`` per cell.
+
+    ``value`` is the segment's cell value (0 where it has none), ``count`` 1 where it has one;
+    None when fewer than two bins are usable.
+    """
+    ncell = OMEGA_GRID_RAD_M.size
+    ok = np.isfinite(sz) & (sz > 0) & (om > 0)
+    om, sz = om[ok], sz[ok]
+    if om.size < 2:
+        return None
+    g = ore_shape(om, omega_c_rad_m, omega_r_rad_m)
+    cell = np.searchsorted(_EDGES, om) - 1
+    inside = (cell >= 0) & (cell < ncell)
+    s = np.bincount(cell[inside], weights=sz[inside], minlength=ncell)
+    gs = np.bincount(cell[inside], weights=g[inside], minlength=ncell)
+    ratio = np.full(ncell, np.nan)
+    have = gs > 0
+    ratio[have] = s[have] / gs[have]
+    cover = (OMEGA_GRID_RAD_M >= om[0]) & (OMEGA_GRID_RAD_M <= om[-1]) & ~have
+    if np.any(cover):
+        ratio[cover] = np.exp(np.interp(_LOG_GRID[cover], np.log(om), np.log(sz / g)))
+    good = np.isfinite(ratio)
+    value = np.where(good, ratio * _grid_shape(omega_c_rad_m, omega_r_rad_m), 0.0)
+    return value, good.astype(float)
+
+
+@dataclass(frozen=True, eq=False)
+class _SegmentTerms:
+    """What one segment contributes to a fit at one speed, band and pair of corners."""
+
+    key: tuple[float, float, float, float, float]  # speed, band low/high, corners
+    n_bins: int
+    ratio_sum: float
+    grid_value: NDArray[np.float64] | None
+    grid_count: NDArray[np.float64] | None
+
+
+def _segment_terms(seg: WelchSegment, speed_mps: float, band_hz: tuple[float, float],
+                   omega_c_rad_m: float, omega_r_rad_m: float) -> _SegmentTerms:
+    lo, hi = band_hz
+    key = (speed_mps, lo, hi, omega_c_rad_m, omega_r_rad_m)
+    f = seg.freq_hz
+    band = (f >= lo) & (f <= hi) & (f > 0) & (f < seg.fs_hz / 2)
+    nb = int(np.count_nonzero(band))
+    if nb == 0:
+        return _SegmentTerms(key, 0, 0.0, None, None)
+    om, sz = spatial_psd_of_segment(f[band], seg.psd[band], speed_mps)
+    ratio_sum = float(np.sum(sz / ore_shape(om, omega_c_rad_m, omega_r_rad_m)))
+    grid = _grid_terms(om, sz, omega_c_rad_m, omega_r_rad_m)
+    if grid is None:
+        return _SegmentTerms(key, nb, ratio_sum, None, None)
+    return _SegmentTerms(key, nb, ratio_sum, grid[0], grid[1])
+
+
+def _batch_terms(segs: list[WelchSegment], speed_mps: float, band_hz: tuple[float, float],
+                 omega_c_rad_m: float, omega_r_rad_m: float) -> list[_SegmentTerms]:
+    """:func:`_segment_terms` of segments of one geometry at one speed, sharing the work that
+    depends on the frequency grid only (same values)."""
+    lo, hi = band_hz
+    key = (speed_mps, lo, hi, omega_c_rad_m, omega_r_rad_m)
+    f = segs[0].freq_hz
+    band = (f >= lo) & (f <= hi) & (f > 0) & (f < segs[0].fs_hz / 2)
+    nb = int(np.count_nonzero(band))
+    if nb == 0:
+        return [_SegmentTerms(key, 0, 0.0, None, None) for _ in segs]
+    om, sz_all = spatial_psd_of_segment(f[band], np.array([s.psd[band] for s in segs]),
+                                        speed_mps)
+    g = ore_shape(om, omega_c_rad_m, omega_r_rad_m)
+    ratio_sums = np.sum(sz_all / g, axis=1)
+    ncell = OMEGA_GRID_RAD_M.size
+    cell = np.searchsorted(_EDGES, om) - 1
+    inside = (cell >= 0) & (cell < ncell)
+    gs = np.bincount(cell[inside], weights=g[inside], minlength=ncell)
+    have = gs > 0
+    cover = (OMEGA_GRID_RAD_M >= om[0]) & (OMEGA_GRID_RAD_M <= om[-1]) & ~have
+    any_cover = bool(np.any(cover))
+    log_om = np.log(om)
+    g_grid = _grid_shape(omega_c_rad_m, omega_r_rad_m)
+    out = []
+    for seg, sz, ratio_sum in zip(segs, sz_all, ratio_sums.tolist(), strict=True):
+        if om.size < 2 or not (np.all(np.isfinite(sz)) and np.all(sz > 0) and np.all(om > 0)):
+            out.append(_segment_terms(seg, speed_mps, band_hz, omega_c_rad_m, omega_r_rad_m))
+            continue
+        s = np.bincount(cell[inside], weights=sz[inside], minlength=ncell)
+        ratio = np.full(ncell, np.nan)
+        ratio[have] = s[have] / gs[have]
+        if any_cover:
+            ratio[cover] = np.exp(np.interp(_LOG_GRID[cover], log_om, np.log(sz / g)))
+        good = np.isfinite(ratio)
+        out.append(_SegmentTerms(key, nb, float(ratio_sum),
+                                 np.where(good, ratio * g_grid, 0.0), good.astype(float)))
+    return out
+
+
+class _FitCache:
+    """Per-segment fit terms, computed once when a segment is first fitted.
+
+    Keyed by the segment object (identity); an entry is recomputed when the segment's speed,
+    the band or the corners change, and dropped by :meth:`retain`.
+    """
+
+    def __init__(self) -> None:
+        self._terms: dict[WelchSegment, _SegmentTerms] = {}
+
+    def terms(self, seg: WelchSegment, speed_mps: float, band_hz: tuple[float, float],
+              omega_c_rad_m: float, omega_r_rad_m: float) -> _SegmentTerms:
+        t = self._terms.get(seg)
+        key = (speed_mps, band_hz[0], band_hz[1], omega_c_rad_m, omega_r_rad_m)
+        if t is None or t.key != key:
+            t = _segment_terms(seg, speed_mps, band_hz, omega_c_rad_m, omega_r_rad_m)
+            self._terms[seg] = t
+        return t
+
+    def prefetch(self, items: list[tuple[str, WelchSegment, float]],
+                 band_hz: tuple[float, float], omega_c_rad_m: float,
+                 omega_r_rad_m: float) -> None:
+        """Compute the missing terms of segments sharing a speed and a geometry together
+        (the case of one speed for the whole window, e.g. the delay speed)."""
+        key = (band_hz[0], band_hz[1], omega_c_rad_m, omega_r_rad_m)
+        groups: dict[tuple[float, int, float], list[WelchSegment]] = {}
+        for _, seg, v in items:
+            t = self._terms.get(seg)
+            if t is None or t.key != (v, *key):
+                groups.setdefault((v, seg.nperseg, seg.fs_hz), []).append(seg)
+        for (v, _, _), segs in groups.items():
+            if len(segs) < 2:
+                continue
+            for seg, terms in zip(segs, _batch_terms(segs, v, band_hz, omega_c_rad_m,
+                                                     omega_r_rad_m), strict=True):
+                self._terms[seg] = terms
+
+    def retain(self, segments: Iterable[WelchSegment]) -> None:
+        """Forget every entry but those of ``segments``."""
+        keep = set(segments)
+        self._terms = {s: t for s, t in self._terms.items() if s in keep}
+
+    def clear(self) -> None:
+        self._terms = {}
+
+    def __len__(self) -> int:
+        return len(self._terms)
+
+
+def _fit_a_v_cached(items: list[tuple[str, WelchSegment, float]], band_hz: tuple[float, float],
+                    car_length_m: float, omega_c_rad_m: float, omega_r_rad_m: float,
+                    cache: _FitCache) -> FitResult | None:
+    """:func:`fit_a_v` (fixed corners) from per-segment terms held in ``cache``.
+
+    Per call only the cached per-segment sums are added and the dof pair sum is formed; the
+    result equals :func:`fit_a_v` to rounding (sums taken in another order).
+    """
+    wc, wr = omega_c_rad_m, omega_r_rad_m
+    m = 0
+    ratio_total = 0.0
+    starts: list[float] = []
+    keys: list[tuple[int, float]] = []
+    nbins: list[int] = []
+    chans: list[str] = []
+    speeds: list[float] = []
+    values: list[NDArray[np.float64]] = []
+    counts: list[NDArray[np.float64]] = []
+    cache.prefetch(items, band_hz, wc, wr)
+    for channel, seg, v in items:
+        t = cache.terms(seg, v, band_hz, wc, wr)
+        if t.n_bins == 0:
+            continue
+        m += t.n_bins
+        ratio_total += t.ratio_sum
+        starts.append(seg.start_s)
+        keys.append((seg.nperseg, seg.fs_hz))
+        nbins.append(t.n_bins)
+        chans.append(channel)
+        speeds.append(v)
+        if t.grid_value is not None and t.grid_count is not None:
+            values.append(t.grid_value)
+            counts.append(t.grid_count)
+    if m == 0:
+        return None
+    a_v = ratio_total / m
+    rho_sum = _rho_sum(np.array(starts), chans, speeds, keys, nbins, car_length_m)
+    dof = 2.0 * m * m / rho_sum
+    ci = chi2_interval(a_v, dof)
+    if values:
+        total = np.sum(np.array(values), axis=0)
+        count = np.sum(np.array(counts), axis=0)
+        have = count > 0
+        grid, grid_psd = OMEGA_GRID_RAD_M[have].copy(), total[have] / count[have]
+    else:
+        grid, grid_psd = np.empty(0), np.empty(0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        resid = np.log10(grid_psd / (a_v * ore_shape(grid, wc, wr)))
+    resid = resid[np.isfinite(resid)]
+    fit_residual = float(np.sqrt(np.mean(resid ** 2))) if resid.size else math.nan
+    return FitResult(a_v_m_rad=a_v, a_v_ci95=ci, dof=dof, pairs=m, fit_residual=fit_residual,
+                     omega_rad_m=grid, spatial_psd=grid_psd, omega_c_rad_m=wc,
+                     omega_r_rad_m=wr)
 
 
 def _fit_shape(omegas: list[NDArray[np.float64]], szs: list[NDArray[np.float64]],
@@ -374,14 +604,21 @@ class TrackEstimator:
         Distance between the journal boxes, m (front/rear correlation in the dof).
     fit_shape : bool
         Also fit Omega_c and Omega_r (off by default).
+    cache : bool
+        Keep each segment's fit terms (in-band ratio sum, bin count, grid cells) from one
+        output to the next, so an output only adds them up (default). False refits every
+        segment from its periodogram at every output (:func:`fit_a_v`, the reference); the
+        results agree to rounding. The shape fit always takes the reference path.
     """
 
     def __init__(self, estimation: EstimationParams, track: TrackParams, car_length_m: float,
-                 fit_shape: bool = False) -> None:
+                 fit_shape: bool = False, cache: bool = True) -> None:
         self.estimation = estimation
         self.track = track
         self.car_length_m = float(car_length_m)
         self.fit_shape = bool(fit_shape)
+        self.cache = bool(cache)
+        self._fit_cache = _FitCache()
         self._kept: list[KeptSegment] = []
         self.drops: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
 
@@ -394,6 +631,7 @@ class TrackEstimator:
 
     def clear(self) -> None:
         self._kept = []
+        self._fit_cache.clear()
 
     @property
     def kept(self) -> tuple[KeptSegment, ...]:
@@ -413,6 +651,7 @@ class TrackEstimator:
         """Forget segments that start before ``stamp_s - window_s``."""
         t0 = stamp_s - self.estimation.window_s
         self._kept = [k for k in self._kept if k.start_s >= t0 - 1e-9]
+        self._fit_cache.retain(k.segment for k in self._kept)
 
     def window(self, stamp_s: float) -> list[KeptSegment]:
         """Segments inside the window ending at ``stamp_s``."""
@@ -443,8 +682,11 @@ class TrackEstimator:
                         " m/s)")
             return f"too few segments in the window ({inwin} < {MIN_SEGMENTS})"
         band = (float(self.estimation.band_hz[0]), float(self.estimation.band_hz[1]))
-        fit = fit_a_v(items, band, self.car_length_m, self.track.omega_c_rad_m,
-                      self.track.omega_r_rad_m, self.fit_shape)
+        wc, wr = float(self.track.omega_c_rad_m), float(self.track.omega_r_rad_m)
+        if self.cache and not self.fit_shape:
+            fit = _fit_a_v_cached(items, band, self.car_length_m, wc, wr, self._fit_cache)
+        else:
+            fit = fit_a_v(items, band, self.car_length_m, wc, wr, self.fit_shape)
         if fit is None:
             return f"no spectral bin inside estimation.band_hz={list(band)}"
         last = max(items, key=lambda it: it[1].end_s)[1].end_s

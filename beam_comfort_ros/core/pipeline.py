@@ -51,7 +51,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import DataError, ParameterError
 from .estimator import CHANNELS, TrackEstimate, TrackEstimator
 from .params import Settings
-from .speed_estimation import DelayEstimate, estimate_delay
+from .speed_estimation import DelayCache, DelayEstimate, estimate_delay
 from .welch import TIME_JUMP_S, StreamingWelch, WelchSegment
 
 __all__ = ["ChannelStatus", "ComfortOutput", "ComfortPipeline", "PipelineStatus",
@@ -136,9 +136,13 @@ class ComfortPipeline:
     ----------
     settings : Settings
         All settings; see :meth:`apply_settings` for changes while running.
+    cache : bool
+        Keep per-segment fit terms and per-pair cross-spectra from one output to the next
+        (default). False recomputes everything at every output (the reference path; same
+        results to rounding).
     """
 
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Settings, *, cache: bool = True) -> None:
         if not isinstance(settings, Settings):
             raise ParameterError("settings", type(settings).__name__, "must be a Settings")
         self._settings = settings
@@ -146,8 +150,9 @@ class ComfortPipeline:
         self._old_drops: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
         self._new_streams()
         self._pending: dict[str, list[WelchSegment]] = {c: [] for c in CHANNELS}
+        self._cache = bool(cache)
         self._estimator = TrackEstimator(settings.estimation, settings.track,
-                                         settings.car.length_m)
+                                         settings.car.length_m, cache=self._cache)
         self._speed_t = np.empty(0)
         self._speed_v = np.empty(0)
         self._speed_last_t = -math.inf
@@ -163,6 +168,7 @@ class ComfortPipeline:
         self._latest: TrackEstimate | None = None
         self._reason: str | None = "no data yet"
         self._delay: DelayEstimate | None = None
+        self._delay_cache: DelayCache | None = DelayCache() if self._cache else None
         self._model: Any = None
         self._model_key: tuple[Any, ...] | None = None
         self._epoch = 0
@@ -360,12 +366,7 @@ class ComfortPipeline:
             self._settled_stamp = None
             self._fail("input stamps jumped back: estimation restarted")
         self._stream_epoch[stream] = self._epoch
-        t = np.asarray(stamps_s, dtype=np.float64).ravel()
-        t = t[np.isfinite(t)]
-        if t.size:
-            first = float(np.min(t))
-            if self._first_stamp is None or first < self._first_stamp:
-                self._first_stamp = first
+        self._note_first(stamps_s)
 
     def _note_first(self, stamps_s: ArrayLike) -> None:
         t = np.asarray(stamps_s, dtype=np.float64).ravel()
@@ -468,7 +469,7 @@ class ComfortPipeline:
         band = (float(settings.estimation.band_hz[0]), float(settings.estimation.band_hz[1]))
         self._delay = estimate_delay([k.segment for k in win if k.channel == "front"],
                                      [k.segment for k in win if k.channel == "rear"],
-                                     settings.car.length_m, band)
+                                     settings.car.length_m, band, cache=self._delay_cache)
         d = self._delay
         d_speed = d.speed_mps if d is not None else math.nan
         d_coh = d.coherence if d is not None else math.nan

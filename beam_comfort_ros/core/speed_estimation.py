@@ -23,8 +23,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import ParameterError
 from .welch import WelchSegment
@@ -81,9 +83,72 @@ def pair_segments(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
     return pairs
 
 
+@dataclass(frozen=True, eq=False)
+class _PairTerms:
+    """In-band cross-spectrum (offset compensated) and auto-spectra of one segment pair."""
+
+    key: tuple[float, float]  # band low/high edge, Hz
+    cross: NDArray[np.complex128]
+    pff: NDArray[np.float64]
+    prr: NDArray[np.float64]
+
+
+def _pair_terms(f: WelchSegment, r: WelchSegment, band: NDArray[np.bool_],
+                key: tuple[float, float]) -> _PairTerms:
+    freq = f.freq_hz[band]
+    xf = f.spectrum[band]
+    xr = r.spectrum[band]
+    shift = np.exp(-2j * np.pi * (r.start_s - f.start_s) * freq)
+    return _PairTerms(key, np.conj(xf) * xr * shift, xf.real ** 2 + xf.imag ** 2,
+                      xr.real ** 2 + xr.imag ** 2)
+
+
+class DelayCache:
+    """Per-pair cross-spectrum terms kept from one :func:`estimate_delay` call to the next.
+
+    Keyed by the (front, rear) segment objects; entries of pairs absent from a call are
+    dropped, an entry is recomputed when the band changes.
+    """
+
+    def __init__(self) -> None:
+        self._terms: dict[tuple[WelchSegment, WelchSegment], _PairTerms] = {}
+
+    def clear(self) -> None:
+        self._terms = {}
+
+    def __len__(self) -> int:
+        return len(self._terms)
+
+    def _collect(self, pairs: list[tuple[WelchSegment, WelchSegment]], band: NDArray[np.bool_],
+                 key: tuple[float, float]) -> list[_PairTerms]:
+        old = self._terms
+        new: dict[tuple[WelchSegment, WelchSegment], _PairTerms] = {}
+        out = []
+        for p in pairs:
+            t = old.get(p)
+            if t is None or t.key != key:
+                t = _pair_terms(p[0], p[1], band, key)
+            new[p] = t
+            out.append(t)
+        self._terms = new
+        return out
+
+
+@lru_cache(maxsize=8)
+def _lag_grid(nfft: int, pad: int, fs_hz: float, nperseg: int,
+              ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Lags (s) of an ``nfft``-point correlation and the mask ``|lag| < T/2`` (read-only)."""
+    lags = np.arange(nfft)
+    lags = np.where(lags < nfft // 2, lags, lags - nfft) / (pad * fs_hz)
+    search = np.abs(lags) < 0.5 * nperseg / fs_hz
+    lags.setflags(write=False)
+    search.setflags(write=False)
+    return lags, search
+
+
 def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
                    car_length_m: float, band_hz: tuple[float, float] = (1.0, 30.0),
-                   ) -> DelayEstimate | None:
+                   cache: DelayCache | None = None) -> DelayEstimate | None:
     """Delay and speed from front/rear segments (None when no pair or no usable bins).
 
     Parameters
@@ -94,6 +159,9 @@ def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
         Distance between the two journal boxes' axles, m (the car length l).
     band_hz : (float, float)
         Frequency band used, Hz.
+    cache : DelayCache, optional
+        Keeps each pair's in-band terms for the next call (same result to the last bit:
+        only the summation is shared); without it every pair is computed afresh.
     """
     if not car_length_m > 0:
         raise ParameterError("car.length_m", car_length_m, "must be > 0 m")
@@ -109,37 +177,41 @@ def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
     band = (freq >= band_hz[0]) & (freq <= band_hz[1]) & (freq > 0) & (freq < fs / 2)
     if np.count_nonzero(band) < 4:
         return None
-    xf = np.array([f.spectrum for f, _ in pairs])
-    xr = np.array([r.spectrum for _, r in pairs])
-    offset = np.array([r.start_s - f.start_s for f, r in pairs])
-    shift = np.exp(-2j * np.pi * offset[:, None] * freq[None, :])
-    g = np.sum(np.conj(xf) * xr * shift, axis=0)
-    pff = np.sum(xf.real ** 2 + xf.imag ** 2, axis=0)
-    prr = np.sum(xr.real ** 2 + xr.imag ** 2, axis=0)
     n = len(pairs)
+    if cache is None:
+        xf = np.array([f.spectrum for f, _ in pairs])
+        xr = np.array([r.spectrum for _, r in pairs])
+        offset = np.array([r.start_s - f.start_s for f, r in pairs])
+        shift = np.exp(-2j * np.pi * offset[:, None] * freq[None, :])
+        g_all = np.sum(np.conj(xf) * xr * shift, axis=0)
+        pff = np.sum(xf.real ** 2 + xf.imag ** 2, axis=0)[band]
+        prr = np.sum(xr.real ** 2 + xr.imag ** 2, axis=0)[band]
+        g_band = g_all[band]
+    else:
+        terms = cache._collect(pairs, band, (float(band_hz[0]), float(band_hz[1])))
+        g_band = np.sum(np.array([t.cross for t in terms]), axis=0)
+        pff = np.sum(np.array([t.pff for t in terms]), axis=0)
+        prr = np.sum(np.array([t.prr for t in terms]), axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        coh = np.abs(g) ** 2 / (pff * prr)
-    coh = np.nan_to_num(coh, nan=0.0)
+        coh_band = np.abs(g_band) ** 2 / (pff * prr)
+    coh_band = np.nan_to_num(coh_band, nan=0.0)
     # coarse: phase-transform cross-correlation
     pad = 8
     nfft = pad * nperseg
     spec = np.zeros(nfft // 2 + 1, dtype=np.complex128)
-    mag = np.abs(g)
-    spec[: freq.size][band] = np.where(mag[band] > 0, g[band] / np.where(mag[band] > 0,
-                                                                          mag[band], 1), 0)
+    mag = np.abs(g_band)
+    spec[: freq.size][band] = np.where(mag > 0, g_band / np.where(mag > 0, mag, 1), 0)
     # the correlation of front with rear peaks at lag +tau: R(lag) = sum G e^{+i 2 pi f lag}
     corr = np.fft.irfft(spec, n=nfft)
-    lags = np.arange(nfft)
-    lags = np.where(lags < nfft // 2, lags, lags - nfft) / (pad * fs)
-    search = np.abs(lags) < 0.5 * nperseg / fs
+    lags, search = _lag_grid(nfft, pad, fs, nperseg)
     k = int(np.argmax(np.where(search, corr, -np.inf)))
     tau = float(lags[k])
     fb = freq[band]
-    cb = np.clip(coh[band], 0.0, 1.0 - 1e-12)
+    cb = np.clip(coh_band, 0.0, 1.0 - 1e-12)
     w = cb / (1.0 - cb)
     var_tau = math.inf
     for _ in range(2):
-        resid = np.angle(g[band] * np.exp(2j * np.pi * fb * tau))
+        resid = np.angle(g_band * np.exp(2j * np.pi * fb * tau))
         den = float(np.sum(w * fb * fb))
         if den <= 0:
             return None
@@ -149,5 +221,5 @@ def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
     if tau == 0:
         return DelayEstimate(tau, math.inf, float(np.mean(cb)), std, math.inf, n)
     speed = car_length_m / abs(tau)
-    return DelayEstimate(delay_s=tau, speed_mps=speed, coherence=float(np.mean(coh[band])),
+    return DelayEstimate(delay_s=tau, speed_mps=speed, coherence=float(np.mean(coh_band)),
                          delay_std_s=std, speed_std_mps=speed * std / abs(tau), pairs=n)

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -105,8 +106,21 @@ class WelchSegment:
 
 def hann(nperseg: int) -> NDArray[np.float64]:
     """Periodic Hann window (``scipy.signal.get_window('hann', n)``)."""
+    return _hann(int(nperseg)).copy()
+
+
+@lru_cache(maxsize=8)
+def _hann(nperseg: int) -> NDArray[np.float64]:
     n = np.arange(nperseg)
-    return 0.5 - 0.5 * np.cos(2.0 * np.pi * n / nperseg)
+    w = 0.5 - 0.5 * np.cos(2.0 * np.pi * n / nperseg)
+    w.setflags(write=False)
+    return w
+
+
+@lru_cache(maxsize=8)
+def _hann_power(nperseg: int) -> float:
+    w = _hann(nperseg)
+    return float(np.sum(w * w))
 
 
 def segment_periodograms(segments: NDArray[np.float64], fs_hz: float,
@@ -122,10 +136,10 @@ def segment_periodograms(segments: NDArray[np.float64], fs_hz: float,
     """
     segments = np.atleast_2d(np.asarray(segments, dtype=np.float64))
     nperseg = segments.shape[1]
-    win = hann(nperseg)
+    win = _hann(nperseg)
     means = segments.mean(axis=1)
     spectra = np.fft.rfft((segments - means[:, None]) * win, axis=1)
-    scale = 1.0 / (fs_hz * float(np.sum(win * win)))
+    scale = 1.0 / (fs_hz * _hann_power(nperseg))
     psd = (spectra.real ** 2 + spectra.imag ** 2) * scale
     if nperseg % 2 == 0:
         psd[:, 1:-1] *= 2.0
@@ -323,7 +337,9 @@ class StreamingWelch:
                 event, kind = int(gaps[0]), "gap"
             hist = np.concatenate((self._hist, d))
             first = max(0, _HISTORY - 1 - self._hist.size)
-            if first < stop:
+            # the median of spacings that all lie within the tolerance lies within it too:
+            # only compute the running median when some spacing departs
+            if first < stop and not bool(np.all(np.abs(hist / dt - 1.0) <= self.rate_tolerance)):
                 win = np.lib.stride_tricks.sliding_window_view(hist, _HISTORY)
                 rows = np.arange(first, stop) + self._hist.size - _HISTORY + 1
                 med = np.median(win[rows], axis=1)
