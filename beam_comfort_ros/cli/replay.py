@@ -130,39 +130,6 @@ def _pipeline_drops(pipeline: Any) -> dict[str, dict[str, int]]:
     return out
 
 
-def _with_fallback(batch: Any, channel: str, decoded: Any, stamps_ns: Any, values: Any
-                   ) -> tuple[Any, Any, list[str]]:
-    """Add the messages the fast decoder rejected and rclpy can read; return the reasons of
-    those neither can read."""
-    import numpy as np
-    from rclpy.serialization import deserialize_message
-
-    if channel == "speed":
-        from geometry_msgs.msg import TwistStamped as cls
-    else:
-        from sensor_msgs.msg import Imu as cls
-    extra_index, extra_stamps, extra_values, failed = [], [], [], []
-    datas = batch.datas
-    for i, reason in decoded.errors:
-        try:
-            msg = deserialize_message(datas[i], cls)
-        except Exception:  # noqa: BLE001 - rclpy raises its own error types
-            failed.append(reason)
-            continue
-        extra_index.append(i)
-        extra_stamps.append(int(msg.header.stamp.sec) * 1_000_000_000
-                            + int(msg.header.stamp.nanosec))
-        extra_values.append(msg.twist.linear.x if channel == "speed"
-                            else msg.linear_acceleration.z)
-    if not extra_index:
-        return stamps_ns, values, failed
-    index = np.concatenate([decoded.index, np.array(extra_index, dtype=np.int64)])
-    order = np.argsort(index, kind="stable")
-    stamps = np.concatenate([stamps_ns, np.array(extra_stamps, dtype=np.int64)])[order]
-    vals = np.concatenate([values, np.array(extra_values, dtype=np.float64)])[order]
-    return stamps, vals, failed
-
-
 @dataclass(frozen=True)
 class ReplayResult:
     """Figures of one replay."""
@@ -286,26 +253,21 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
             if batch.msgtype != inp.expected_type:
                 inp.drop("wrong_type", n)
                 continue
-            if inp.channel == "speed":
-                decoded = cdr.decode_twist_stamped_buffer(batch.buffer, batch.data_offsets,
-                                                          batch.data_lengths)
-                stamps_ns, values = decoded.stamps_ns, decoded.linear_mps[:, 0]
-            else:
-                decoded = cdr.decode_imu_buffer(batch.buffer, batch.data_offsets,
-                                                batch.data_lengths)
-                stamps_ns, values = decoded.stamps_ns, decoded.accel_mps2[:, 2]
-            if decoded.errors:
-                # What the fixed layout does not cover (another encapsulation, extra bytes)
-                # goes through rclpy, as the live node does; what rclpy cannot read either
-                # is dropped and counted.
-                stamps_ns, values, failed = _with_fallback(batch, inp.channel, decoded,
-                                                           stamps_ns, values)
-                if failed:
-                    inp.drop("undecodable", len(failed))
-                    if batch.topic not in noted:
-                        noted.add(batch.topic)
-                        notes.append(f"topic {batch.topic}: undecodable messages, e.g. "
-                                     f"{failed[0]}")
+            decode = (cdr.decode_twist_stamped_buffer if inp.channel == "speed"
+                      else cdr.decode_imu_buffer)
+            decoded = decode(batch.buffer, batch.data_offsets, batch.data_lengths)
+            # What the fixed layout does not cover (another encapsulation, extra bytes) goes
+            # through rclpy, as the live node does; what rclpy cannot read either is dropped
+            # and counted.
+            samples = conversions.channel_samples(decoded, lambda i, b=batch: b.datas[i],
+                                                  inp.expected_type)
+            stamps_ns, values = samples.stamps_ns, samples.values
+            if samples.failed:
+                inp.drop("undecodable", len(samples.failed))
+                if batch.topic not in noted:
+                    noted.add(batch.topic)
+                    notes.append(f"topic {batch.topic}: undecodable messages, e.g. "
+                                 f"{samples.failed[0]}")
             if stamps_ns.size == 0:
                 continue
             inp.decoded += int(stamps_ns.size)

@@ -240,3 +240,66 @@ def serialize(msg: Any) -> bytes:
     from rclpy.serialization import serialize_message
 
     return bytes(serialize_message(msg))
+
+
+@dataclass(frozen=True)
+class ChannelSamples:
+    """Header stamps and values of one batch of input messages, in input order.
+
+    Attributes
+    ----------
+    stamps_ns : int64 array
+        Header stamps, nanoseconds.
+    values : float64 array
+        ``linear_acceleration.z`` (m/s²) of Imu messages, ``twist.linear.x`` (m/s) of
+        TwistStamped messages.
+    failed : tuple of str
+        Why each message that neither the fast decoder nor ``rclpy.serialization`` could read
+        was left out (one entry per message).
+    """
+
+    stamps_ns: np.ndarray
+    values: np.ndarray
+    failed: tuple[str, ...] = ()
+
+
+def channel_samples(decoded: Any, data_at: Any, msgtype: str) -> ChannelSamples:
+    """Samples from a batch of :mod:`beam_comfort_ros.bag.cdr`, completed through rclpy.
+
+    ``decoded`` is an ``ImuBatch`` or ``TwistStampedBatch``; the messages its fixed-layout
+    decoder rejected (another encapsulation, extra bytes) are read with
+    ``rclpy.serialization`` from ``data_at(i)`` (the i-th serialized message of the batch);
+    what neither can read is listed in ``failed``. Both decoders give the same numbers.
+    """
+    from rclpy.serialization import deserialize_message
+
+    is_speed = msgtype == "geometry_msgs/msg/TwistStamped"
+    if is_speed:
+        from geometry_msgs.msg import TwistStamped as cls
+
+        values = decoded.linear_mps[:, 0]
+    else:
+        from sensor_msgs.msg import Imu as cls
+
+        values = decoded.accel_mps2[:, 2]
+    stamps = decoded.stamps_ns
+    if not decoded.errors:
+        return ChannelSamples(stamps, values)
+    extra_index, extra_stamps, extra_values, failed = [], [], [], []
+    for i, reason in decoded.errors:
+        try:
+            msg = deserialize_message(data_at(i), cls)
+        except Exception:  # noqa: BLE001 - rclpy raises its own error types
+            failed.append(reason)
+            continue
+        extra_index.append(i)
+        extra_stamps.append(stamp_ns(msg.header.stamp))
+        extra_values.append(msg.twist.linear.x if is_speed else msg.linear_acceleration.z)
+    if not extra_index:
+        return ChannelSamples(stamps, values, tuple(failed))
+    order = np.argsort(np.concatenate([decoded.index, np.asarray(extra_index, np.int64)]),
+                       kind="stable")
+    return ChannelSamples(
+        np.concatenate([stamps, np.asarray(extra_stamps, np.int64)])[order],
+        np.concatenate([values, np.asarray(extra_values, np.float64)])[order],
+        tuple(failed))

@@ -72,31 +72,18 @@ def decode_imu_messages(blobs: Sequence[bytes]) -> _Batch:
     """Header stamps (s) and ``linear_acceleration.z`` (m/s²) of serialized Imu messages.
 
     The vectorised decoder of :mod:`beam_comfort_ros.bag.cdr` decodes the fixed-layout
-    little-endian payloads; any other payload goes through ``rclpy.serialization``. Both give
-    the same numbers; a payload neither can read is left out.
+    little-endian payloads; any other payload goes through ``rclpy.serialization``
+    (:func:`~beam_comfort_ros.ros.conversions.channel_samples`). Both give the same numbers;
+    a payload neither can read is left out.
     """
     from ..bag import cdr
+    from .conversions import channel_samples
 
     if not blobs:
         return _Batch(np.empty(0), np.empty(0))
-    batch = cdr.decode_imu_batch(blobs)
-    stamps = batch.stamps_ns / 1e9
-    values = batch.accel_mps2[:, 2]
-    if not batch.errors:
-        return _Batch(stamps, values)
-    index = [int(i) for i in batch.index]
-    extra_stamps, extra_values, extra_index = [], [], []
-    for i, _reason in batch.errors:
-        try:
-            msg = deserialize_message(blobs[i], Imu)
-        except Exception:  # undecodable: left out
-            continue
-        extra_index.append(i)
-        extra_stamps.append(_stamp_s(msg.header.stamp))
-        extra_values.append(msg.linear_acceleration.z)
-    order = np.argsort(np.asarray(index + extra_index), kind="stable")
-    return _Batch(np.concatenate([stamps, extra_stamps])[order],
-                  np.concatenate([values, extra_values])[order])
+    samples = channel_samples(cdr.decode_imu_batch(blobs), blobs.__getitem__,
+                              "sensor_msgs/msg/Imu")
+    return _Batch(samples.stamps_ns / 1e9, samples.values)
 
 
 def decode_imu_reference(blobs: Sequence[bytes]) -> _Batch:
