@@ -98,8 +98,16 @@ class Player:
             missing = wanted - {_normalise(t) for t in self.topics}
             for name in sorted(missing):
                 print(f"beam-comfort play: topic {name} is not in the bag", file=sys.stderr)
-        for problem in getattr(self.reader, "problems", ()) or ():
-            print(f"beam-comfort play: {args.bag}: {problem}", file=sys.stderr)
+        self._reported = 0
+        self._report_problems()
+
+    def _report_problems(self) -> None:
+        """Print the reader's problems not printed yet (a damaged chunk is only found when
+        the player reaches it)."""
+        problems = list(getattr(self.reader, "problems", ()) or ())
+        for problem in problems[self._reported:]:
+            print(f"beam-comfort play: {self.args.bag}: {problem}", file=sys.stderr)
+        self._reported = len(problems)
 
     def run(self) -> int:
         from ..ros.session import tool_session
@@ -121,6 +129,7 @@ class Player:
                 self._wait_for_subscribers(list(publishers.values()))
                 while True:
                     self._play_once(publishers, clock_pub)
+                    self._report_problems()
                     if not self.args.loop:
                         break
                 time.sleep(0.5)  # let reliable samples in flight reach their readers
@@ -201,6 +210,8 @@ class Player:
                 if clock_pub is not None:
                     publish_clock(msg.log_time_ns)
                 publishers[msg.topic].publish(bytes(msg.data))
+                if len(self.reader.problems) != self._reported:
+                    self._report_problems()
                 if not quiet:
                     progress.update(time.monotonic() - t0)
 

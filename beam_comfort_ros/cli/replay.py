@@ -271,7 +271,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
             if stamps_ns.size == 0:
                 continue
             inp.decoded += int(stamps_ns.size)
-            stamps_s = stamps_ns.astype(np.float64) * 1e-9
+            stamps_s = stamps_ns.astype(np.float64) / 1e9  # as the node: ns, then / 1e9
             heads[batch.topic] = max(heads.get(batch.topic, -math.inf), float(stamps_s.max()))
             if inp.channel == "speed":
                 pipeline.push_speed(stamps_s, values)
@@ -280,6 +280,8 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
         emit()
     finally:
         writer.close()
+    # what the reader met while reading (a chunk it could not decompress, ...)
+    notes.extend(p for p in reader.problems if p not in notes)
 
     # The pipeline counts speed drops in samples (= messages) and journal-box drops in Welch
     # segments; the latter are reported apart, under "segments_dropped".

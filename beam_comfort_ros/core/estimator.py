@@ -689,6 +689,11 @@ class TrackEstimator:
             fit = fit_a_v(items, band, self.car_length_m, wc, wr, self.fit_shape)
         if fit is None:
             return f"no spectral bin inside estimation.band_hz={list(band)}"
+        if not (math.isfinite(fit.a_v_m_rad) and all(math.isfinite(c) for c in fit.a_v_ci95)):
+            speeds = [v for _, _, v in items]
+            return (f"the A_v fit is not finite (segment speeds {min(speeds):g} to "
+                    f"{max(speeds):g} m/s put the band outside representable spatial "
+                    "frequencies)")
         last = max(items, key=lambda it: it[1].end_s)[1].end_s
         recent = [v for _, s, v in items if s.end_s == last]
         return TrackEstimate(

@@ -447,10 +447,19 @@ def _check_scalar(name: str, value: float, allow_zero: bool = False) -> float:
     return v
 
 
+#: speeds below this make the spatial frequencies omega / v overflow, m/s
+MIN_SPEED_MPS = 1e-6
+#: frequencies above this overflow the dynamic stiffness, Hz
+MAX_FREQ_HZ = 1e9
+
+
 def _check_speed(speed_mps: float) -> float:
     if isinstance(speed_mps, bool):
         raise ParameterError("speed_mps", speed_mps, "must be a speed in m/s")
-    return _check_scalar("speed_mps", speed_mps)
+    v = _check_scalar("speed_mps", speed_mps)
+    if v < MIN_SPEED_MPS:
+        raise ParameterError("speed_mps", speed_mps, f"must be >= {MIN_SPEED_MPS:g} m/s")
+    return v
 
 
 def _check_positions(positions_m: ArrayLike, length_m: float) -> NDArray[np.float64]:
@@ -476,9 +485,10 @@ def _check_freq(freq_hz: ArrayLike) -> NDArray[np.float64]:
         raise ParameterError("freq_hz", freq_hz, "must be numbers in Hz") from None
     if f.ndim != 1:
         raise ParameterError("freq_hz", freq_hz, "must be a 1-D array")
-    bad = ~np.isfinite(f) | (f < 0.0)
+    bad = ~np.isfinite(f) | (f < 0.0) | (f > MAX_FREQ_HZ)
     if np.any(bad):
-        raise ParameterError("freq_hz", f[bad].tolist(), "frequencies must be finite, >= 0 Hz")
+        raise ParameterError("freq_hz", f[bad].tolist(),
+                             f"frequencies must be finite, >= 0 and <= {MAX_FREQ_HZ:g} Hz")
     return f
 
 

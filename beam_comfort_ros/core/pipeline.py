@@ -7,11 +7,12 @@ size, in any interleaving of the front, rear and speed streams, and produces one
 Finality of a boundary
     Boundaries are settled in :meth:`ComfortPipeline.pop_outputs` (never in the pushes), so a
     caller that pushes a whole recording and then pops gets the same outputs as one that pops
-    after every small push. ``t_k`` is final when every expected stream (front, rear, and the
-    speed topic when ``speed.source`` is ``"topic"``) has data at or past ``t_k``, or when any
-    stream is more than :data:`GRACE_S` past it (a silent stream cannot hold the outputs back).
-    The outputs are therefore independent of chunking and interleaving as long as no stream
-    lags another by more than the grace time.
+    after every small push. ``t_k`` is final when both journal-box streams have data at or
+    past ``t_k`` and, when ``speed.source`` is ``"topic"``, the speed stream has data at or past
+    ``t_k - SPEED_LOOKBACK_S`` (see Speed), or when any stream is more than :data:`GRACE_S` past
+    it (a silent stream cannot hold the outputs back). The outputs are therefore independent of
+    chunking and interleaving as long as no stream lags another by more than the grace time
+    and each stream arrives in stamp order.
 
 What a boundary does
     Welch segments (see :mod:`.welch`) that end at or before ``t_k`` get their speed and join
@@ -23,10 +24,14 @@ What a boundary does
 
 Speed
     ``"topic"``: a segment's speed is the time average over the segment of the linearly
-    interpolated speed samples; it needs samples no more than :data:`SPEED_STALE_S` apart
+    interpolated speed samples stamped at or before ``t_k - SPEED_LOOKBACK_S`` (the last of them
+    held to the segment's end); it needs samples no more than :data:`SPEED_STALE_S` apart
     over the segment (else the segment is counted as ``"no_speed"`` and not used). With no
-    speed sample within :data:`SPEED_STALE_S` before ``t_k``, there is no output (the speed
-    is stale). ``"fixed"``: ``speed.fixed_mps``. ``"delay"``: the front/rear delay speed of
+    such speed sample within :data:`SPEED_STALE_S` before ``t_k``, there is no output (the
+    speed is stale). The look-back lets a boundary settle as soon as the journal boxes pass
+    it, instead of waiting up to a speed period for the next speed sample (which would add
+    that wait to the live latency), while live and offline runs still use the same
+    samples. ``"fixed"``: ``speed.fixed_mps``. ``"delay"``: the front/rear delay speed of
     the window (:mod:`.speed_estimation`), applied to all its segments. The delay speed is
     computed in every mode as a cross-check.
 
@@ -55,12 +60,15 @@ from .speed_estimation import DelayCache, DelayEstimate, estimate_delay
 from .welch import TIME_JUMP_S, StreamingWelch, WelchSegment
 
 __all__ = ["ChannelStatus", "ComfortOutput", "ComfortPipeline", "PipelineStatus",
-           "SpeedStatus", "TrackEstimate", "GRACE_S", "SPEED_STALE_S"]
+           "SpeedStatus", "TrackEstimate", "GRACE_S", "SPEED_LOOKBACK_S", "SPEED_STALE_S"]
 
 #: a stream more than this past a boundary settles it, s
 GRACE_S = 2.0
 #: speed samples further apart than this (or older at a boundary) are stale, s
 SPEED_STALE_S = 2.0
+#: a boundary t_k uses the speed samples stamped at or before t_k - this, s (>= the period of
+#: the speed source, so that a boundary never waits for the speed topic)
+SPEED_LOOKBACK_S = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,6 +106,8 @@ class ChannelStatus:
     samples_in: int
     segments: int
     drops: dict[str, int] = field(default_factory=dict)
+    #: samples flagged nan / inf / clipped as they arrived (since start)
+    samples_flagged: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -148,6 +158,7 @@ class ComfortPipeline:
         self._settings = settings
         self._welch: dict[str, StreamingWelch] = {}
         self._old_drops: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
+        self._old_flagged: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
         self._new_streams()
         self._pending: dict[str, list[WelchSegment]] = {c: [] for c in CHANNELS}
         self._cache = bool(cache)
@@ -286,9 +297,13 @@ class ComfortPipeline:
         chans = {}
         for c in CHANNELS:
             w = self._welch[c]
+            flagged = dict(self._old_flagged[c])
+            for k, n in w.samples_flagged.items():
+                flagged[k] = flagged.get(k, 0) + n
             chans[c] = ChannelStatus(last_stamp_s=w.last_stamp_s, sample_rate_hz=w.fs_hz,
                                      samples_used=w.samples_used, samples_in=w.samples_in,
-                                     segments=w.segments_out, drops=drops[c])
+                                     segments=w.segments_out, drops=drops[c],
+                                     samples_flagged=flagged)
         stamps = [s for s in (self._welch["front"].last_stamp_s,
                               self._welch["rear"].last_stamp_s) if s is not None]
         if math.isfinite(self._speed_last_t):
@@ -336,6 +351,8 @@ class ComfortPipeline:
             for c in CHANNELS:
                 for k, n in self._welch[c].drops.items():
                     self._old_drops[c][k] = self._old_drops[c].get(k, 0) + n
+                for k, n in self._welch[c].samples_flagged.items():
+                    self._old_flagged[c][k] = self._old_flagged[c].get(k, 0) + n
             self._new_streams()
             self._pending = {c: [] for c in CHANNELS}
             self._estimator.clear()
@@ -385,16 +402,21 @@ class ComfortPipeline:
         d[reason] = d.get(reason, 0) + 1
 
     def _stream_ends(self) -> tuple[list[float], float | None]:
-        """Last stamps of the expected streams (-inf if silent) and the latest of any."""
+        """How far each expected stream settles boundaries (-inf if silent; the journal
+        boxes: their last stamps, the speed: its last stamp plus the look-back) and the latest
+        stamp of any stream."""
         vals = []
         for c in CHANNELS:
             e = self._welch[c].last_stamp_s
             old = self._stream_epoch[c] < self._epoch
             vals.append(-math.inf if (e is None or old) else e)
+        stamps = list(vals)
         if self._settings.speed.source == "topic":
             old = self._stream_epoch["speed"] < self._epoch
-            vals.append(-math.inf if old else self._speed_last_t)
-        finite = [v for v in vals if math.isfinite(v)]
+            # the speed settles boundaries up to SPEED_LOOKBACK_S past its last stamp
+            vals.append(-math.inf if old else self._speed_last_t + SPEED_LOOKBACK_S)
+            stamps.append(-math.inf if old else self._speed_last_t)
+        finite = [v for v in stamps if math.isfinite(v)]
         return vals, (max(finite) if finite else None)
 
     def _settle(self) -> None:
@@ -427,13 +449,18 @@ class ComfortPipeline:
             self._speed_t = self._speed_t[i:]
             self._speed_v = self._speed_v[i:]
 
-    def _segment_speed(self, seg: WelchSegment) -> float:
+    def _speed_samples(self, t_k: float) -> tuple[np.ndarray, np.ndarray]:
+        """The speed samples boundary ``t_k`` may use (stamped <= t_k - SPEED_LOOKBACK_S)."""
+        n = int(np.searchsorted(self._speed_t, t_k - SPEED_LOOKBACK_S, side="right"))
+        return self._speed_t[:n], self._speed_v[:n]
+
+    def _segment_speed(self, seg: WelchSegment, t_k: float) -> float:
         s = self._settings.speed
         if s.source == "fixed":
             return float(s.fixed_mps)
         if s.source == "delay":
             return math.nan
-        ts, vs = self._speed_t, self._speed_v
+        ts, vs = self._speed_samples(t_k)
         a, b = seg.start_s, seg.end_s
         lo = int(np.searchsorted(ts, a - SPEED_STALE_S, side="left"))
         hi = int(np.searchsorted(ts, b + SPEED_STALE_S, side="right"))
@@ -459,7 +486,7 @@ class ComfortPipeline:
                 continue
             self._pending[c] = [s for s in pend if s.end_s > t_k]
             for seg in done:
-                v = self._segment_speed(seg)
+                v = self._segment_speed(seg, t_k)
                 if settings.speed.source == "topic" and not math.isfinite(v):
                     self._count_seg(c, "no_speed")
                 self._estimator.add(c, seg, v)
@@ -479,9 +506,8 @@ class ComfortPipeline:
             if self._speed_t.size == 0:
                 self._fail("no speed received on the speed topic")
                 return
-            age = t_k - float(self._speed_t[np.searchsorted(self._speed_t, t_k,
-                                                            side="right") - 1]) \
-                if self._speed_t[0] <= t_k else math.inf
+            usable, _ = self._speed_samples(t_k)
+            age = t_k - float(usable[-1]) if usable.size else math.inf
             if age > SPEED_STALE_S:
                 self._fail(f"speed is stale: no speed sample in the {SPEED_STALE_S:g} s "
                            f"before {t_k:.3f} s")

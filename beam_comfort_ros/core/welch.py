@@ -104,6 +104,16 @@ class WelchSegment:
 
 
 
+def _number(name: str, value: object) -> float:
+    """``value`` as a float, or a ParameterError naming ``name``."""
+    if isinstance(value, bool):
+        raise ParameterError(name, value, "must be a number")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "must be a number") from None
+
+
 def hann(nperseg: int) -> NDArray[np.float64]:
     """Periodic Hann window (``scipy.signal.get_window('hann', n)``)."""
     return _hann(int(nperseg)).copy()
@@ -222,6 +232,8 @@ class StreamingWelch:
     def __init__(self, segment_s: float, overlap: float, *, clip_run: int = 5,
                  saturation_mps2: float | None = None, rate_samples: int = 32,
                  rate_tolerance: float = 0.05) -> None:
+        segment_s = _number("estimation.segment_s", segment_s)
+        overlap = _number("estimation.overlap", overlap)
         if not (math.isfinite(segment_s) and segment_s > 0):
             raise ParameterError("estimation.segment_s", segment_s, "must be > 0 s")
         if not (0.0 <= overlap < 1.0):
@@ -239,6 +251,9 @@ class StreamingWelch:
         self.rate_samples = int(rate_samples)
         self.rate_tolerance = float(rate_tolerance)
         self.drops: dict[str, int] = {}
+        #: samples flagged "nan", "inf" or "clipped" as they arrive (the segments holding
+        #: them are counted in ``drops`` once they are complete)
+        self.samples_flagged: dict[str, int] = {}
         self.samples_in = 0
         self.samples_discarded = 0
         self.samples_used = 0
@@ -411,6 +426,11 @@ class StreamingWelch:
 
     def _append(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> None:
         flag = self._flags(x)
+        if np.any(flag):
+            for code, reason in _VALUE_REASON.items():
+                n = int(np.count_nonzero(flag == code))
+                if n:
+                    self.samples_flagged[reason] = self.samples_flagged.get(reason, 0) + n
         self._last_t = float(t[-1])
         self.samples_used += int(t.size)
         self.last_stamp_s = self._last_t

@@ -11,7 +11,8 @@ Concerns and levels
 ``<node>: inputs``
     STALE when no journal-box message has ever arrived; ERROR when both boxes are silent
     (nothing for ``timeout_s`` of wall time) after having sent data, or when one box is silent
-    (the estimate needs both: front and rear are averaged and their delay checks the speed);
+    (the estimate goes on from the other box alone: half the averaging, and no front/rear
+    delay to check the speed);
     WARN when samples or segments were dropped in the last period (counts by reason).
 ``<node>: speed``
     OK for a fresh speed; WARN when the speed topic is older than ``stale_s`` of data time,
@@ -169,7 +170,7 @@ def inputs_status(prefix: str, channels: Sequence[ChannelActivity],
                             tuple(values))
     if quiet:
         return StatusReport(name, ERROR, f"{' and '.join(quiet)} journal box silent "
-                            f"(> {timeout_s:g} s): no estimate without both boxes",
+                            f"(> {timeout_s:g} s): estimating from the other box only",
                             tuple(values))
     dropped = {f"{c.channel} {r}": n for c in channels for r, n in c.drops_in_period.items()
                if n}

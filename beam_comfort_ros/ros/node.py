@@ -6,19 +6,27 @@ and ``speed`` (``geometry_msgs/TwistStamped``, sensor-data QoS). Publications (r
 ``comfort/profile`` and ``track/estimate`` (``sensor_msgs/JointState``, see
 :mod:`beam_comfort_ros.ros.conversions`) and ``/diagnostics`` (``DiagnosticArray``, about 1 Hz).
 
-The subscription callbacks only append ``(stamp, value)`` (or the raw CDR bytes) to buffers.
-A worker thread drains the buffers every ``worker_period_s``, pushes the samples into the
+The subscription callbacks only append ``(stamp, value)`` (or the raw CDR bytes) to buffers,
+and wake the worker thread when a sample reaches the next publish boundary (the stamp is read
+straight from the CDR bytes on the raw path). The worker drains the buffers at those wake-ups
+and at least every ``worker_period_s``, pushes the samples into the
 :class:`~beam_comfort_ros.core.pipeline.ComfortPipeline`, publishes every output the pipeline
 has ready (stamped with the data time it covers, never ``now()``) and, once a second of wall
 time, the diagnostics (stamped with the node clock, which follows ``/clock`` when
 ``use_sim_time`` is true). The pipeline is touched by the worker thread only, so heavy model
 work never delays the subscriptions, and parameter changes are handed over to it.
+
+Before the subscriptions exist, the node runs a throwaway pipeline once over a few seconds of
+synthetic samples (:func:`warm_up_pipeline`): the pipeline's first output imports SciPy and
+builds the car-body model, which holds the interpreter for a second or more; done in the
+worker while samples arrive, that would overflow the input queues.
 """
 
 from __future__ import annotations
 
 import math
 import signal
+import struct
 import sys
 import threading
 import time
@@ -54,6 +62,12 @@ SPEED_STALE_S = 2.0
 #: ... and older than this is lost (ERROR).
 SPEED_LOST_S = 10.0
 
+#: ``header.stamp`` (sec int32, nanosec uint32) right after the 4-byte CDR encapsulation.
+_CDR_STAMP = struct.Struct("<iI")
+_NS_PER_S = 1_000_000_000
+#: wake threshold while the worker has not yet seen both journal boxes: no early wake-ups
+_WAKE_NEVER = 2**63 - 1
+
 
 @dataclass(frozen=True)
 class _Batch:
@@ -61,6 +75,8 @@ class _Batch:
 
     stamps_s: np.ndarray
     values: np.ndarray
+    #: messages that could not be decoded (left out)
+    undecodable: int = 0
 
 
 def _stamp_s(stamp) -> float:
@@ -74,7 +90,7 @@ def decode_imu_messages(blobs: Sequence[bytes]) -> _Batch:
     The vectorised decoder of :mod:`beam_comfort_ros.bag.cdr` decodes the fixed-layout
     little-endian payloads; any other payload goes through ``rclpy.serialization``
     (:func:`~beam_comfort_ros.ros.conversions.channel_samples`). Both give the same numbers;
-    a payload neither can read is left out.
+    a payload neither can read is left out and counted in ``undecodable``.
     """
     from ..bag import cdr
     from .conversions import channel_samples
@@ -83,7 +99,7 @@ def decode_imu_messages(blobs: Sequence[bytes]) -> _Batch:
         return _Batch(np.empty(0), np.empty(0))
     samples = channel_samples(cdr.decode_imu_batch(blobs), blobs.__getitem__,
                               "sensor_msgs/msg/Imu")
-    return _Batch(samples.stamps_ns / 1e9, samples.values)
+    return _Batch(samples.stamps_ns / 1e9, samples.values, len(samples.failed))
 
 
 def decode_imu_reference(blobs: Sequence[bytes]) -> _Batch:
@@ -114,8 +130,38 @@ class _Buffer:
     def take(self) -> list:
         with self._lock:
             items, self._items = self._items, []
-        self.received += len(items)
+            self.received += len(items)
         return items
+
+    def count(self) -> int:
+        """Messages received so far, drained or not."""
+        with self._lock:
+            return self.received + len(self._items)
+
+
+def warm_up_pipeline(settings: Settings) -> None:
+    """Run a throwaway pipeline over a few seconds of synthetic samples (fixed speed).
+
+    Its first output imports what the pipeline imports lazily (SciPy) and exercises the model
+    and the output conversions, so that the node's first real output costs what every later one
+    costs. Best effort: a failure here only means the first real output is slower.
+    """
+    from ..core.pipeline import ComfortPipeline
+    from . import conversions
+
+    try:
+        trial = ComfortPipeline(settings.replace({"speed.source": "fixed"}))
+        rate_hz = 200.0
+        n = int((settings.estimation.segment_s + 2 * settings.publish_period_s + 1) * rate_hz)
+        stamps_s = 1000.0 + np.arange(n) / rate_hz
+        rng = np.random.default_rng(0)
+        for channel in ("front", "rear"):
+            trial.push_imu(channel, stamps_s, 9.81 + rng.normal(0.0, 0.5, n))
+        for out in trial.pop_outputs():
+            conversions.comfort_profile_msg(out)
+            conversions.track_estimate_msg(out)
+    except Exception:  # noqa: BLE001 (best effort; the real pipeline reports its own errors)
+        return
 
 
 class ComfortNode(Node):
@@ -132,7 +178,9 @@ class ComfortNode(Node):
         Start the worker thread. Tests may drive :meth:`process_pending` and
         :meth:`publish_diagnostics` themselves instead.
     worker_period_s : float
-        How often the worker drains the buffers (wall time).
+        Longest wall time between two drains of the buffers; the worker also runs as soon as a
+        sample reaches the next publish boundary. Each drain has a fixed cost (about 1 ms), so
+        draining more often than needed costs CPU.
     diagnostics_period_s : float
         How often the worker publishes ``/diagnostics`` (wall time).
     pipeline_factory : callable, optional
@@ -140,21 +188,26 @@ class ComfortNode(Node):
         default.
     input_timeout_s : float
         Wall-clock silence after which an input is reported silent.
+    warm_up : bool
+        Run :func:`warm_up_pipeline` before subscribing (only with the default pipeline).
     **node_kwargs
         Passed to :class:`rclpy.node.Node` (``namespace``, ``cli_args``,
         ``parameter_overrides``, ...).
     """
 
     def __init__(self, *, context=None, raw_imu: bool = True, start_worker: bool = True,
-                 worker_period_s: float = 0.02, diagnostics_period_s: float = 1.0,
+                 worker_period_s: float = 0.1, diagnostics_period_s: float = 1.0,
                  pipeline_factory: Callable[[Settings], object] | None = None,
-                 input_timeout_s: float = INPUT_TIMEOUT_S, **node_kwargs) -> None:
+                 input_timeout_s: float = INPUT_TIMEOUT_S, warm_up: bool = True,
+                 **node_kwargs) -> None:
         super().__init__(NODE_NAME, context=context, **node_kwargs)
         settings = declare_all(self)
         if pipeline_factory is None:
             from ..core.pipeline import ComfortPipeline
 
             pipeline_factory = ComfortPipeline
+            if warm_up:
+                warm_up_pipeline(settings)
         self._pipeline = pipeline_factory(settings)
         self._settings = settings
         self._pending_settings: Settings | None = None
@@ -167,6 +220,14 @@ class ComfortNode(Node):
         self.diagnostics_period_s = diagnostics_period_s
 
         self._buffers = {"front": _Buffer(), "rear": _Buffer(), "speed": _Buffer()}
+        #: set by the callbacks when a journal-box sample reaches ``_wake_ns`` (the next publish
+        #: boundary, integer ns of data time) and by every speed sample once both boxes have
+        #: been seen: the worker runs then (and at least every ``worker_period_s``)
+        self._wake = threading.Event()
+        self._wake_ns = _WAKE_NEVER
+        self._last_imu_s: dict[str, float] = {}
+        #: journal-box messages the node could not decode, by channel
+        self._undecodable = {"front": 0, "rear": 0}
         self._last_rx: dict[str, float | None] = {"front": None, "rear": None, "speed": None}
         self._first_rx: dict[str, float | None] = {"front": None, "rear": None, "speed": None}
         self._rx_in_period = {"front": 0, "rear": 0, "speed": 0}
@@ -184,15 +245,20 @@ class ComfortNode(Node):
         for channel, topic in (("front", TOPIC_FRONT), ("rear", TOPIC_REAR)):
             buf = self._buffers[channel]
             if raw_imu:
-                sub = self.create_subscription(Imu, topic, buf.append, qos_in, raw=True)
+                sub = self.create_subscription(Imu, topic, self._raw_imu_callback(buf), qos_in,
+                                               raw=True)
             else:
                 sub = self.create_subscription(Imu, topic, self._imu_callback(buf), qos_in)
             self._topics[channel] = sub.topic_name
             self._input_subs[channel] = sub
         speed_buf = self._buffers["speed"]
 
+        wake = self._wake
+
         def on_speed(msg: TwistStamped) -> None:
             speed_buf.append((_stamp_s(msg.header.stamp), msg.twist.linear.x))
+            if self._wake_ns != _WAKE_NEVER:
+                wake.set()
 
         sub = self.create_subscription(TwistStamped, TOPIC_SPEED, on_speed, qos_in)
         self._topics["speed"] = sub.topic_name
@@ -217,12 +283,33 @@ class ComfortNode(Node):
             f"publish_period_s={settings.publish_period_s:g}")
 
     # -- callbacks (cheap) -----------------------------------------------------------------
-    @staticmethod
-    def _imu_callback(buf: _Buffer) -> Callable[[Imu], None]:
+    def _imu_callback(self, buf: _Buffer) -> Callable[[Imu], None]:
+        wake = self._wake
+
         def on_imu(msg: Imu) -> None:
-            buf.append((_stamp_s(msg.header.stamp), msg.linear_acceleration.z))
+            stamp = msg.header.stamp
+            buf.append((_stamp_s(stamp), msg.linear_acceleration.z))
+            if stamp.sec * _NS_PER_S + stamp.nanosec >= self._wake_ns:
+                wake.set()
 
         return on_imu
+
+    def _raw_imu_callback(self, buf: _Buffer) -> Callable[[bytes], None]:
+        """Append the CDR bytes; read only the stamp (to wake the worker at a boundary)."""
+        wake = self._wake
+        append = buf.append
+        unpack = _CDR_STAMP.unpack_from
+
+        def on_raw_imu(data: bytes) -> None:
+            append(data)
+            try:
+                sec, nanosec = unpack(data, 4)
+            except struct.error:  # too short: the decoder reports it
+                return
+            if sec * _NS_PER_S + nanosec >= self._wake_ns:
+                wake.set()
+
+        return on_raw_imu
 
     def _on_settings_changed(self, old: Settings, new: Settings) -> None:
         with self._pending_lock:
@@ -252,10 +339,19 @@ class ComfortNode(Node):
         """Resolved input topic names by channel."""
         return dict(self._topics)
 
+    def received_counts(self) -> dict[str, int]:
+        """Messages received per channel (``"front"``, ``"rear"``, ``"speed"``) since start,
+        whether the worker has processed them yet or not."""
+        return {channel: buf.count() for channel, buf in self._buffers.items()}
+
     # -- worker ----------------------------------------------------------------------------
     def _run_worker(self) -> None:
         next_diag = time.monotonic() + self.diagnostics_period_s
-        while not self._stop.wait(self.worker_period_s):
+        while True:
+            self._wake.wait(self.worker_period_s)
+            self._wake.clear()
+            if self._stop.is_set():
+                break
             try:
                 self.process_pending()
                 if time.monotonic() >= next_diag:
@@ -290,9 +386,14 @@ class ComfortNode(Node):
                 self._rx_in_period[channel] += len(items)
                 if self.raw_imu:
                     batch = decode_imu_messages(items)
+                    self._undecodable[channel] += batch.undecodable
                 else:
                     arr = np.asarray(items, dtype=float)
                     batch = _Batch(arr[:, 0], arr[:, 1])
+                if batch.stamps_s.size:
+                    latest = float(np.max(batch.stamps_s))
+                    if latest > self._last_imu_s.get(channel, -math.inf):
+                        self._last_imu_s[channel] = latest
                 self._push(lambda b=batch, c=channel: self._pipeline.push_imu(c, b.stamps_s,
                                                                                b.values))
             items = self._buffers["speed"].take()
@@ -304,7 +405,18 @@ class ComfortNode(Node):
             outputs = self._pipeline.pop_outputs()
             for out in outputs:
                 self._publish_output(out)
+            self._set_wake_boundary()
             return len(outputs)
+
+    def _set_wake_boundary(self) -> None:
+        """Wake at the first publish boundary past what both journal boxes have delivered."""
+        if len(self._last_imu_s) < 2:
+            self._wake_ns = _WAKE_NEVER
+            return
+        period_s = self._settings.publish_period_s
+        lowest = min(self._last_imu_s.values())
+        self._wake_ns = int(round((math.floor(lowest / period_s + 1e-9) + 1) * period_s
+                                  * _NS_PER_S))
 
     def _push(self, call: Callable[[], None]) -> None:
         try:
@@ -340,6 +452,13 @@ class ComfortNode(Node):
         prefix = self.get_name()
         status = self._pipeline.status()
         drops = _drops_by_channel(self._pipeline)
+        for channel, n in self._undecodable.items():
+            if n:  # messages, beside the pipeline's segment counts
+                drops.setdefault(channel, {})["undecodable"] = n
+        for channel, info in status.channels.items():
+            for reason, n in getattr(info, "samples_flagged", {}).items():
+                if n:  # bad samples as they arrive, before their segments complete
+                    drops.setdefault(channel, {})[f"{reason} samples"] = int(n)
         channels = []
         for channel in ("front", "rear", "speed"):
             total = dict(drops.get(channel, {}))
@@ -374,6 +493,7 @@ class ComfortNode(Node):
     def stop_worker(self, timeout_s: float = 5.0) -> None:
         """Stop the worker thread (idempotent)."""
         self._stop.set()
+        self._wake.set()
         if self._worker is not None and self._worker is not threading.current_thread():
             self._worker.join(timeout_s)
         self._worker = None
