@@ -6,7 +6,7 @@ they run one after another, never in parallel, so that they do not measure each 
 writes its own figures under ``docs/``; afterwards the generated part of
 ``docs/performance.md`` (between the ``figures:begin`` / ``figures:end`` markers) is rebuilt
 from ``docs/bench_input_rate.json``, ``docs/bench_latency.json`` and the tables of
-``docs/bench_replay.md`` and ``docs/bench_model.md``.
+``docs/bench_replay.md``, ``docs/bench_pipeline.md`` and ``docs/bench_model.md``.
 
 Run: ``.venv/bin/python bench/run_all.py [--only NAME ...] [--report-only]``.
 """
@@ -195,6 +195,8 @@ def figures_section() -> str:
     out += rows
     for name, title, cmd in (
             ("bench_replay.md", "Offline replay", ".venv/bin/python bench/bench_replay.py"),
+            ("bench_pipeline.md", "Pipeline per output",
+             ".venv/bin/python bench/bench_pipeline.py"),
             ("bench_model.md", "Model", ".venv/bin/python bench/bench_model.py")):
         table = _md_table(DOCS / name)
         if table:
