@@ -233,8 +233,9 @@ def test_unowned_parameters_are_accepted(ros_context) -> None:
         node.destroy_node()
 
 
-def test_docs_list_every_parameter() -> None:
-    text = (ROOT / "docs" / "node.md").read_text()
+@pytest.mark.parametrize("doc", ["docs/node.md", "README.md"])
+def test_docs_list_every_parameter(doc: str) -> None:
+    text = (ROOT / doc).read_text()
     rows = {line.split("|")[1].strip().strip("`"): line for line in text.splitlines()
             if line.startswith("| `")}
     for name, spec in PARAMETERS.items():
