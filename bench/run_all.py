@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import re
 import subprocess
 import sys
@@ -32,22 +31,11 @@ END = "<!-- figures:end -->"
 
 
 def machine() -> dict[str, str]:
-    model = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        import numpy as np
+    """nproc, CPU model, Python and numpy versions (as the input-rate benchmark reports)."""
+    sys.path.insert(0, str(BENCH))
+    from bench_input_rate import machine_info
 
-        numpy_version = np.__version__
-    except ImportError:
-        numpy_version = "not installed"
-    return {"nproc": str(os.cpu_count()), "cpu": model, "python": platform.python_version(),
-            "numpy": numpy_version}
+    return machine_info()
 
 
 def _load(name: str) -> dict | None:
