@@ -202,13 +202,19 @@ def _chunk_spans(path: Path) -> list[tuple[int, int, int]]:
     return spans
 
 
-def test_truncated_file_recovers_everything_before_the_cut(tmp_path: Path) -> None:
-    path = tmp_path / "cut.mcap"
+def _write_chunked_imu_bag(path: Path) -> list[bytes]:
+    """A bare .mcap of 3000 front Imu messages in 64 KiB chunks; returns the payloads."""
     stamps = T0 + np.arange(3000, dtype=np.int64) * 1_000_000
     datas = cdr.encode_imu_batch(stamps, "front", np.arange(3000, dtype=float))
     with BagWriter(path, bare_mcap=True, chunk_size=64 * 1024) as bag:
         bag.add_topic(FRONT, "sensor_msgs/msg/Imu")
         bag.write_many(FRONT, datas, stamps)
+    return datas
+
+
+def test_truncated_file_recovers_everything_before_the_cut(tmp_path: Path) -> None:
+    path = tmp_path / "cut.mcap"
+    datas = _write_chunked_imu_bag(path)
     spans = _chunk_spans(path)
     assert len(spans) >= 6
     start, length, _ = spans[4]
@@ -245,11 +251,7 @@ class BytesIOFile:
 
 def test_corrupt_chunk_is_skipped_and_reported(tmp_path: Path) -> None:
     path = tmp_path / "bad.mcap"
-    stamps = T0 + np.arange(3000, dtype=np.int64) * 1_000_000
-    datas = cdr.encode_imu_batch(stamps, "front", np.arange(3000, dtype=float))
-    with BagWriter(path, bare_mcap=True, chunk_size=64 * 1024) as bag:
-        bag.add_topic(FRONT, "sensor_msgs/msg/Imu")
-        bag.write_many(FRONT, datas, stamps)
+    datas = _write_chunked_imu_bag(path)
     spans = _chunk_spans(path)
     start, length, lost = spans[2]
     blob = bytearray(path.read_bytes())
