@@ -112,22 +112,9 @@ def _finite(value: Any) -> Any:
 
 
 def _pipeline_drops(pipeline: Any) -> dict[str, dict[str, int]]:
-    """The pipeline's drop counters as ``{channel: {reason: n}}`` (shape-tolerant)."""
-    drops = getattr(pipeline, "drops", None)
-    if callable(drops):
-        drops = drops()
-    out: dict[str, dict[str, int]] = {}
-    if not isinstance(drops, Mapping):
-        return out
-    for key, value in drops.items():
-        if isinstance(value, Mapping):
-            for reason, n in value.items():
-                out.setdefault(str(key), {})[str(reason)] = int(n)
-        elif isinstance(key, tuple) and len(key) == 2:
-            out.setdefault(str(key[0]), {})[str(key[1])] = int(value)
-        else:
-            out.setdefault("", {})[str(key)] = int(value)
-    return out
+    """The pipeline's drop counters as ``{channel: {reason: n}}`` with plain ints."""
+    return {str(channel): {str(reason): int(n) for reason, n in reasons.items()}
+            for channel, reasons in pipeline.drops.items()}
 
 
 @dataclass(frozen=True)
