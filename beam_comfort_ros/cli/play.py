@@ -17,6 +17,8 @@ import argparse
 import sys
 import time
 
+from ..ros.session import absolute_topic
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("play", help="publish a recording on DDS (like ros2 bag play)",
@@ -39,10 +41,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _normalise(topic: str) -> str:
-    return topic if topic.startswith("/") else "/" + topic
-
-
 def parse_remaps(items: list[str]) -> dict[str, str]:
     """``["a:=b", ...]`` → ``{"/a": "/b"}``; raises ParameterError on a malformed item."""
     from ..core.errors import ParameterError
@@ -52,7 +50,7 @@ def parse_remaps(items: list[str]) -> dict[str, str]:
         src, sep, dst = item.partition(":=")
         if not sep or not src.strip() or not dst.strip():
             raise ParameterError("--remap", item, "expected FROM:=TO")
-        out[_normalise(src.strip())] = _normalise(dst.strip())
+        out[absolute_topic(src.strip())] = absolute_topic(dst.strip())
     return out
 
 
@@ -91,11 +89,11 @@ class Player:
         self.args = args
         self.remaps = remaps
         self.reader = BagReader(args.bag)
-        wanted = {_normalise(t) for t in args.topics} if args.topics else None
+        wanted = {absolute_topic(t) for t in args.topics} if args.topics else None
         self.topics = {name: info for name, info in self.reader.topics.items()
-                       if wanted is None or _normalise(name) in wanted}
+                       if wanted is None or absolute_topic(name) in wanted}
         if wanted is not None:
-            missing = wanted - {_normalise(t) for t in self.topics}
+            missing = wanted - {absolute_topic(t) for t in self.topics}
             for name in sorted(missing):
                 print(f"beam-comfort play: topic {name} is not in the bag", file=sys.stderr)
         self._reported = 0
@@ -153,7 +151,7 @@ class Player:
             if not offered and info.msgtype in ("sensor_msgs/msg/Imu",):
                 offered = [SENSOR_DATA_QOS]
             qos = playback_qos(offered)
-            target = self.remaps.get(_normalise(name), name)
+            target = self.remaps.get(absolute_topic(name), name)
             publishers[name] = node.create_publisher(cls, target, qos)
         return publishers
 

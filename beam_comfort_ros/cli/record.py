@@ -18,6 +18,8 @@ import sys
 import threading
 import time
 
+from ..ros.session import absolute_topic
+
 EXCLUDED_BY_DEFAULT = ("/rosout", "/parameter_events")
 
 #: Subscription queue depth: a second of 2 x 1 kHz journal boxes and more.
@@ -37,10 +39,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="look for new topics every S seconds (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=run)
-
-
-def _normalise(topic: str) -> str:
-    return topic if topic.startswith("/") else "/" + topic
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,7 +96,7 @@ class Recorder:
 
     def __init__(self, args: argparse.Namespace) -> None:
         self.args = args
-        self.wanted = [_normalise(t) for t in args.topics] if args.topics else None
+        self.wanted = [absolute_topic(t) for t in args.topics] if args.topics else None
         self.subscriptions: dict[str, object] = {}
         self.received = 0
         self._lock = threading.Lock()

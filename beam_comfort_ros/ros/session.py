@@ -52,3 +52,8 @@ def tool_session(node_name: str,
         rclpy.try_shutdown(context=context)
         for s, handler in previous.items():
             signal.signal(s, handler)
+
+
+def absolute_topic(topic: str) -> str:
+    """``"speed"`` → ``"/speed"``: topic names as a recording and the ROS graph list them."""
+    return topic if topic.startswith("/") else "/" + topic
