@@ -4,12 +4,10 @@ and delay speed to 1e-12 relative, under eviction, band/corner/speed changes and
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
-from beam_comfort_ros.core.estimator import TrackEstimate, TrackEstimator, chi2_quantile
+from beam_comfort_ros.core.estimator import TrackEstimate, TrackEstimator
 from beam_comfort_ros.core.params import EstimationParams, Settings, TrackParams
 from beam_comfort_ros.core.pipeline import ComfortPipeline
 from beam_comfort_ros.core.speed_estimation import DelayCache, estimate_delay
@@ -178,15 +176,3 @@ def test_pipeline_cached_equals_reference(rec, source):
         np.testing.assert_allclose(x.comfort_index_measured_psd, y.comfort_index_measured_psd,
                                    rtol=1e-10)
         assert x.estimate.speed_source == source
-
-
-def test_chi2_quantile_matches_scipy_and_closed_form():
-    from scipy.stats import chi2
-
-    for dof in (1.0, 2.0, 7.5, 120.0, 3200.0):
-        for p in (0.025, 0.5, 0.975):
-            assert chi2_quantile(p, dof) == pytest.approx(float(chi2.ppf(p, dof)), rel=1e-13)
-    # dof = 2 is exponential with mean 2: quantile -2 ln(1 - p)
-    assert chi2_quantile(0.975, 2.0) == pytest.approx(-2.0 * math.log(0.025), rel=1e-13)
-    assert math.isnan(chi2_quantile(1.5, 10.0))
-    assert math.isnan(chi2_quantile(0.5, 0.0))

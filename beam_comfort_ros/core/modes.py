@@ -22,7 +22,6 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import brentq
 
 from .errors import ParameterError
 
@@ -35,14 +34,29 @@ def _root_function(x: float) -> float:
     return math.cos(x) - 1.0 / math.cosh(x)
 
 
+def _bisect_root(lo: float, hi: float) -> float:
+    """The root of :func:`_root_function` in ``[lo, hi]`` (a sign change), to the last bit:
+    of the two neighbouring doubles around the sign change, the one nearer to zero."""
+    f_lo, f_hi = _root_function(lo), _root_function(hi)
+    while True:
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            return lo if abs(f_lo) <= abs(f_hi) else hi
+        f_mid = _root_function(mid)
+        if f_mid == 0.0:
+            return mid
+        if (f_mid > 0.0) == (f_lo > 0.0):
+            lo, f_lo = mid, f_mid
+        else:
+            hi, f_hi = mid, f_mid
+
+
 @lru_cache(maxsize=1)
 def _all_roots() -> tuple[float, ...]:
-    roots = []
-    for j in range(1, MAX_BENDING_MODES + 1):
-        centre = (2 * j + 1) * math.pi / 2.0
-        roots.append(brentq(_root_function, centre - math.pi / 4, centre + math.pi / 4,
-                            xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200))
-    return tuple(roots)
+    # one root in each [(2j + 1) pi / 2 -+ pi / 4]: cos changes sign there, 1/cosh is tiny
+    return tuple(_bisect_root((2 * j + 1) * math.pi / 2.0 - math.pi / 4,
+                              (2 * j + 1) * math.pi / 2.0 + math.pi / 4)
+                 for j in range(1, MAX_BENDING_MODES + 1))
 
 
 def _check_count(n_bending: int) -> int:
