@@ -165,3 +165,41 @@ def test_measured_psd_function_uses_fit_outside_range():
     om = np.array([1e-3, 0.5, 50.0])
     np.testing.assert_allclose(e.measured_psd_function(om), e.spatial_psd_function(om),
                                rtol=0.01)
+
+
+def _rho_sum_pairwise(start_s, chans, speeds, keys, nbins, car_length_m):
+    """The dof pair sum written out over every pair of segments (the definition)."""
+    from beam_comfort_ros.core.estimator import hann_pair_correlation
+
+    u = [s - (car_length_m / v if c == "rear" else 0.0)
+         for s, c, v in zip(start_s, chans, speeds, strict=True)]
+    total = 0.0
+    for i in range(len(u)):
+        for j in range(len(u)):
+            if keys[i] != keys[j]:
+                continue  # other geometries share no bins
+            d = abs(u[i] - u[j]) / (keys[i][0] / keys[i][1])
+            total += float(hann_pair_correlation(np.array([d]), nbins[i])[0])
+    return total
+
+
+def test_dof_pair_sum_equals_the_sum_over_all_pairs() -> None:
+    """The banded walk over sorted starts gives the full double sum: two geometries, equal
+    starts, rear boxes delayed by l / v, pairs at and beyond one segment length."""
+    from beam_comfort_ros.core.estimator import _rho_sum
+
+    rng = np.random.default_rng(12)
+    n = 40
+    starts = np.sort(rng.uniform(0.0, 60.0, size=n))
+    starts[5] = starts[4]  # two segments starting together
+    chans = ["front" if k % 2 else "rear" for k in range(n)]
+    speeds = rng.uniform(20.0, 90.0, size=n).tolist()
+    keys = [(4000, 1000.0) if k % 3 else (800, 200.0) for k in range(n)]
+    nbins = [117 if k % 3 else 29 for k in range(n)]
+    got = _rho_sum(starts, chans, speeds, keys, nbins, 13.0)
+    ref = _rho_sum_pairwise(starts.tolist(), chans, speeds, keys, nbins, 13.0)
+    assert got == pytest.approx(ref, rel=1e-12)
+    # one segment alone: only its own bins
+    alone = _rho_sum(starts[:1], chans[:1], speeds[:1], keys[:1], nbins[:1], 13.0)
+    assert alone == pytest.approx(_rho_sum_pairwise(starts[:1].tolist(), chans[:1],
+                                                    speeds[:1], keys[:1], nbins[:1], 13.0))

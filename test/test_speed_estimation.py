@@ -15,8 +15,9 @@ def _segs(stamps, x, segment_s=4.0):
     return StreamingWelch(segment_s, 0.5).push(stamps, x)
 
 
+# 500 Hz: the coarse correlation on the sample grid; 200 and 100 Hz: zero-padded 2x and 3x
 @pytest.mark.parametrize("speed_mps,rate_hz", [(83.333, 500.0), (83.333, 200.0),
-                                               (41.667, 200.0)])
+                                               (41.667, 200.0), (83.333, 100.0)])
 def test_delay_speed_within_one_percent(speed_mps, rate_hz):
     rec = synthesize(seconds=30.0, rate_hz=rate_hz, speed_mps=speed_mps, seed=7)
     d = estimate_delay(_segs(rec.imu_stamps_s, rec.front_mps2),

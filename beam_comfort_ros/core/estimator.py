@@ -57,6 +57,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
+from .chi2 import chi2_quantile
 from .errors import ParameterError
 from .params import EstimationParams, TrackParams
 from .track_spectrum import ore_shape
@@ -85,11 +86,15 @@ def _hann_corr_table() -> NDArray[np.float64]:
     norm = float(np.sum(w * w))
     out = np.empty((_D_TABLE.size, 2 * _LAG_MAX + 1))
     lag = np.arange(-_LAG_MAX, _LAG_MAX + 1)
-    for i, d in enumerate(_D_TABLE):
-        u = tt + d
+    mid = _D_TABLE.size // 2  # _D_TABLE[mid] = 0; the table is symmetric about it
+    rows = 256  # offsets transformed together (a 4 MB block)
+    for i in range(mid, _D_TABLE.size, rows):
+        u = tt[None, :] + _D_TABLE[i:i + rows, None]
         w2 = np.where((u >= 0) & (u < 1), 0.5 - 0.5 * np.cos(2 * np.pi * u), 0.0)
-        spec = np.fft.fft(w * w2)
-        out[i] = np.abs(spec[lag % nref]) ** 2 / norm ** 2
+        spec = np.fft.fft(w[None, :] * w2, axis=1)
+        out[i:i + rows] = np.abs(spec[:, lag % nref]) ** 2 / norm ** 2
+    # offset -D with lag -Delta is offset D with lag Delta (the two segments swapped)
+    out[:mid] = out[:mid:-1, ::-1]
     return out
 
 
@@ -279,30 +284,39 @@ def fit_a_v(segments: Iterable[tuple[str, WelchSegment, float]], band_hz: tuple[
                      omega_r_rad_m=wr)
 
 
+@lru_cache(maxsize=64)
+def _self_correlation(n_bins: int) -> float:
+    """:func:`hann_pair_correlation` of a segment with itself."""
+    return float(hann_pair_correlation(np.zeros(1), n_bins)[0])
+
+
 def _rho_sum(start_s: NDArray[np.float64], chans: list[str], speeds: list[float],
              keys: list[tuple[int, float]], nbins: list[int], car_length_m: float) -> float:
     """``sum_ij rho_ij`` of the (segment, bin) ratios (see the module docstring)."""
-    delay = np.where(np.array(chans) == "rear", car_length_m / np.array(speeds), 0.0)
-    u = start_s - delay
+    # the rear box sees the same rail l / v later
+    u = np.asarray(start_s, dtype=float) - np.array(
+        [car_length_m / v if c == "rear" else 0.0 for c, v in zip(chans, speeds, strict=True)])
     rho_sum = 0.0
-    key_arr = np.array([hash(k) for k in keys])
-    for key in np.unique(key_arr):
-        sel = np.flatnonzero(key_arr == key)
-        nperseg, fs = keys[sel[0]]
+    geometries = [keys[0]] if keys.count(keys[0]) == len(keys) else sorted(set(keys))
+    for key in geometries:
+        sel = [i for i, k in enumerate(keys) if k == key] if len(geometries) > 1 else None
+        first = 0 if sel is None else sel[0]
+        nperseg, fs = key
         seg_len = nperseg / fs
         # bins in band are the same for one geometry; use their count
-        nb = nbins[sel[0]]
-        uu = np.sort(u[sel])
-        # only pairs less than one segment length apart are correlated: walk the band of
-        # the sorted start times (C(-D) = C(D), so each off-diagonal pair counts twice)
-        rho_sum += uu.size * float(hann_pair_correlation(np.zeros(1), nb)[0])
-        j = 1
-        while j < uu.size:
-            d = (uu[j:] - uu[:-j]) / seg_len
-            if not np.any(d < 1.0):
-                break
+        nb = nbins[first]
+        uu = np.sort(u if sel is None else u[sel])
+        # only pairs less than one segment length apart are correlated (C(-D) = C(D), so
+        # each off-diagonal pair counts twice); the pairs lie in a band of the sorted starts
+        rho_sum += uu.size * _self_correlation(nb)
+        reach = int(np.max(np.searchsorted(uu, uu + seg_len) - np.arange(uu.size)))
+        if reach > 1:
+            i = np.arange(uu.size)[:, None]
+            j = i + np.arange(1, reach)[None, :]
+            inside = j < uu.size
+            d = (uu[np.minimum(j, uu.size - 1)] - uu[i]) / seg_len
+            d = d[inside & (d < 1.0)]
             rho_sum += 2.0 * float(np.sum(hann_pair_correlation(d, nb)))
-            j += 1
     return rho_sum
 
 
@@ -312,20 +326,6 @@ def chi2_interval(a_v: float, dof: float, level: float = 0.95) -> tuple[float, f
     lo = a_v * dof / chi2_quantile(1 - alpha / 2, dof)
     hi = a_v * dof / chi2_quantile(alpha / 2, dof)
     return (lo, hi)
-
-
-def chi2_quantile(p: float, dof: float) -> float:
-    """Quantile ``p`` of the chi^2 distribution with ``dof`` degrees of freedom.
-
-    ``2 gammaincinv(dof / 2, p)``, the expression ``scipy.stats.chi2.ppf`` evaluates, without
-    importing ``scipy.stats`` (slow to import). NaN outside ``0 <= p <= 1`` or for
-    ``dof <= 0``.
-    """
-    from scipy.special import gammaincinv
-
-    if not (0.0 <= p <= 1.0) or not dof > 0:
-        return math.nan
-    return float(2.0 * gammaincinv(0.5 * dof, p))
 
 
 def grid_average(omegas: list[NDArray[np.float64]], szs: list[NDArray[np.float64]],
@@ -496,6 +496,26 @@ class _FitCache:
                                                      omega_r_rad_m), strict=True):
                 self._terms[seg] = terms
 
+    def collect(self, items: list[tuple[str, WelchSegment, float]], band_hz: tuple[float, float],
+                omega_c_rad_m: float, omega_r_rad_m: float) -> list[_SegmentTerms]:
+        """The terms of every item (computed where missing or out of date)."""
+        tail = (band_hz[0], band_hz[1], omega_c_rad_m, omega_r_rad_m)
+        known = self._terms
+        out: list[_SegmentTerms | None] = []
+        missing = []
+        for item in items:
+            t = known.get(item[1])
+            if t is None or t.key != (item[2], *tail):
+                t = None
+                missing.append(item)
+            out.append(t)
+        if missing:
+            self.prefetch(missing, band_hz, omega_c_rad_m, omega_r_rad_m)
+            out = [t if t is not None else self.terms(seg, v, band_hz, omega_c_rad_m,
+                                                      omega_r_rad_m)
+                   for t, (_, seg, v) in zip(out, items, strict=True)]
+        return out  # type: ignore[return-value]
+
     def retain(self, segments: Iterable[WelchSegment]) -> None:
         """Forget every entry but those of ``segments``."""
         keep = set(segments)
@@ -526,9 +546,7 @@ def _fit_a_v_cached(items: list[tuple[str, WelchSegment, float]], band_hz: tuple
     speeds: list[float] = []
     values: list[NDArray[np.float64]] = []
     counts: list[NDArray[np.float64]] = []
-    cache.prefetch(items, band_hz, wc, wr)
-    for channel, seg, v in items:
-        t = cache.terms(seg, v, band_hz, wc, wr)
+    for (channel, seg, v), t in zip(items, cache.collect(items, band_hz, wc, wr), strict=True):
         if t.n_bins == 0:
             continue
         m += t.n_bins

@@ -6,8 +6,8 @@ of the two channels cut at (nearly) the same times, the averaged cross-spectrum
 ``G(f) = <X_front(f)* X_rear(f)>`` has phase ``-2 pi f tau``.
 
 1. Coarse delay: the peak of the phase-transform cross-correlation (``G/|G|`` in the band,
-   zero-padded inverse transform, 8x finer than a sample), searched over ``|tau| < T/2``
-   (``T`` the segment length).
+   inverse transform, zero-padded until its lags are at most ``1 / (8 f_max)`` apart,
+   ``f_max`` the band's top), searched over ``|tau| < T/2`` (``T`` the segment length).
 2. Refinement: a weighted least-squares slope of the residual phase ``angle(G e^{i 2 pi f
    tau0})`` against ``f`` (no wrapping left), weights ``gamma^2 / (1 - gamma^2)`` (the
    inverse phase variance, ``gamma^2`` the magnitude-squared coherence), twice.
@@ -195,28 +195,31 @@ def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
     with np.errstate(invalid="ignore", divide="ignore"):
         coh_band = np.abs(g_band) ** 2 / (pff * prr)
     coh_band = np.nan_to_num(coh_band, nan=0.0)
-    # coarse: phase-transform cross-correlation
-    pad = 8
+    # coarse: phase-transform cross-correlation, on lags at most 1/8 of the period of the
+    # band's top frequency apart (the refinement then sees residual phases below pi/8)
+    fb = freq[band]
+    pad = max(1, math.ceil(8.0 * float(fb[-1]) / fs))
     nfft = pad * nperseg
     spec = np.zeros(nfft // 2 + 1, dtype=np.complex128)
     mag = np.abs(g_band)
-    spec[: freq.size][band] = np.where(mag > 0, g_band / np.where(mag > 0, mag, 1), 0)
+    spec[: freq.size][band] = np.divide(g_band, mag, out=np.zeros_like(g_band),
+                                        where=mag > 0)
     # the correlation of front with rear peaks at lag +tau: R(lag) = sum G e^{+i 2 pi f lag}
     corr = np.fft.irfft(spec, n=nfft)
     lags, search = _lag_grid(nfft, pad, fs, nperseg)
-    k = int(np.argmax(np.where(search, corr, -np.inf)))
-    tau = float(lags[k])
-    fb = freq[band]
+    corr[~search] = -np.inf
+    tau = float(lags[int(np.argmax(corr))])
     cb = np.clip(coh_band, 0.0, 1.0 - 1e-12)
     w = cb / (1.0 - cb)
-    var_tau = math.inf
+    wfb = w * fb
+    den = float(np.sum(wfb * fb))
+    if den <= 0:
+        return None
+    two_pi_fb = 2 * np.pi * fb
     for _ in range(2):
-        resid = np.angle(g_band * np.exp(2j * np.pi * fb * tau))
-        den = float(np.sum(w * fb * fb))
-        if den <= 0:
-            return None
-        tau += float(-np.sum(w * fb * resid) / (2 * np.pi * den))
-        var_tau = 1.0 / (4 * np.pi ** 2 * 2 * n * den)
+        resid = np.angle(g_band * np.exp(1j * two_pi_fb * tau))
+        tau += float(-np.sum(wfb * resid) / (2 * np.pi * den))
+    var_tau = 1.0 / (4 * np.pi ** 2 * 2 * n * den)
     std = math.sqrt(var_tau) if math.isfinite(var_tau) else math.inf
     if tau == 0:
         return DelayEstimate(tau, math.inf, float(np.mean(cb)), std, math.inf, n)
