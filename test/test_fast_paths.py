@@ -142,6 +142,116 @@ def test_bulk_decoders_equal_rclpy_on_every_bag(tmp_path: Path) -> None:
     assert checked.get(synth, 0) == 2 * 2400 + 120
 
 
+def test_value_decoders_equal_rclpy_on_every_bag(tmp_path: Path) -> None:
+    """What replay decodes (stamp + accel z / linear x, straight from the chunk buffer) equals
+    deserialize_message for every Imu/TwistStamped message of every bag."""
+    bags = _candidate_bags() + [_synth_bag(tmp_path)]
+    checked = 0
+    for bag in bags:
+        reader = BagReader(bag)
+        wanted = [t for t, info in reader.topics.items()
+                  if info.msgtype in (cdr.IMU_TYPE, cdr.TWIST_STAMPED_TYPE)]
+        for batch in reader.message_batches(wanted):
+            imu = batch.msgtype == cdr.IMU_TYPE
+            decode = cdr.decode_accel_z_buffer if imu else cdr.decode_linear_x_buffer
+            got = decode(batch.buffer, batch.data_offsets, batch.data_lengths)
+            assert got.errors == () and got.index.tolist() == list(range(len(batch)))
+            msgs = [deserialize_message(d, Imu if imu else TwistStamped) for d in batch.datas]
+            assert got.stamps_ns.tolist() == [_stamp_ns(m) for m in msgs]
+            ref = [m.linear_acceleration.z if imu else m.twist.linear.x for m in msgs]
+            assert _same_bits(got.values, ref)
+            checked += len(batch)
+    assert checked >= 2 * 2400 + 120
+
+
+def test_value_decoders_equal_rclpy_on_odd_messages() -> None:
+    """Frame ids of every length, multi-byte UTF-8, mixed lengths, extreme values."""
+    rng = np.random.default_rng(8)
+    msgs = [_odd_imu(rng, FRAME_IDS[(3 * k) % len(FRAME_IDS)], k) for k in range(3 * 23)]
+    datas = [bytes(serialize_message(m)) for m in msgs]
+    buffer = b"".join(datas)
+    lengths = np.array([len(d) for d in datas])
+    offsets = np.concatenate(([0], np.cumsum(lengths)[:-1]))
+    got = cdr.decode_accel_z_buffer(buffer, offsets, lengths)
+    assert got.errors == () and len(got) == len(msgs)
+    assert got.stamps_ns.tolist() == [_stamp_ns(m) for m in msgs]
+    assert _same_bits(got.values, [m.linear_acceleration.z for m in msgs])
+    full = cdr.decode_imu_buffer(buffer, offsets, lengths)
+    assert _same_bits(got.values, full.accel_mps2[:, 2])
+    twists = []
+    for k, frame_id in enumerate(FRAME_IDS):
+        m = TwistStamped()
+        m.header.stamp.sec, m.header.stamp.nanosec = 1_700_000_000 + k, 999_999_999 - k
+        m.header.frame_id = frame_id
+        m.twist.linear.x = [math.nan, -0.0, math.inf, 5e-324, 83.333][k % 5]
+        twists.append(m)
+    datas = [bytes(serialize_message(m)) for m in twists]
+    lengths = np.array([len(d) for d in datas])
+    offsets = np.concatenate(([0], np.cumsum(lengths)[:-1]))
+    got = cdr.decode_linear_x_buffer(b"".join(datas), offsets, lengths)
+    assert got.stamps_ns.tolist() == [_stamp_ns(m) for m in twists]
+    assert _same_bits(got.values, [m.twist.linear.x for m in twists])
+    # a cut payload is reported, not decoded
+    bad = cdr.decode_linear_x_buffer(datas[3][:-8], np.array([0]), np.array([len(datas[3]) - 8]))
+    assert len(bad) == 0 and len(bad.errors) == 1
+
+
+def test_joint_state_encoder_equals_rclpy() -> None:
+    """The outputs replay writes: rclpy reads them back field for field, and rclpy's own bytes
+    agree with them wherever the encoder writes (rclpy leaves its padding bytes uninitialised
+    and appends a few bytes after the last field)."""
+    from sensor_msgs.msg import JointState
+
+    from beam_comfort_ros.core.pipeline import ComfortOutput
+    from beam_comfort_ros.ros import conversions
+
+    cases = []
+    for frame_id in ("", "car_body", "track", "é"):
+        for names in ([], ["x=0m"], ["x=0m", "x=1.625m", "a_v_low_m_rad"]):
+            for n_pos, n_vel, n_eff in ((0, 0, 0), (len(names), 0, 0), (1, 2, 3)):
+                cases.append((frame_id, names, n_pos, n_vel, n_eff))
+    rng = np.random.default_rng(4)
+    for frame_id, names, n_pos, n_vel, n_eff in cases:
+        sec, nanosec = int(rng.integers(-(2**31), 2**31 - 1)), int(rng.integers(0, 10**9))
+        pos, vel, eff = (rng.normal(size=n).tolist() for n in (n_pos, n_vel, n_eff))
+        if pos:
+            pos[0] = math.nan
+        ours = cdr.encode_joint_state(sec, nanosec, frame_id, names, pos, vel, eff)
+        msg = deserialize_message(ours, JointState)
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (sec, nanosec)
+        assert msg.header.frame_id == frame_id and list(msg.name) == names
+        for got, want in ((msg.position, pos), (msg.velocity, vel), (msg.effort, eff)):
+            assert _same_bits(list(got), want)
+        theirs = bytes(serialize_message(msg))
+        assert len(theirs) >= len(ours)
+        assert all(a == b for a, b in zip(ours, theirs, strict=False) if a != 0)
+    # and the two output builders: the message object and the bytes carry the same fields
+    out = ComfortOutput(stamp_s=1_700_000_123.25, estimate=_any_estimate(),
+                        positions_m=np.array([0.0, 6.5, 13.0]),
+                        comfort_index=np.array([0.4, 0.2, 0.5]),
+                        comfort_index_measured_psd=np.array([0.41, 0.19, 0.52]))
+    for fields in (conversions.comfort_profile_fields(out),
+                   conversions.track_estimate_fields(out)):
+        back = deserialize_message(fields.to_cdr(), JointState)
+        ref = fields.to_msg()
+        assert back.header == ref.header and list(back.name) == list(ref.name)
+        for a, b in ((back.position, ref.position), (back.velocity, ref.velocity),
+                     (back.effort, ref.effort)):
+            assert _same_bits(list(a), list(b))
+    with pytest.raises(Exception, match="builtin_interfaces/Time"):
+        cdr.encode_joint_state(2**31, 0, "", [], [], [], [])
+
+
+def _any_estimate():
+    from beam_comfort_ros.core.estimator import TrackEstimate
+
+    return TrackEstimate(stamp_s=1_700_000_123.25, a_v_m_rad=6e-7, a_v_ci95=(5.5e-7, 6.5e-7),
+                         speed_mps=83.3, segments=58, dof=3000.0, fit_residual=0.1,
+                         omega_rad_m=np.array([0.1, 1.0]), spatial_psd=np.array([1e-6, 1e-8]),
+                         omega_c_rad_m=0.8246, omega_r_rad_m=0.0206, speed_source="topic",
+                         delay_speed_mps=83.2, delay_coherence=0.9)
+
+
 def test_bag_batches_equal_one_by_one_messages(tmp_path: Path) -> None:
     """The reader's chunk batches hold the same payloads, in order, as its message iterator."""
     bag = _synth_bag(tmp_path, seconds=6.0)

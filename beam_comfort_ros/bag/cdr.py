@@ -1,4 +1,5 @@
-"""Fast CDR codecs of ``sensor_msgs/msg/Imu`` and ``geometry_msgs/msg/TwistStamped``.
+"""Fast CDR codecs of ``sensor_msgs/msg/Imu`` and ``geometry_msgs/msg/TwistStamped``
+(and an encoder of ``sensor_msgs/msg/JointState``, the type of the outputs).
 
 Both types have a fixed layout once the length of ``header.frame_id`` is known (XCDR1,
 little endian, what ``rmw_fastrtps`` and ``rclpy.serialization`` produce):
@@ -335,6 +336,46 @@ def decode_twist_stamped(data: bytes) -> TwistStampedSample:
                               angular_rad_s=v[3:6])
 
 
+def _cdr_string(text: str, pos: int) -> tuple[bytes, int]:
+    """A CDR string (aligned length, bytes, NUL) starting at ``pos``; its end."""
+    raw = text.encode("utf-8") + b"\x00"
+    pad = -pos % 4
+    return b"\x00" * pad + struct.pack("<I", len(raw)) + raw, pos + pad + 4 + len(raw)
+
+
+def _cdr_doubles(values: Sequence[float], pos: int) -> tuple[bytes, int]:
+    """A CDR sequence of float64 (aligned count, then 8-aligned values) at ``pos``."""
+    pad = -pos % 4
+    out = b"\x00" * pad + struct.pack("<I", len(values))
+    pos += pad + 4
+    if values:
+        pad = -pos % 8
+        out += b"\x00" * pad + struct.pack(f"<{len(values)}d", *values)
+        pos += pad + 8 * len(values)
+    return out, pos
+
+
+def encode_joint_state(sec: int, nanosec: int, frame_id: str, names: Sequence[str],
+                       position: Sequence[float], velocity: Sequence[float],
+                       effort: Sequence[float]) -> bytes:
+    """CDR_LE bytes of a ``sensor_msgs/msg/JointState``, as ``rclpy.serialization`` writes
+    them (the equality is tested), without building a message object."""
+    if not (_INT32_MIN <= sec <= _INT32_MAX and 0 <= nanosec < _NS_PER_S):
+        raise DataError(f"stamp ({sec}, {nanosec}) does not fit builtin_interfaces/Time")
+    parts = [struct.pack("<iI", sec, nanosec)]
+    part, pos = _cdr_string(frame_id, 8)
+    parts.append(part)
+    parts.append(b"\x00" * (-pos % 4) + struct.pack("<I", len(names)))
+    pos += -pos % 4 + 4
+    for name in names:
+        part, pos = _cdr_string(name, pos)
+        parts.append(part)
+    for values in (position, velocity, effort):
+        part, pos = _cdr_doubles(values, pos)
+        parts.append(part)
+    return CDR_LE_HEADER + b"".join(parts)
+
+
 @dataclass(frozen=True)
 class _Decoded:
     index: np.ndarray
@@ -361,20 +402,32 @@ def gather_bytes(arr: np.ndarray, offsets: np.ndarray, columns: np.ndarray) -> n
     return rows if width == columns.size else rows[:, columns - first]
 
 
+def _field_runs(fields: np.ndarray) -> list[tuple[int, int, int]]:
+    """``(output column, first field, count)`` of each run of consecutive field indices."""
+    runs: list[tuple[int, int, int]] = []
+    for column, f in enumerate(fields.tolist()):
+        if runs and runs[-1][1] + runs[-1][2] == f:
+            runs[-1] = (runs[-1][0], runs[-1][1], runs[-1][2] + 1)
+        else:
+            runs.append((column, f, 1))
+    return runs
+
+
 def _decode_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray, lengths: np.ndarray,
-                   tail: int, fields: np.ndarray) -> _Decoded:
+                   tail: int, fields: np.ndarray, with_frames: bool = True) -> _Decoded:
     """Decode payloads lying at ``buffer[offsets[i]:offsets[i] + lengths[i]]``.
 
     Messages are grouped by length; in a group every field sits at a fixed offset, so each
     field is gathered for the whole group at once. ``fields`` are the float64 indices of the
-    fixed-size tail to return.
+    fixed-size tail to return; without ``with_frames`` the frame ids are checked (length,
+    NUL) but not read (``frame_ids`` is empty).
     """
     arr = np.frombuffer(buffer, dtype=np.uint8) if not isinstance(buffer, np.ndarray) \
         else buffer
     offsets = np.asarray(offsets, dtype=np.int64)
     lengths = np.asarray(lengths, dtype=np.int64)
     n_fields = fields.size
-    value_cols = (fields[:, None] * 8 + np.arange(8)[None, :]).ravel()
+    runs = _field_runs(fields)
     out_index: list[np.ndarray] = []
     out_stamps: list[np.ndarray] = []
     out_values: list[np.ndarray] = []
@@ -413,8 +466,8 @@ def _decode_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray, lengths: np.
         if not good.all():
             reject(members[~good])
             head, members, strlen, off = head[good], members[good], strlen[good], off[good]
-        frames: list[str] = [""] * members.size
-        string_lengths = np.unique(strlen)
+        frames: list[str] = [""] * members.size if with_frames else []
+        string_lengths = np.unique(strlen) if with_frames else ()
         for s in string_lengths:
             s = int(s)
             sel = np.flatnonzero(strlen == s) if string_lengths.size > 1 \
@@ -431,8 +484,12 @@ def _decode_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray, lengths: np.
                     frames[j] = text
         stamps = (head[:, 4:8].view("<i4").ravel().astype(np.int64) * _NS_PER_S
                   + head[:, 8:12].view("<u4").ravel().astype(np.int64))
-        values = np.ascontiguousarray(gather_bytes(arr, off, body_start + value_cols)).view(
-            "<f8").reshape(members.size, n_fields)
+        values = np.empty((members.size, n_fields), dtype=np.float64)
+        for column, first, count in runs:
+            # one contiguous row copy per run of adjacent float64 fields
+            rows = gather_bytes(arr, off, np.arange(body_start + 8 * first,
+                                                    body_start + 8 * (first + count)))
+            values[:, column:column + count] = rows.view("<f8")
         out_index.append(members)
         out_stamps.append(stamps)
         out_values.append(values)
@@ -447,7 +504,7 @@ def _decode_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray, lengths: np.
         stamps_ns = np.concatenate(out_stamps)[order]
         values_all = np.concatenate(out_values)[order]
         all_frames = [f for group in out_frames for f in group]
-        frame_ids = tuple(all_frames[j] for j in order)
+        frame_ids = tuple(all_frames[j] for j in order) if with_frames else ()
     else:
         index = np.zeros(0, dtype=np.int64)
         stamps_ns = np.zeros(0, dtype=np.int64)
@@ -518,6 +575,48 @@ def decode_twist_stamped_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray,
                                 lengths: np.ndarray) -> TwistStampedBatch:
     """As :func:`decode_twist_stamped_batch`, for payloads lying in one buffer."""
     return _twist_batch(_decode_buffer(buffer, offsets, lengths, _TWIST_TAIL, _TWIST_FIELDS))
+
+
+@dataclass(frozen=True)
+class ValueBatch:
+    """Header stamps and one float64 field of a batch of messages (the pipeline's input).
+
+    ``values`` is ``linear_acceleration.z`` (m/s^2) of Imu or ``twist.linear.x`` (m/s) of
+    TwistStamped messages; ``index`` and ``errors`` as in :class:`ImuBatch`.
+    """
+
+    index: np.ndarray
+    stamps_ns: np.ndarray
+    values: np.ndarray
+    errors: tuple[tuple[int, str], ...] = field(default=())
+
+    def __len__(self) -> int:
+        return int(self.index.size)
+
+
+_IMU_ACCEL_Z = np.array([27])
+_TWIST_LINEAR_X = np.array([0])
+
+
+def _value_batch(d: _Decoded) -> ValueBatch:
+    return ValueBatch(index=d.index, stamps_ns=d.stamps_ns, values=d.values[:, 0],
+                      errors=d.errors)
+
+
+def decode_accel_z_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray,
+                          lengths: np.ndarray) -> ValueBatch:
+    """Stamps and ``linear_acceleration.z`` of Imu payloads in one buffer (as
+    :func:`decode_imu_buffer`, the same checks, only these fields read)."""
+    return _value_batch(_decode_buffer(buffer, offsets, lengths, _IMU_TAIL, _IMU_ACCEL_Z,
+                                       with_frames=False))
+
+
+def decode_linear_x_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray,
+                           lengths: np.ndarray) -> ValueBatch:
+    """Stamps and ``twist.linear.x`` of TwistStamped payloads in one buffer (as
+    :func:`decode_twist_stamped_buffer`, only these fields read)."""
+    return _value_batch(_decode_buffer(buffer, offsets, lengths, _TWIST_TAIL, _TWIST_LINEAR_X,
+                                       with_frames=False))
 
 
 def _utf8(raw: bytes) -> str:

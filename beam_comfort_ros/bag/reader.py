@@ -461,14 +461,14 @@ class BagReader:
             if problem not in self.problems:
                 self.problems.append(problem)
             return None
-        positions = None
+        checked = None
         if not scanning:
             index = _read_message_index(fh, index_offsets, index_length)
             if index is not None:
-                positions = _check_positions(buf, *index)
-        if positions is None:
-            positions = self._record_positions(state, buf, scanning)
-        return _block_at(buf, positions)
+                checked = _check_positions(buf, *index)
+        if checked is None:
+            return _block_at(buf, self._record_positions(state, buf, scanning))
+        return _block_at(buf, *checked)
 
     def _record_positions(self, state: _FileState, buf: bytes, scanning: bool) -> np.ndarray:
         """Offsets of the message records in a decompressed chunk (walking its records)."""
@@ -570,8 +570,10 @@ def _read_message_index(fh: Any, index_offsets: dict[int, int], index_length: in
     return np.concatenate(cids), np.concatenate(offs)
 
 
-def _check_positions(buf: bytes, cids: np.ndarray, offsets: np.ndarray) -> np.ndarray | None:
-    """Message record offsets from the index, sorted, if they all point at messages."""
+def _check_positions(buf: bytes, cids: np.ndarray, offsets: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Message record offsets from the index, sorted, and the records' first 31 bytes, if
+    they all point at messages."""
     from .cdr import gather_bytes
 
     order = np.argsort(offsets, kind="stable")
@@ -587,19 +589,21 @@ def _check_positions(buf: bytes, cids: np.ndarray, offsets: np.ndarray) -> np.nd
         return None
     if offsets.size > 1 and (offsets[1:] < offsets[:-1] + 9 + lengths[:-1]).any():
         return None
-    return offsets
+    return offsets, head
 
 
 _RECORD_HEAD = np.arange(31)  # opcode, length, channel, sequence, log time, publish time
 
 
-def _block_at(buf: bytes, positions: np.ndarray) -> _Block:
-    """Header fields of the message records at ``positions`` (vectorised)."""
+def _block_at(buf: bytes, positions: np.ndarray, head: np.ndarray | None = None) -> _Block:
+    """Header fields of the message records at ``positions`` (vectorised); ``head`` are
+    their first 31 bytes when already gathered."""
     from .cdr import gather_bytes
 
-    arr = np.frombuffer(buf, dtype=np.uint8)
-    head = gather_bytes(arr, positions, _RECORD_HEAD) if positions.size else \
-        np.zeros((0, 31), dtype=np.uint8)
+    if head is None:
+        arr = np.frombuffer(buf, dtype=np.uint8)
+        head = gather_bytes(arr, positions, _RECORD_HEAD) if positions.size else \
+            np.zeros((0, 31), dtype=np.uint8)
     lengths = head[:, 1:9].view("<u8").ravel().astype(np.int64)
     return _Block(
         buffer=buf,

@@ -92,24 +92,60 @@ def position_name(x_m: float) -> str:
     return f"x={float(x_m):g}m"
 
 
-def comfort_profile_msg(output: ComfortOutput, frame_id: str = PROFILE_FRAME_ID) -> Any:
-    """``sensor_msgs/msg/JointState`` of ``comfort/profile`` from a pipeline output."""
-    from sensor_msgs.msg import JointState
+@dataclass(frozen=True)
+class JointStateFields:
+    """The fields of one output ``sensor_msgs/msg/JointState``, ready for a message object
+    (:meth:`to_msg`) or for CDR bytes written directly (:meth:`to_cdr`)."""
 
+    sec: int
+    nanosec: int
+    frame_id: str
+    names: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...] = ()
+    effort: tuple[float, ...] = ()
+
+    def to_msg(self) -> Any:
+        from builtin_interfaces.msg import Time
+        from sensor_msgs.msg import JointState
+
+        msg = JointState()
+        msg.header.stamp = Time(sec=self.sec, nanosec=self.nanosec)
+        msg.header.frame_id = self.frame_id
+        msg.name = list(self.names)
+        msg.position = list(self.position)
+        msg.velocity = list(self.velocity)
+        msg.effort = list(self.effort)
+        return msg
+
+    def to_cdr(self) -> bytes:
+        """Serialized CDR_LE bytes (what :func:`serialize` gives for :meth:`to_msg`, without
+        the padding rclpy adds after the last field)."""
+        from ..bag.cdr import encode_joint_state
+
+        return encode_joint_state(self.sec, self.nanosec, self.frame_id, self.names,
+                                  self.position, self.velocity, self.effort)
+
+
+def comfort_profile_fields(output: ComfortOutput,
+                           frame_id: str = PROFILE_FRAME_ID) -> JointStateFields:
+    """The ``comfort/profile`` JointState of a pipeline output (see the module docstring)."""
     positions = np.asarray(output.positions_m, dtype=np.float64).ravel()
     fit = np.asarray(output.comfort_index, dtype=np.float64).ravel()
     measured = np.asarray(output.comfort_index_measured_psd, dtype=np.float64).ravel()
     if not fit.size == measured.size == positions.size:
         raise DataError(f"comfort output: {positions.size} positions but {fit.size} fitted "
                         f"and {measured.size} measured comfort indices")
-    msg = JointState()
-    msg.header.stamp = stamp_from_seconds(output.stamp_s)
-    msg.header.frame_id = frame_id
-    msg.name = [position_name(x) for x in positions]
-    msg.position = positions.tolist()
-    msg.velocity = measured.tolist()
-    msg.effort = fit.tolist()
-    return msg
+    sec, nanosec = split_seconds(output.stamp_s)
+    return JointStateFields(sec, nanosec, frame_id,
+                            tuple(position_name(x) for x in positions),
+                            tuple(positions.tolist()), tuple(measured.tolist()),
+                            tuple(fit.tolist()))
+
+
+def comfort_profile_msg(output: ComfortOutput, frame_id: str = PROFILE_FRAME_ID) -> Any:
+    """``sensor_msgs/msg/JointState`` of ``comfort/profile`` from a pipeline output."""
+    return comfort_profile_fields(output, frame_id).to_msg()
 
 
 @dataclass(frozen=True)
@@ -171,6 +207,16 @@ def estimate_values(estimate: TrackEstimate) -> dict[str, float]:
     return {name: _number(values[name]) for name in ESTIMATE_NAMES}
 
 
+def track_estimate_fields(output: ComfortOutput | TrackEstimate,
+                          frame_id: str = ESTIMATE_FRAME_ID) -> JointStateFields:
+    """The ``track/estimate`` JointState (see :func:`track_estimate_msg`)."""
+    estimate = getattr(output, "estimate", output)
+    values = estimate_values(estimate)
+    sec, nanosec = split_seconds(output.stamp_s)
+    return JointStateFields(sec, nanosec, frame_id, ESTIMATE_NAMES,
+                            tuple(values[n] for n in ESTIMATE_NAMES))
+
+
 def track_estimate_msg(output: ComfortOutput | TrackEstimate,
                        frame_id: str = ESTIMATE_FRAME_ID) -> Any:
     """``sensor_msgs/msg/JointState`` of ``track/estimate``.
@@ -178,17 +224,7 @@ def track_estimate_msg(output: ComfortOutput | TrackEstimate,
     Accepts a ``ComfortOutput`` (its ``estimate`` is used, stamped with ``output.stamp_s``)
     or a ``TrackEstimate``.
     """
-    from sensor_msgs.msg import JointState
-
-    estimate = getattr(output, "estimate", output)
-    stamp_s = output.stamp_s
-    values = estimate_values(estimate)
-    msg = JointState()
-    msg.header.stamp = stamp_from_seconds(stamp_s)
-    msg.header.frame_id = frame_id
-    msg.name = list(ESTIMATE_NAMES)
-    msg.position = [values[n] for n in ESTIMATE_NAMES]
-    return msg
+    return track_estimate_fields(output, frame_id).to_msg()
 
 
 @dataclass(frozen=True)
@@ -266,25 +302,27 @@ class ChannelSamples:
 def channel_samples(decoded: Any, data_at: Any, msgtype: str) -> ChannelSamples:
     """Samples from a batch of :mod:`beam_comfort_ros.bag.cdr`, completed through rclpy.
 
-    ``decoded`` is an ``ImuBatch`` or ``TwistStampedBatch``; the messages its fixed-layout
+    ``decoded`` is an ``ImuBatch``, ``TwistStampedBatch`` or ``ValueBatch`` (the value
+    already picked); the messages its fixed-layout
     decoder rejected (another encapsulation, extra bytes) are read with
     ``rclpy.serialization`` from ``data_at(i)`` (the i-th serialized message of the batch);
     what neither can read is listed in ``failed``. Both decoders give the same numbers.
     """
-    from rclpy.serialization import deserialize_message
-
     is_speed = msgtype == "geometry_msgs/msg/TwistStamped"
-    if is_speed:
-        from geometry_msgs.msg import TwistStamped as cls
-
-        values = decoded.linear_mps[:, 0]
+    if hasattr(decoded, "values"):
+        values = decoded.values
     else:
-        from sensor_msgs.msg import Imu as cls
-
-        values = decoded.accel_mps2[:, 2]
+        values = decoded.linear_mps[:, 0] if is_speed else decoded.accel_mps2[:, 2]
     stamps = decoded.stamps_ns
     if not decoded.errors:
         return ChannelSamples(stamps, values)
+    # rclpy only for what the fast decoder left out (importing it costs ~0.1 s)
+    from rclpy.serialization import deserialize_message
+
+    if is_speed:
+        from geometry_msgs.msg import TwistStamped as cls
+    else:
+        from sensor_msgs.msg import Imu as cls
     extra_index, extra_stamps, extra_values, failed = [], [], [], []
     for i, reason in decoded.errors:
         try:
