@@ -217,3 +217,67 @@ def test_truncated_bag_is_replayed_up_to_the_cut(replayed, tmp_path: Path) -> No
     cut = summary["timeline"]
     assert 0 < len(cut) < len(full)
     assert [e["stamp_s"] for e in cut] == [e["stamp_s"] for e in full[:len(cut)]]
+
+
+def _run_replay_process(bag: Path, out: Path, jobs: int) -> str:
+    """``beam-comfort replay`` in a process of its own (nothing else runs there, so the
+    second process can be forked)."""
+    import subprocess
+
+    from conftest import BEAM_COMFORT
+
+    proc = subprocess.run([BEAM_COMFORT, "replay", str(bag), "--out", str(out), "--no-plots",
+                           "--jobs", str(jobs), *sum((["--set", s] for s in SETS), [])],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+def _output_messages(out: Path) -> list[tuple[str, int, bytes]]:
+    reader = BagReader(out / "comfort")
+    return [(m.topic, m.log_time_ns, bytes(m.data)) for m in reader.messages()]
+
+
+def test_one_and_two_processes_write_the_same_outputs(replayed, tmp_path: Path) -> None:
+    """Reading and decoding in a second process changes the wall time only: summary.json
+    (notes and drop counts included) and the output bag are the same, also for a recording
+    cut in the middle of a chunk."""
+    tmp, rec, _ = replayed
+    _write_bag(tmp_path / "bag", rec)
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (mcap,) = (tmp_path / "bag").glob("*.mcap")
+    data = mcap.read_bytes()
+    (cut / "cut.mcap").write_bytes(data[: int(len(data) * 0.6)])
+    for bag in (tmp_path / "bag", cut / "cut.mcap"):
+        one = _run_replay_process(bag, tmp_path / f"{bag.name}_1", 1)
+        two = _run_replay_process(bag, tmp_path / f"{bag.name}_2", 2)
+        assert "(1 process)" in one and "(2 processes)" in two
+        a = json.loads((tmp_path / f"{bag.name}_1" / "summary.json").read_text())
+        b = json.loads((tmp_path / f"{bag.name}_2" / "summary.json").read_text())
+        assert len(a["timeline"]) > 5 and a == b
+        assert _output_messages(tmp_path / f"{bag.name}_1") == \
+            _output_messages(tmp_path / f"{bag.name}_2")
+    assert any("truncated" in n for n in b["notes"]), b["notes"]
+
+
+def test_grouping_chunks_does_not_change_the_outputs(replayed, tmp_path: Path,
+                                                     monkeypatch) -> None:
+    """Replay hands the pipeline several chunks at once; one chunk at a time gives the same
+    summary, to the bit."""
+    from beam_comfort_ros.cli import replay as replay_module
+
+    tmp, rec, _ = replayed
+    _write_bag(tmp_path / "bag", rec)
+    settings = Settings().replace(SETTINGS)
+    grouped = replay_module.replay(tmp_path / "bag", tmp_path / "grouped", settings,
+                                   plots=False, jobs=1)
+    monkeypatch.setattr(replay_module, "GROUP_MESSAGES", 1)
+    single = replay_module.replay(tmp_path / "bag", tmp_path / "single", settings,
+                                  plots=False, jobs=1)
+    assert grouped.outputs > 5 and grouped.summary == single.summary
+
+
+def test_bad_jobs_value_is_refused(tmp_path: Path, capsys) -> None:
+    assert main(["replay", str(tmp_path), "--out", str(tmp_path / "o"), "--jobs", "0"]) == 2
+    assert "--jobs=0" in capsys.readouterr().err

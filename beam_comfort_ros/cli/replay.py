@@ -26,7 +26,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -60,6 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed-topic", default=DEFAULT_SPEED_TOPIC, metavar="T",
                    help=f"TwistStamped speed topic (default {DEFAULT_SPEED_TOPIC})")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="1: one process; 2: read and decode in a second process (default: 2 "
+                   "on a multi-core machine; same outputs)")
     p.set_defaults(func=run)
 
 
@@ -126,6 +129,8 @@ class ReplayResult:
     wall_s: float
     data_s: float
     outputs: int
+    #: 2 when a second process read and decoded the recording, else 1
+    processes: int = 1
 
     @property
     def messages_per_s(self) -> float:
@@ -136,13 +141,116 @@ class ReplayResult:
         return self.data_s / self.wall_s if self.wall_s > 0 else math.inf
 
 
+@dataclass(frozen=True)
+class DecodedBatch:
+    """The samples of one topic in one chunk, as replay hands them to the pipeline.
+
+    ``messages`` counts the batch's messages; ``stamps_ns`` (header stamps, ns) and
+    ``values`` (linear_acceleration.z, m/s^2, or twist.linear.x, m/s) hold those that were
+    decoded, empty when ``msgtype`` is not the topic's expected type; ``failed`` gives the
+    reason for each message neither decoder could read.
+    """
+
+    block: int
+    topic: str
+    msgtype: str
+    messages: int
+    stamps_ns: Any
+    values: Any
+    failed: tuple[str, ...]
+
+
+#: replay hands the pipeline the samples of consecutive chunks together, about this many
+#: messages at a time (the pipeline's results do not depend on how samples are grouped; its
+#: cost per call does)
+GROUP_MESSAGES = 16384
+
+
+def decoded_batches(reader: Any, expected_types: Mapping[str, str],
+                    group_messages: int | None = None) -> Iterator[DecodedBatch]:
+    """Read and decode the batches of the topics in ``expected_types`` (topic -> type).
+
+    Consecutive chunks are grouped until they hold ``group_messages`` messages of these
+    topics; per group, one :class:`DecodedBatch` per topic and type, in the order of their
+    first message, numbered (``block``) by the group's first chunk. ``group_messages``
+    defaults to :data:`GROUP_MESSAGES`.
+    """
+    if group_messages is None:
+        group_messages = GROUP_MESSAGES
+    group: dict[tuple[str, str], list[DecodedBatch]] = {}
+    count, last_block = 0, -1
+    for batch in _chunk_batches(reader, expected_types):
+        if count >= group_messages and batch.block != last_block:
+            yield from _merged(group)
+            group, count = {}, 0
+        group.setdefault((batch.topic, batch.msgtype), []).append(batch)
+        count += batch.messages
+        last_block = batch.block
+    yield from _merged(group)
+
+
+def _merged(group: dict[tuple[str, str], list[DecodedBatch]]) -> Iterator[DecodedBatch]:
+    import numpy as np
+
+    first = min((parts[0].block for parts in group.values()), default=0)
+    for parts in group.values():
+        if len(parts) == 1:
+            yield DecodedBatch(first, parts[0].topic, parts[0].msgtype, parts[0].messages,
+                               parts[0].stamps_ns, parts[0].values, parts[0].failed)
+            continue
+        yield DecodedBatch(first, parts[0].topic, parts[0].msgtype,
+                           sum(p.messages for p in parts),
+                           np.concatenate([p.stamps_ns for p in parts]),
+                           np.concatenate([p.values for p in parts]),
+                           tuple(f for p in parts for f in p.failed))
+
+
+def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[DecodedBatch]:
+    """One :class:`DecodedBatch` per topic and chunk."""
+    import numpy as np
+
+    from ..bag import cdr
+    from ..ros import conversions
+
+    empty = np.zeros(0)
+    for batch in reader.message_batches(list(expected_types)):
+        expected = expected_types[batch.topic]
+        if batch.msgtype != expected:
+            yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch),
+                               empty.astype(np.int64), empty, ())
+            continue
+        decode = (cdr.decode_linear_x_buffer if expected == cdr.TWIST_STAMPED_TYPE
+                  else cdr.decode_accel_z_buffer)
+        decoded = decode(batch.buffer, batch.data_offsets, batch.data_lengths)
+        # What the fixed layout does not cover (another encapsulation, extra bytes) goes
+        # through rclpy, as the live node does; what rclpy cannot read either is dropped and
+        # counted.
+        samples = conversions.channel_samples(decoded, lambda i, b=batch: b.datas[i],
+                                              expected)
+        yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch),
+                           np.ascontiguousarray(samples.stamps_ns),
+                           np.ascontiguousarray(samples.values), tuple(samples.failed))
+
+
+def default_jobs() -> int:
+    """Processes replay uses by default: 2 (reading and decoding apart) on a multi-core
+    machine, else 1."""
+    import os
+
+    return 2 if (os.cpu_count() or 1) > 1 else 1
+
+
 def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
            front_topic: str = DEFAULT_FRONT_TOPIC, rear_topic: str = DEFAULT_REAR_TOPIC,
            speed_topic: str = DEFAULT_SPEED_TOPIC, plots: bool = True,
-           on_progress: Any = None) -> ReplayResult:
+           on_progress: Any = None, jobs: int | None = None) -> ReplayResult:
     """Replay ``bag`` through the pipeline and write the outputs to ``out_dir``.
 
     ``on_progress(done_messages, total_messages, outputs)`` is called after every chunk.
+    ``jobs=2`` reads and decodes the recording in a second (forked) process while this one
+    runs the pipeline; ``jobs=1`` does everything here. The outputs are the same; the default
+    is :func:`default_jobs`, and one process is used where forking is not safe
+    (:func:`~beam_comfort_ros.cli.prefetch.can_fork`).
 
     Raises
     ------
@@ -150,13 +258,13 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
         If the bag cannot be read, lacks the journal-box topics, or ``out_dir`` cannot be
         written.
     """
-    import numpy as np
-
     from ..bag import cdr
     from ..bag.reader import BagReader
-    from ..bag.writer import BagWriter
-    from ..ros import conversions
+    from .prefetch import ForkedProducer, can_fork
 
+    jobs = default_jobs() if jobs is None else jobs
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ParameterError("--jobs", jobs, "must be an integer >= 1")
     if len({front_topic, rear_topic, speed_topic}) != 3:
         raise ParameterError("--front-topic/--rear-topic/--speed-topic",
                              [front_topic, rear_topic, speed_topic],
@@ -189,6 +297,34 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
     except OSError as exc:
         raise BagError(f"{out}: cannot create output directory: {exc}") from None
 
+    expected_types = {t: inp.expected_type for t, inp in inputs.items()}
+    producer = None
+    if jobs > 1 and can_fork():
+        # reading and decoding in a second process (started first, so that it works while
+        # this one sets up), the pipeline here
+        producer = ForkedProducer(lambda: decoded_batches(reader, expected_types),
+                                  lambda: list(reader.problems))
+        source: Iterator[DecodedBatch] = producer.start()
+    else:
+        source = decoded_batches(reader, expected_types)
+    try:
+        return _run_replay(reader, source, producer, inputs, notes, out, settings, bag,
+                           t_start, plots, on_progress)
+    finally:
+        close = getattr(source, "close", None)
+        if close is not None:
+            close()
+
+
+def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
+                inputs: dict[str, _Input], notes: list[str], out: Path, settings: Any,
+                bag: str | Path, t_start: float, plots: bool, on_progress: Any
+                ) -> ReplayResult:
+    import numpy as np
+
+    from ..bag.writer import BagWriter
+    from ..ros import conversions
+
     pipeline = make_pipeline(settings)
     outputs: list[Any] = []
     writer = BagWriter(out / "comfort", overwrite=True)
@@ -200,10 +336,10 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
             outputs.append(output)
             sec, nanosec = conversions.split_seconds(output.stamp_s)
             log_ns = max(0, sec * 1_000_000_000 + nanosec)
-            writer.write(PROFILE_TOPIC, conversions.serialize(
-                conversions.comfort_profile_msg(output)), log_ns)
-            writer.write(ESTIMATE_TOPIC, conversions.serialize(
-                conversions.track_estimate_msg(output)), log_ns)
+            writer.write(PROFILE_TOPIC, conversions.comfort_profile_fields(output).to_cdr(),
+                         log_ns)
+            writer.write(ESTIMATE_TOPIC, conversions.track_estimate_fields(output).to_cdr(),
+                         log_ns)
 
     total = sum(reader.topics[t].message_count for t in inputs if t in reader.topics)
     done = 0
@@ -226,7 +362,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
             emit()
 
     try:
-        for batch in reader.message_batches(list(inputs)):
+        for batch in source:
             if batch.block != block:
                 if block is not None:
                     maybe_emit()
@@ -234,27 +370,19 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
                         on_progress(done, total, len(outputs))
                 block = batch.block
             inp = inputs[batch.topic]
-            n = len(batch)
+            n = batch.messages
             inp.messages += n
             done += n
             if batch.msgtype != inp.expected_type:
                 inp.drop("wrong_type", n)
                 continue
-            decode = (cdr.decode_twist_stamped_buffer if inp.channel == "speed"
-                      else cdr.decode_imu_buffer)
-            decoded = decode(batch.buffer, batch.data_offsets, batch.data_lengths)
-            # What the fixed layout does not cover (another encapsulation, extra bytes) goes
-            # through rclpy, as the live node does; what rclpy cannot read either is dropped
-            # and counted.
-            samples = conversions.channel_samples(decoded, lambda i, b=batch: b.datas[i],
-                                                  inp.expected_type)
-            stamps_ns, values = samples.stamps_ns, samples.values
-            if samples.failed:
-                inp.drop("undecodable", len(samples.failed))
+            stamps_ns, values = batch.stamps_ns, batch.values
+            if batch.failed:
+                inp.drop("undecodable", len(batch.failed))
                 if batch.topic not in noted:
                     noted.add(batch.topic)
                     notes.append(f"topic {batch.topic}: undecodable messages, e.g. "
-                                 f"{samples.failed[0]}")
+                                 f"{batch.failed[0]}")
             if stamps_ns.size == 0:
                 continue
             inp.decoded += int(stamps_ns.size)
@@ -268,7 +396,8 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
     finally:
         writer.close()
     # what the reader met while reading (a chunk it could not decompress, ...)
-    notes.extend(p for p in reader.problems if p not in notes)
+    problems = producer.result if producer is not None else reader.problems
+    notes.extend(p for p in problems if p not in notes)
 
     # The pipeline counts speed drops in samples (= messages) and journal-box drops in Welch
     # segments; the latter are reported apart, under "segments_dropped".
@@ -341,7 +470,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
         write_plots(out, outputs)
     wall = time.perf_counter() - t_start
     return ReplayResult(summary=summary, messages=done, wall_s=wall, data_s=data_s,
-                        outputs=len(outputs))
+                        outputs=len(outputs), processes=2 if producer is not None else 1)
 
 
 def write_plots(out: Path, outputs: list[Any]) -> None:
@@ -399,14 +528,15 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = replay(args.bag, args.out, settings, front_topic=args.front_topic,
                         rear_topic=args.rear_topic, speed_topic=args.speed_topic,
-                        plots=not args.no_plots, on_progress=on_progress)
+                        plots=not args.no_plots, on_progress=on_progress, jobs=args.jobs)
     finally:
         for bar in bars:
             bar.__exit__(None, None, None)
     for note in result.summary["notes"]:
         print(f"note: {note}", file=sys.stderr)
     print(f"replayed {result.messages} messages ({result.data_s:.1f} s of data) in "
-          f"{result.wall_s:.2f} s: {result.messages_per_s:,.0f} messages/s, "
+          f"{result.wall_s:.2f} s ({result.processes} process"
+          f"{'es' if result.processes > 1 else ''}): {result.messages_per_s:,.0f} messages/s, "
           f"{result.real_time_factor:,.1f}x real time; {result.outputs} outputs -> "
           f"{args.out}")
     if result.outputs == 0:
