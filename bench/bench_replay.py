@@ -7,7 +7,8 @@ measures, each in its own process so that the peak resident memory is that job's
   cls)``, the plain-Python way to get at the samples;
 * ``read+decode``: :meth:`BagReader.message_batches` and the vectorised decoders of
   :mod:`beam_comfort_ros.bag.cdr` (the I/O and decoding part of replay);
-* ``replay``: the whole of ``beam-comfort replay`` (pipeline, output bag, summary; no plots).
+* ``replay``: the whole of ``beam-comfort replay`` (pipeline, output bag, summary; no plots),
+  with its default of two processes, and with ``--jobs 1``.
 
 It prints messages/s, x real time, and the ratio to the anchor (measured in the same run),
 and writes the table to ``docs/bench_replay.md``.
@@ -55,12 +56,16 @@ elif job == "decode":
             d = cdr.decode_twist_stamped_buffer(batch.buffer, batch.data_offsets,
                                                 batch.data_lengths)
         n += len(d)
-elif job == "replay":
+elif job in ("replay", "replay1"):
     from beam_comfort_ros.cli.replay import replay, load_settings
-    result = replay(bag, out, load_settings(None, []), plots=False)
+    result = replay(bag, out, load_settings(None, []), plots=False,
+                    jobs=1 if job == "replay1" else 2)
     n = result.messages
+    assert result.processes == (1 if job == "replay1" else 2), result.processes
 wall = time.perf_counter() - t0
-rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+# this process and (for two-process replay) its decoding child, which has ended here
+rss_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+          + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024.0
 print(json.dumps({"job": job, "messages": n, "wall_s": wall, "data_s": data_s,
                   "rss_mb": rss_mb}))
 """
@@ -107,7 +112,7 @@ def main() -> int:
             t = time.perf_counter()
             make_bag(bag, minutes, args.rate_hz)
             print(f"made {bag.name} in {time.perf_counter() - t:.1f} s", flush=True)
-            for job in ("anchor", "decode", "replay"):
+            for job in ("anchor", "decode", "replay1", "replay"):
                 runs = [run_job(job, bag, tmp_path / f"out_{job}_{minutes:g}_{k}")
                         for k in range(args.repeat)]
                 r = min(runs, key=lambda x: x["wall_s"])  # best of the repeats
@@ -125,7 +130,8 @@ def main() -> int:
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     label = {"anchor": "anchor: BagReader.messages + rclpy deserialize_message",
              "decode": "read + decode: message_batches + cdr.decode_*_buffer",
-             "replay": "replay: whole `beam-comfort replay` (no plots)"}
+             "replay1": "replay, 1 process: `beam-comfort replay --jobs 1` (no plots)",
+             "replay": "replay: `beam-comfort replay` (default: 2 processes; no plots)"}
     lines = [
         "# Replay benchmark",
         "",
@@ -151,16 +157,22 @@ def main() -> int:
     def ratio(job: str) -> float:
         return long_[job]["messages"] / long_[job]["wall_s"] / anchors[args.minutes]
 
+    def verdict(job: str) -> str:
+        return "met" if ratio(job) >= 20 else "not met"
+
     lines += [
         "",
-        f"Peak RSS of replay: {short['replay']['rss_mb']:.0f} MB for {args.short_minutes:g} "
-        f"min, {long_['replay']['rss_mb']:.0f} MB for {args.minutes:g} min (read+decode: "
-        f"{short['decode']['rss_mb']:.0f} / {long_['decode']['rss_mb']:.0f} MB): memory does "
-        "not grow with the length of the bag (one chunk is in memory at a time).",
+        f"Peak RSS of replay (the two processes added): {short['replay']['rss_mb']:.0f} MB "
+        f"for {args.short_minutes:g} min, {long_['replay']['rss_mb']:.0f} MB for "
+        f"{args.minutes:g} min (one process: {short['replay1']['rss_mb']:.0f} / "
+        f"{long_['replay1']['rss_mb']:.0f} MB; read+decode: {short['decode']['rss_mb']:.0f} / "
+        f"{long_['decode']['rss_mb']:.0f} MB): memory does not grow with the length of the "
+        "bag (a few chunks are in memory at a time).",
         "",
         f"Against the goal of 20x the anchor ({args.minutes:g}-min bag): read + decode "
-        f"{ratio('decode'):.1f}x ({'met' if ratio('decode') >= 20 else 'not met'}), whole "
-        f"replay {ratio('replay'):.1f}x ({'met' if ratio('replay') >= 20 else 'not met'}).",
+        f"{ratio('decode'):.1f}x ({verdict('decode')}), whole replay {ratio('replay'):.1f}x "
+        f"({verdict('replay')}), whole replay in one process {ratio('replay1'):.1f}x "
+        f"({verdict('replay1')}).",
         "",
     ]
     text = "\n".join(lines)
@@ -179,24 +191,30 @@ _NOTES = """
 * *read + decode* is the part of replay this package's `bag/` layer is responsible for:
   chunk-wise reading (the message index of each chunk locates the messages without a
   per-message Python loop), zstd decompression with CRC check, and the fixed-layout CDR
-  decoders, vectorised with numpy over a whole chunk.
+  decoders, vectorised with numpy over a whole chunk (replay reads only the stamp and the
+  one value it uses of each message).
 * *replay* adds the comfort pipeline (Welch segments, A_v fit with its interval, comfort
-  prediction at 1 Hz of data time, the output bag and summary.json). Its cost per output
-  is fixed, so its share grows with the output rate, not with the input rate.
+  prediction at 1 Hz of data time, the output bag and summary.json). By default a forked
+  second process reads and decodes while the first runs the pipeline (`--jobs 1`: all in
+  one process; the outputs are the same, a test compares them). Its cost per output is
+  fixed, so its share grows with the output rate, not with the input rate.
+* The times include the start of the job in a fresh interpreter after the package is
+  imported: the pipeline's modules, the model, the output bag writer.
 
 ## Where the replay time goes
 
-A profile of the 10-minute replay (cProfile, 16.6 s under the profiler) at the time of
-writing: the pipeline's work per output (once per second of data) dominates:
-`estimator.fit_a_v` about 8 s in total (of which `grid_average` 3.2 s and the ORE shape
-evaluations 1.9 s), `speed_estimation.estimate_delay` 2.3 s, Welch segmenting 1.4 s; the
-`bag/` part (reading, decompression, CRC, decoding) about 2.2 s; the output bag and JSON
-well under 0.5 s. A first replay in a fresh process also pays about 1-2 s of imports
-(`scipy.stats`, imported by the A_v interval, is 1.2 s of that). The whole replay can
-only approach the read + decode rate if the per-output fit gets cheaper (e.g. an
-incremental window average instead of a fit over all segments of the window every second).
+Measured on the 10-minute bag in one process, each part timed on its own (best of three,
+the same machine): reading (zstd decompression 0.16 s, CRC 0.12 s, record headers and
+batches 0.15 s) about 0.4 s, decoding 0.2 s; the pipeline about 0.65 s, of which 0.53 s
+is the work per output (0.9 ms each: A_v fit with its chi-square interval and dof pair sum
+0.40 ms, front/rear delay 0.26 ms, comfort from the fit and from the measured PSD 0.10 ms)
+and 0.11 s the Welch segmenting; the output bag, summary.json and start-up about 0.2 s.
+With two processes the first three run beside the pipeline, so the wall time is about the
+pipeline's plus start-up. Removed on the way: SciPy from the replay path (its import cost
+0.4 s: the chi-square quantile and the beam roots are computed here), rclpy from the replay
+path (the output JointState is written as CDR directly, tested equal to rclpy's), one
+pipeline call per chunk (chunks are grouped to about 16 000 messages).
 """
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -103,11 +103,14 @@ def replay_rows() -> list[str]:
     out = []
     longest = max(by_bag, key=lambda b: _num(b) or 0.0)
     jobs = by_bag[longest]
-    if "replay" in jobs and "anchor" in jobs:
-        r, a = jobs["replay"], jobs["anchor"]
+    for kind, what in (("replay", "offline replay"),
+                       ("replay, 1 process", "offline replay in one process (--jobs 1)")):
+        if kind not in jobs or "anchor" not in jobs:
+            continue
+        r, a = jobs[kind], jobs["anchor"]
         x = _num(r[i_x])
         rt = "" if i_rt is None else f", {r[i_rt]} x real time"
-        out.append(f"| offline replay, {longest} 2 x 1 kHz bag | {r[i_rate]} messages/s{rt} | "
+        out.append(f"| {what}, {longest} 2 x 1 kHz bag | {r[i_rate]} messages/s{rt} | "
                    f"deserialize_message loop {a[i_rate]} messages/s | {r[i_x]} x | >= 20 x: "
                    f"{_verdict(None if x is None else x >= 20)} | {cmd} |")
     if i_rss is not None:
