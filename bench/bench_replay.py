@@ -100,7 +100,7 @@ def main() -> int:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--short-minutes", type=float, default=2.0)
     parser.add_argument("--rate-hz", type=float, default=1000.0)
-    parser.add_argument("--repeat", type=int, default=2, help="runs per job (best is kept)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs per job (best is kept)")
     parser.add_argument("--doc", default=str(ROOT / "docs" / "bench_replay.md"))
     args = parser.parse_args()
 
@@ -112,9 +112,14 @@ def main() -> int:
             t = time.perf_counter()
             make_bag(bag, minutes, args.rate_hz)
             print(f"made {bag.name} in {time.perf_counter() - t:.1f} s", flush=True)
-            for job in ("anchor", "decode", "replay1", "replay"):
-                runs = [run_job(job, bag, tmp_path / f"out_{job}_{minutes:g}_{k}")
-                        for k in range(args.repeat)]
+            jobs = ("anchor", "decode", "replay1", "replay")
+            # the jobs take turns, so that each repeat of each sees the same machine
+            by_job: dict[str, list[dict[str, float]]] = {job: [] for job in jobs}
+            for k in range(args.repeat):
+                for job in jobs:
+                    by_job[job].append(run_job(job, bag, tmp_path / f"out_{job}_{minutes:g}_{k}"))
+            for job in jobs:
+                runs = by_job[job]
                 r = min(runs, key=lambda x: x["wall_s"])  # best of the repeats
                 r["minutes"] = minutes
                 r["rss_mb"] = max(x["rss_mb"] for x in runs)
@@ -137,8 +142,9 @@ def main() -> int:
         "",
         f"Produced by `bench/bench_replay.py` (synthetic bags from `beam-comfort synth`, "
         f"2 x {args.rate_hz:g} Hz journal boxes + 10 Hz speed; each job in its own process; "
-        f"machine shared with other jobs, 2 cores; best of {args.repeat} runs per job, the "
-        f"runs are listed; {stamp}). *x anchor* compares with the anchor on the same bag.",
+        f"machine shared with other jobs, 2 cores; best of {args.repeat} runs per job, the jobs "
+        f"taking turns, the runs are listed; {stamp}). *x anchor* compares with the anchor on "
+        "the same bag.",
         "",
         "| bag | job | messages | wall s (runs) | messages/s | x real time | x anchor | "
         "peak RSS MB |",

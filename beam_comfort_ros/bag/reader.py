@@ -185,7 +185,7 @@ class BagReader:
             import yaml
 
             try:
-                doc = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
+                doc = schemas.safe_load_yaml(meta_path.read_text(encoding="utf-8"))
                 info = doc["rosbag2_bagfile_information"]
                 relative = [str(p) for p in info["relative_file_paths"]]
             except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:

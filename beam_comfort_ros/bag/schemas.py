@@ -293,7 +293,7 @@ def parse_qos_profiles(text: str | Sequence[Any] | None) -> list[QosProfile]:
         if not text.strip():
             return []
         try:
-            doc = yaml.safe_load(text)
+            doc = safe_load_yaml(text)
         except yaml.YAMLError as exc:
             raise BagError(f"offered_qos_profiles is not YAML: {exc}") from None
     else:
@@ -318,3 +318,11 @@ def parse_qos_profiles(text: str | Sequence[Any] | None) -> list[QosProfile]:
                                                        False)),
         ))
     return out
+
+
+def safe_load_yaml(text: str) -> Any:
+    """``yaml.safe_load`` with libyaml's parser where PyYAML has it (the same documents,
+    several times faster: bags carry QoS profiles as YAML text per topic)."""
+    import yaml
+
+    return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))

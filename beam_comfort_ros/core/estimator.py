@@ -667,14 +667,17 @@ class TrackEstimator:
 
     def evict(self, stamp_s: float) -> None:
         """Forget segments that start before ``stamp_s - window_s``."""
-        t0 = stamp_s - self.estimation.window_s
-        self._kept = [k for k in self._kept if k.start_s >= t0 - 1e-9]
-        self._fit_cache.retain(k.segment for k in self._kept)
+        t0 = stamp_s - self.estimation.window_s - 1e-9
+        kept = [k for k in self._kept if k.segment.start_s >= t0]
+        if len(kept) != len(self._kept) or len(self._fit_cache) > len(kept):
+            self._fit_cache.retain(k.segment for k in kept)
+        self._kept = kept
 
     def window(self, stamp_s: float) -> list[KeptSegment]:
         """Segments inside the window ending at ``stamp_s``."""
-        t0 = stamp_s - self.estimation.window_s
-        return [k for k in self._kept if k.start_s >= t0 - 1e-9 and k.end_s <= stamp_s]
+        t0 = stamp_s - self.estimation.window_s - 1e-9
+        return [k for k in self._kept
+                if k.segment.start_s >= t0 and k.segment.end_s <= stamp_s]
 
     def usable(self, stamp_s: float, speed_override_mps: float | None = None,
                ) -> list[tuple[str, WelchSegment, float]]:

@@ -67,9 +67,13 @@ def pair_segments(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
     pairs: list[tuple[WelchSegment, WelchSegment]] = []
     if not front or not rear:
         return pairs
-    order = sorted(range(len(rear)), key=lambda i: rear[i].start_s)
-    rear_sorted = [rear[i] for i in order]
-    starts = np.array([s.start_s for s in rear_sorted])
+    rear_sorted = list(rear)
+    rear_starts = [s.start_s for s in rear_sorted]
+    if any(b < a for a, b in zip(rear_starts, rear_starts[1:], strict=False)):
+        order = sorted(range(len(rear_sorted)), key=rear_starts.__getitem__)
+        rear_sorted = [rear_sorted[i] for i in order]
+        rear_starts = [rear_starts[i] for i in order]
+    starts = np.array(rear_starts)
     fstarts = np.array([s.start_s for s in front])
     hi = np.clip(np.searchsorted(starts, fstarts), 0, starts.size - 1)
     lo = np.clip(hi - 1, 0, starts.size - 1)
@@ -192,9 +196,10 @@ def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
         g_band = np.sum(np.array([t.cross for t in terms]), axis=0)
         pff = np.sum(np.array([t.pff for t in terms]), axis=0)
         prr = np.sum(np.array([t.prr for t in terms]), axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        coh_band = np.abs(g_band) ** 2 / (pff * prr)
-    coh_band = np.nan_to_num(coh_band, nan=0.0)
+    power = pff * prr
+    # 0 where a channel has no power in a bin (0/0)
+    coh_band = np.divide(np.abs(g_band) ** 2, power, out=np.zeros_like(power),
+                         where=power > 0)
     # coarse: phase-transform cross-correlation, on lags at most 1/8 of the period of the
     # band's top frequency apart (the refinement then sees residual phases below pi/8)
     fb = freq[band]
