@@ -6,7 +6,8 @@ measures, each in its own process so that the peak resident memory is that job's
 * ``anchor``: ``for msg in BagReader(bag).messages(inputs): deserialize_message(msg.data,
   cls)``, the plain-Python way to get at the samples;
 * ``read+decode``: :meth:`BagReader.message_batches` and the vectorised decoders of
-  :mod:`beam_comfort_ros.bag.cdr` (the I/O and decoding part of replay);
+  :mod:`beam_comfort_ros.bag.cdr` that replay uses (stamp and one value per message): the
+  I/O and decoding part of replay, what its second process does;
 * ``replay``: the whole of ``beam-comfort replay`` (pipeline, output bag, summary; no plots),
   with its default of two processes, and with ``--jobs 1``.
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -49,12 +51,11 @@ if job == "anchor":
         n += 1
 elif job == "decode":
     from beam_comfort_ros.bag import cdr
-    for batch in reader.message_batches(inputs):
+    for batch in reader.message_batches(inputs):  # what replay's decoding process does
         if batch.msgtype == cdr.IMU_TYPE:
-            d = cdr.decode_imu_buffer(batch.buffer, batch.data_offsets, batch.data_lengths)
+            d = cdr.decode_accel_z_buffer(batch.buffer, batch.data_offsets, batch.data_lengths)
         else:
-            d = cdr.decode_twist_stamped_buffer(batch.buffer, batch.data_offsets,
-                                                batch.data_lengths)
+            d = cdr.decode_linear_x_buffer(batch.buffer, batch.data_offsets, batch.data_lengths)
         n += len(d)
 elif job in ("replay", "replay1"):
     from beam_comfort_ros.cli.replay import replay, load_settings
@@ -100,7 +101,7 @@ def main() -> int:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--short-minutes", type=float, default=2.0)
     parser.add_argument("--rate-hz", type=float, default=1000.0)
-    parser.add_argument("--repeat", type=int, default=3, help="runs per job (best is kept)")
+    parser.add_argument("--repeat", type=int, default=5, help="runs per job (best is kept)")
     parser.add_argument("--doc", default=str(ROOT / "docs" / "bench_replay.md"))
     args = parser.parse_args()
 
@@ -134,7 +135,7 @@ def main() -> int:
     anchors = {r["minutes"]: r["messages"] / r["wall_s"] for r in rows if r["job"] == "anchor"}
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     label = {"anchor": "anchor: BagReader.messages + rclpy deserialize_message",
-             "decode": "read + decode: message_batches + cdr.decode_*_buffer",
+             "decode": "read + decode: message_batches + cdr.decode_accel_z/linear_x_buffer",
              "replay1": "replay, 1 process: `beam-comfort replay --jobs 1` (no plots)",
              "replay": "replay: `beam-comfort replay` (default: 2 processes; no plots)"}
     lines = [
@@ -166,6 +167,10 @@ def main() -> int:
     def verdict(job: str) -> str:
         return "met" if ratio(job) >= 20 else "not met"
 
+    def median_ratio(job: str) -> float:
+        return statistics.median(long_["anchor"]["walls"]) / statistics.median(
+            long_[job]["walls"])
+
     lines += [
         "",
         f"Peak RSS of replay (the two processes added): {short['replay']['rss_mb']:.0f} MB "
@@ -178,7 +183,9 @@ def main() -> int:
         f"Against the goal of 20x the anchor ({args.minutes:g}-min bag): read + decode "
         f"{ratio('decode'):.1f}x ({verdict('decode')}), whole replay {ratio('replay'):.1f}x "
         f"({verdict('replay')}), whole replay in one process {ratio('replay1'):.1f}x "
-        f"({verdict('replay1')}).",
+        f"({verdict('replay1')}). The same ratios from the median runs instead of the best: "
+        f"whole replay {median_ratio('replay'):.1f}x, in one process "
+        f"{median_ratio('replay1'):.1f}x, read + decode {median_ratio('decode'):.1f}x.",
         "",
     ]
     text = "\n".join(lines)
@@ -204,22 +211,31 @@ _NOTES = """
   second process reads and decodes while the first runs the pipeline (`--jobs 1`: all in
   one process; the outputs are the same, a test compares them). Its cost per output is
   fixed, so its share grows with the output rate, not with the input rate.
-* The times include the start of the job in a fresh interpreter after the package is
-  imported: the pipeline's modules, the model, the output bag writer.
+* Every job's time starts once its fresh interpreter has imported numpy and the bag
+  reader and opened the bag (the same for the anchor); replay's includes importing the rest
+  (the pipeline's modules, the model, the output bag writer) and forking its second process.
 
 ## Where the replay time goes
 
-Measured on the 10-minute bag in one process, each part timed on its own (best of three,
-the same machine): reading (zstd decompression 0.16 s, CRC 0.12 s, record headers and
-batches 0.15 s) about 0.4 s, decoding 0.2 s; the pipeline about 0.65 s, of which 0.53 s
-is the work per output (0.9 ms each: A_v fit with its chi-square interval and dof pair sum
-0.40 ms, front/rear delay 0.26 ms, comfort from the fit and from the measured PSD 0.10 ms)
-and 0.11 s the Welch segmenting; the output bag, summary.json and start-up about 0.2 s.
-With two processes the first three run beside the pipeline, so the wall time is about the
-pipeline's plus start-up. Removed on the way: SciPy from the replay path (its import cost
-0.4 s: the chi-square quantile and the beam roots are computed here), rclpy from the replay
-path (the output JointState is written as CDR directly, tested equal to rclpy's), one
-pipeline call per chunk (chunks are grouped to about 16 000 messages).
+On the 10-minute bag, each part timed on its own in one process (same machine, a quiet
+moment; these absolute times move by +-30 % with the machine's load): reading about 0.5 s
+(zstd decompression 0.16 s, CRC 0.12 s, record headers and batching the rest), decoding
+stamp and value 0.3 s; the pipeline about 0.6 s: 594 outputs at 0.8-1.0 ms each
+(`docs/bench_pipeline.md`; of that the A_v fit 45 %, among it the chi-square interval 9 %
+and the dof pair sum 8 %, the front/rear delay 31 %, comfort from the fit and from the
+measured PSD 12 %) and 0.13 s of Welch segmenting; the output bag, summary.json and the
+start of the job (imports, the pipeline, the writer, the fork) about 0.2 s. With two
+processes the reading and decoding run beside the pipeline, so the wall time is about the
+pipeline's plus start-up; in one process it is the sum. For a short bag the start-up is a
+larger share (the 2-min rows).
+
+Removed on the way (each with its equality test): SciPy from the replay path (importing it
+cost 0.4 s: the chi-square quantile and the beam roots are computed here); rclpy from the
+replay path (the output JointState is written as CDR directly; the journal-box decoding
+reads only stamp and value); one pipeline call per chunk (chunks are grouped to about
+16 000 messages); per output, a dof pair sum in one gather, the delay correlation on the lag
+grid the refinement needs (1/8 of the band's top period, no finer), cached fit terms looked
+up in one pass.
 """
 
 if __name__ == "__main__":

@@ -10,14 +10,16 @@ milliseconds), ignores SIGINT (an interrupt is the parent's to handle; the paren
 the child on its way out) and sends its items in small bundles through a pipe. A full pipe
 stops the producer, so it runs at most a few bundles ahead and memory stays bounded. What
 the producer raises reaches the consumer as :class:`ProducerError` with the original message.
-Where forking is not available or not safe (no ``fork`` start method, or other threads are
-running in this process), :func:`can_fork` says so and callers run the loop in-process.
+Where forking is not available or not safe (not Linux, no ``fork`` start method, or other
+threads running in this process), :func:`can_fork` says so and callers run the loop
+in-process.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import signal
+import sys
 import threading
 import traceback
 from collections.abc import Callable, Iterable, Iterator
@@ -47,9 +49,10 @@ class ProducerError(BeamComfortError, RuntimeError):
 
 
 def can_fork() -> bool:
-    """True where a producer can be forked safely (``fork`` exists, no other threads)."""
-    return "fork" in multiprocessing.get_all_start_methods() and \
-        threading.active_count() == 1
+    """True where a producer can be forked safely: Linux (elsewhere system libraries may not
+    survive a fork without exec), ``fork`` available, no other threads in this process."""
+    return sys.platform.startswith("linux") and \
+        "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
 
 
 def _widen(conn: Any) -> None:
