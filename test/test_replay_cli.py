@@ -278,6 +278,7 @@ def test_grouping_chunks_does_not_change_the_outputs(replayed, tmp_path: Path,
     assert grouped.outputs > 5 and grouped.summary == single.summary
 
 
-def test_bad_jobs_value_is_refused(tmp_path: Path, capsys) -> None:
-    assert main(["replay", str(tmp_path), "--out", str(tmp_path / "o"), "--jobs", "0"]) == 2
-    assert "--jobs=0" in capsys.readouterr().err
+@pytest.mark.parametrize("jobs", ["0", "3"])
+def test_bad_jobs_value_is_refused(tmp_path: Path, capsys, jobs: str) -> None:
+    assert main(["replay", str(tmp_path), "--out", str(tmp_path / "o"), "--jobs", jobs]) == 2
+    assert f"--jobs={jobs}: must be 1" in capsys.readouterr().err

@@ -358,8 +358,12 @@ def _cdr_doubles(values: Sequence[float], pos: int) -> tuple[bytes, int]:
 def encode_joint_state(sec: int, nanosec: int, frame_id: str, names: Sequence[str],
                        position: Sequence[float], velocity: Sequence[float],
                        effort: Sequence[float]) -> bytes:
-    """CDR_LE bytes of a ``sensor_msgs/msg/JointState``, as ``rclpy.serialization`` writes
-    them (the equality is tested), without building a message object."""
+    """CDR_LE bytes of a ``sensor_msgs/msg/JointState``, without building a message object.
+
+    Byte for byte what ``rclpy.serialization`` writes, except that padding is zero (rclpy
+    leaves stale memory there) and nothing follows the last field (rclpy appends a few bytes);
+    rclpy reads the result back field for field (tested).
+    """
     if not (_INT32_MIN <= sec <= _INT32_MAX and 0 <= nanosec < _NS_PER_S):
         raise DataError(f"stamp ({sec}, {nanosec}) does not fit builtin_interfaces/Time")
     parts = [struct.pack("<iI", sec, nanosec)]

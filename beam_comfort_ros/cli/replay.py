@@ -29,9 +29,12 @@ import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..core.errors import BagError, ParameterError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
 
 DEFAULT_FRONT_TOPIC = "/journal_box/front/imu"
 DEFAULT_REAR_TOPIC = "/journal_box/rear/imu"
@@ -155,8 +158,8 @@ class DecodedBatch:
     topic: str
     msgtype: str
     messages: int
-    stamps_ns: Any
-    values: Any
+    stamps_ns: np.ndarray
+    values: np.ndarray
     failed: tuple[str, ...]
 
 
@@ -246,11 +249,11 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
            on_progress: Any = None, jobs: int | None = None) -> ReplayResult:
     """Replay ``bag`` through the pipeline and write the outputs to ``out_dir``.
 
-    ``on_progress(done_messages, total_messages, outputs)`` is called after every chunk.
-    ``jobs=2`` reads and decodes the recording in a second (forked) process while this one
-    runs the pipeline; ``jobs=1`` does everything here. The outputs are the same; the default
-    is :func:`default_jobs`, and one process is used where forking is not safe
-    (:func:`~beam_comfort_ros.cli.prefetch.can_fork`).
+    ``on_progress(done_messages, total_messages, outputs)`` is called after every group of
+    chunks (:data:`GROUP_MESSAGES`). ``jobs=2`` reads and decodes the recording in a second
+    (forked) process while this one runs the pipeline; ``jobs=1`` does everything here. The
+    outputs are the same; the default is :func:`default_jobs`, and one process is used where
+    forking is not safe (:func:`~beam_comfort_ros.cli.prefetch.can_fork`).
 
     Raises
     ------
@@ -263,8 +266,9 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
     from .prefetch import ForkedProducer, can_fork
 
     jobs = default_jobs() if jobs is None else jobs
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ParameterError("--jobs", jobs, "must be an integer >= 1")
+    if isinstance(jobs, bool) or jobs not in (1, 2):
+        raise ParameterError("--jobs", jobs, "must be 1 (one process) or 2 (reading and "
+                             "decoding in a second process)")
     if len({front_topic, rear_topic, speed_topic}) != 3:
         raise ParameterError("--front-topic/--rear-topic/--speed-topic",
                              [front_topic, rear_topic, speed_topic],
@@ -396,7 +400,9 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     finally:
         writer.close()
     # what the reader met while reading (a chunk it could not decompress, ...)
-    problems = producer.result if producer is not None else reader.problems
+    # (with two processes, the reader that met them was the child's)
+    problems = producer.result if producer is not None and producer.result is not None \
+        else reader.problems
     notes.extend(p for p in problems if p not in notes)
 
     # The pipeline counts speed drops in samples (= messages) and journal-box drops in Welch

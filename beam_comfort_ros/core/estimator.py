@@ -509,12 +509,12 @@ class _FitCache:
                 t = None
                 missing.append(item)
             out.append(t)
-        if missing:
-            self.prefetch(missing, band_hz, omega_c_rad_m, omega_r_rad_m)
-            out = [t if t is not None else self.terms(seg, v, band_hz, omega_c_rad_m,
-                                                      omega_r_rad_m)
-                   for t, (_, seg, v) in zip(out, items, strict=True)]
-        return out  # type: ignore[return-value]
+        if not missing:
+            return [t for t in out if t is not None]  # all of them
+        self.prefetch(missing, band_hz, omega_c_rad_m, omega_r_rad_m)
+        return [t if t is not None else self.terms(seg, v, band_hz, omega_c_rad_m,
+                                                   omega_r_rad_m)
+                for t, (_, seg, v) in zip(out, items, strict=True)]
 
     def retain(self, segments: Iterable[WelchSegment]) -> None:
         """Forget every entry but those of ``segments``."""
