@@ -282,3 +282,23 @@ def test_grouping_chunks_does_not_change_the_outputs(replayed, tmp_path: Path,
 def test_bad_jobs_value_is_refused(tmp_path: Path, capsys, jobs: str) -> None:
     assert main(["replay", str(tmp_path), "--out", str(tmp_path / "o"), "--jobs", jobs]) == 2
     assert f"--jobs={jobs}: must be 1" in capsys.readouterr().err
+
+
+def test_replay_imports_neither_scipy_nor_rclpy(tmp_path: Path) -> None:
+    """Importing SciPy cost more than replaying a minute of data: the replay path (reader,
+    decoders, pipeline, model, interval, output bag) needs neither it nor rclpy."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    code = ("import sys\n"
+            "from beam_comfort_ros.cli.replay import replay, load_settings\n"
+            f"r = replay({str(ROOT / 'bags' / 'ore_mid_300kmh')!r}, {str(tmp_path / 'o')!r}, "
+            "load_settings(None, []), plots=False, jobs=1)\n"
+            "assert r.outputs > 10, r.outputs\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'scipy', 'rclpy'}))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=False)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
