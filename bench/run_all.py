@@ -1,4 +1,5 @@
-"""Run every ``bench/bench_*.py`` in turn (``make bench``), then refresh ``docs/performance.md``.
+"""Run every ``bench/bench_*.py`` in turn (``make bench``), then ``bench/long_run.py`` and
+``bench/fault_table.py``, then refresh ``docs/performance.md``.
 
 Each benchmark runs in its own process with the caller's environment (``make bench`` sets
 ``ROS_DOMAIN_ID``, ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and ``AMENT_PREFIX_PATH``);
@@ -210,13 +211,16 @@ def write_report() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description="run every bench/bench_*.py in turn")
+    p = argparse.ArgumentParser(description="run every bench/bench_*.py in turn, then the "
+                                "long run and the fault table")
     p.add_argument("--only", nargs="*", default=None, metavar="NAME",
                    help="run only these (e.g. bench_latency)")
     p.add_argument("--report-only", action="store_true",
                    help="only rebuild docs/performance.md from the existing results")
     args = p.parse_args(argv)
-    scripts = sorted(BENCH.glob("bench_*.py"))
+    # the one-hour run (about a minute in-process) and the fault table (docs/long_run.md,
+    # docs/faults.md) come last
+    scripts = sorted(BENCH.glob("bench_*.py")) + [BENCH / "long_run.py", BENCH / "fault_table.py"]
     if args.only:
         scripts = [s for s in scripts if s.stem in args.only or s.name in args.only]
     results: list[tuple[str, int, float]] = []

@@ -155,6 +155,18 @@ class _Outputs:
         rclpy.try_shutdown(context=self.ctx)
 
 
+def _input_counts(bag: Path) -> str:
+    """``"front N, rear M, speed K"``: the input messages a recording holds."""
+    from ..bag.reader import BagReader
+    from .replay import DEFAULT_FRONT_TOPIC, DEFAULT_REAR_TOPIC, DEFAULT_SPEED_TOPIC
+
+    topics = BagReader(bag).topics
+    counts = {name: topics[t].message_count if t in topics else 0 for name, t in (
+        ("front", DEFAULT_FRONT_TOPIC), ("rear", DEFAULT_REAR_TOPIC),
+        ("speed", DEFAULT_SPEED_TOPIC))}
+    return ", ".join(f"{name} {n}" for name, n in counts.items())
+
+
 def _stop(proc, timeout_s: float = 15.0) -> int:
     """SIGINT, wait; SIGTERM as a second try."""
     import signal
@@ -222,6 +234,9 @@ def run_live_demo(bag: Path, out_dir: Path, rate: float, true_a_v_m_rad: float |
     print("=" * 78, file=stream)
     if node_lines:
         print(node_lines[-1], file=stream)
+    print(f"the recording holds {_input_counts(bag)} messages (the journal boxes travel "
+          "with best-effort sensor QoS, as from a DAQ: a sample lost on the way shows in the "
+          "line above, and the Welch segments around it are dropped as a gap)", file=stream)
     if play_code != 0:
         print(f"player exit code {play_code} (see {out_dir / 'play.log'})", file=stream)
     est, prof = outputs.estimate, outputs.profile
