@@ -32,6 +32,8 @@ DOMAIN_IDS = {
     "test_node_e2e_sim_time": 37,
     "test_node_shutdown": 38,
     "spare": 39,
+    # nodes are created, but their callbacks are called directly
+    "test_fast_paths": 53,
 }
 
 os.environ.setdefault("AMENT_PREFIX_PATH", str(VENV))

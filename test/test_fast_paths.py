@@ -31,8 +31,6 @@ from beam_comfort_ros.bag.reader import BagReader
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG_DIRS = (ROOT / "bags", REF_BAGS)
-#: this file's ROS domain (nodes are created, but their callbacks are called directly)
-DOMAIN_ID = 53
 
 FRAME_IDS = ["x" * n for n in range(18)] + ["é", "ab€", "日本語", "journal_box_front", "a" * 101]
 
@@ -367,19 +365,6 @@ class _RecordingPipeline:
         return getattr(self._real, name)
 
 
-@pytest.fixture
-def ros_ctx():
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN_ID, signal_handler_options=SignalHandlerOptions.NO)
-    try:
-        yield ctx
-    finally:
-        rclpy.try_shutdown(context=ctx)
-
 
 def _feed_messages(seconds: float, rate_hz: float, frame_ids: tuple[str, str]):
     """Serialized front/rear Imu (frame ids of odd lengths) and TwistStamped of a synth run."""
@@ -412,14 +397,14 @@ def _drive(node, front, rear, imu_ns, speed, spd_ns, chunk_s: float) -> None:
     node.process_pending()
 
 
-def test_node_raw_path_feeds_the_pipeline_what_the_message_path_feeds(ros_ctx) -> None:
+def test_node_raw_path_feeds_the_pipeline_what_the_message_path_feeds(ros_context) -> None:
     from beam_comfort_ros.ros.node import ComfortNode
 
     imu_ns, front, rear, spd_ns, speed = _feed_messages(14.0, 250.0, ("f" * 7, "rear_box_é"))
     published: dict[bool, list] = {}
     recorded: dict[bool, _RecordingPipeline] = {}
     for raw in (True, False):
-        node = ComfortNode(context=ros_ctx, raw_imu=raw, start_worker=False,
+        node = ComfortNode(context=ros_context, raw_imu=raw, start_worker=False,
                            pipeline_factory=_RecordingPipeline)
         try:
             outs: list = []
