@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from beam_comfort_ros.core.errors import DataError
@@ -62,7 +62,7 @@ def test_estimate_mapping() -> None:
 def test_round_trip_through_cdr() -> None:
     out = _output(1_700_000_061.25)
     profile = conv.profile_from_msg(deserialize_message(
-        conv.serialize(conv.comfort_profile_msg(out)), JointState))
+        serialize_message(conv.comfort_profile_msg(out)), JointState))
     assert profile.stamp_ns == 1_700_000_061_250_000_000
     assert profile.stamp_s == 1_700_000_061.25
     assert profile.positions_m.tolist() == out.positions_m.tolist()
@@ -71,7 +71,7 @@ def test_round_trip_through_cdr() -> None:
         out.comfort_index_measured_psd.tolist()
     assert profile.names[1] == "x=1.625m"
     est = conv.estimate_from_msg(deserialize_message(
-        conv.serialize(conv.track_estimate_msg(out)), JointState))
+        serialize_message(conv.track_estimate_msg(out)), JointState))
     assert est.a_v_m_rad == 6.1e-7 and est.a_v_ci95 == (5.2e-7, 7.3e-7)
     assert est.speed_mps == 83.33 and est["segments"] == 58.0
     assert est.stamp_ns == profile.stamp_ns

@@ -119,8 +119,8 @@ class JointStateFields:
         return msg
 
     def to_cdr(self) -> bytes:
-        """Serialized CDR_LE bytes (what :func:`serialize` gives for :meth:`to_msg`, without
-        the padding rclpy adds after the last field)."""
+        """Serialized CDR_LE bytes of :meth:`to_msg` (``rclpy.serialization`` writes the same
+        but for its padding; see :func:`~beam_comfort_ros.bag.cdr.encode_joint_state`)."""
         from ..bag.cdr import encode_joint_state
 
         return encode_joint_state(self.sec, self.nanosec, self.frame_id, self.names,
@@ -269,13 +269,6 @@ def estimate_from_msg(msg: Any) -> EstimateReading:
         frame_id=str(msg.header.frame_id),
         values={str(n): float(v) for n, v in zip(msg.name, msg.position, strict=True)},
     )
-
-
-def serialize(msg: Any) -> bytes:
-    """CDR bytes of a message (``rclpy.serialization``; no DDS)."""
-    from rclpy.serialization import serialize_message
-
-    return bytes(serialize_message(msg))
 
 
 @dataclass(frozen=True)
