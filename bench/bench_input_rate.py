@@ -216,7 +216,6 @@ def run_subscriber(kind: str) -> int:
     """Host the node or the bare subscriber; answer ``mark``/``count``/``quit`` on stdin."""
     import rclpy
     from geometry_msgs.msg import TwistStamped
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from sensor_msgs.msg import Imu
 
     from beam_comfort_ros.ros.qos import sensor_qos
@@ -241,9 +240,6 @@ def run_subscriber(kind: str) -> int:
         def counts() -> dict[str, int]:
             return {c: k.n for c, k in counters.items()}
 
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-
     def answer() -> None:
         for line in sys.stdin:
             cmd = line.strip()
@@ -257,6 +253,17 @@ def run_subscriber(kind: str) -> int:
 
     threading.Thread(target=answer, daemon=True).start()
     print(json.dumps({"event": "ready", "pid": os.getpid()}), flush=True)
+    return spin_until_stopped(node)
+
+
+def spin_until_stopped(node) -> int:
+    """Spin ``node`` in this thread until SIGINT or an external shutdown, then destroy it and
+    shut rclpy down (the benchmarks' helper processes end this way); returns 0."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

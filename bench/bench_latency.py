@@ -52,7 +52,6 @@ def run_relay() -> int:
 
     import rclpy
     from geometry_msgs.msg import TwistStamped
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from sensor_msgs.msg import Imu, JointState
 
     from beam_comfort_ros.ros.qos import output_qos, sensor_qos
@@ -73,17 +72,7 @@ def run_relay() -> int:
     # the other inputs as the node has them, callbacks doing nothing
     node.create_subscription(Imu, bir.REAR, lambda _data: None, sensor_qos(), raw=True)
     node.create_subscription(TwistStamped, bir.SPEED, lambda _msg: None, sensor_qos())
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return bir.spin_until_stopped(node)
 
 
 def measure_latency(env: dict[str, str], seconds: float, rate_hz: float, speed_phase_ms: float,
