@@ -276,17 +276,22 @@ def test_replay_directory_without_metadata_reads_the_mcap_and_says_so(good_bag, 
     assert "no metadata.yaml" in err
 
 
+def _unreadable_is_one_line_error(tool: str, path: Path, tmp_path: Path) -> str:
+    """``beam-comfort TOOL PATH`` exits 1 with one error line naming PATH; that line."""
+    args = [BEAM_COMFORT, tool, str(path)] + (["--out", str(tmp_path / "o")]
+                                              if tool == "replay" else ["--quiet"])
+    proc = subprocess.run(args, env=ros_env(DOMAIN), capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 1, proc.stderr
+    return one_error_line(proc.stderr, tool, path)
+
+
 @pytest.mark.parametrize("tool", ["replay", "play"])
 def test_directory_without_metadata_or_mcap_is_a_one_line_error(tool: str, tmp_path) -> None:
     bag = tmp_path / "not_a_bag"
     bag.mkdir()
     (bag / "notes.txt").write_text("x")
-    args = [BEAM_COMFORT, tool, str(bag)] + (["--out", str(tmp_path / "o")]
-                                             if tool == "replay" else ["--quiet"])
-    proc = subprocess.run(args, env=ros_env(DOMAIN), capture_output=True, text=True,
-                          timeout=60)
-    assert proc.returncode == 1, proc.stderr
-    line = one_error_line(proc.stderr, tool, bag)
+    line = _unreadable_is_one_line_error(tool, bag, tmp_path)
     assert "metadata.yaml" in line
 
 
@@ -295,23 +300,13 @@ def test_directory_without_metadata_or_mcap_is_a_one_line_error(tool: str, tmp_p
 def test_not_an_mcap_file_is_a_one_line_error(tool: str, content: bytes, tmp_path) -> None:
     path = tmp_path / "x.mcap"
     path.write_bytes(content)
-    args = [BEAM_COMFORT, tool, str(path)] + (["--out", str(tmp_path / "o")]
-                                              if tool == "replay" else ["--quiet"])
-    proc = subprocess.run(args, env=ros_env(DOMAIN), capture_output=True, text=True,
-                          timeout=60)
-    assert proc.returncode == 1, proc.stderr
-    one_error_line(proc.stderr, tool, path)
+    _unreadable_is_one_line_error(tool, path, tmp_path)
 
 
 @pytest.mark.parametrize("tool", ["replay", "play"])
 def test_missing_path_is_a_one_line_error(tool: str, tmp_path) -> None:
     path = tmp_path / "nowhere"
-    args = [BEAM_COMFORT, tool, str(path)] + (["--out", str(tmp_path / "o")]
-                                              if tool == "replay" else ["--quiet"])
-    proc = subprocess.run(args, env=ros_env(DOMAIN), capture_output=True, text=True,
-                          timeout=60)
-    assert proc.returncode == 1, proc.stderr
-    one_error_line(proc.stderr, tool, path)
+    _unreadable_is_one_line_error(tool, path, tmp_path)
 
 
 # -- exit codes ------------------------------------------------------------------------------
