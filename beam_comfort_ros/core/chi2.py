@@ -64,15 +64,17 @@ def _log_prefactor(a: float, x: float) -> float:
     return a * _log1pmx(x / a - 1.0) - 0.5 * math.log(2.0 * math.pi * a) - stirling
 
 
-def _series_lower(a: float, x: float) -> float:
+def _series(a: float, x: float) -> float:
+    """``P(a, x)`` divided by its prefactor ``x^a e^-x / Gamma(a + 1)``."""
     # the terms x / (a + n) grow up to n = x - a, then fall off like exp(-m^2 / 2x)
     n_terms = int(max(0.0, x - a) + 9.5 * math.sqrt(x) + 30.0)
     terms = np.cumprod(x / (a + np.arange(1.0, n_terms + 1.0)))
-    return math.exp(_log_prefactor(a, x)) * (1.0 + float(np.sum(terms)))
+    return 1.0 + float(np.sum(terms))
 
 
-def _fraction_upper(a: float, x: float) -> float:
-    # continued fraction of Q(a, x), modified Lentz; converges fast for x > a + 1
+def _fraction(a: float, x: float) -> float:
+    """``Q(a, x)`` divided by ``a`` times the prefactor: its continued fraction (modified
+    Lentz), fast for ``x > a + 1``."""
     tiny = 1e-300
     b = x + 1.0 - a
     c = 1.0 / tiny
@@ -90,20 +92,22 @@ def _fraction_upper(a: float, x: float) -> float:
         h *= delta
         if abs(delta - 1.0) < 1e-16:
             break
-    return math.exp(_log_prefactor(a, x)) * a * h
+    return h
 
 
-def _lower_upper(a: float, x: float) -> tuple[float, float]:
-    """``(P(a, x), Q(a, x))``, the smaller of the two computed directly."""
+def _lower_upper(a: float, x: float) -> tuple[float, float, float]:
+    """``(P(a, x), Q(a, x), x^a e^-x / Gamma(a + 1))``, the smaller of P and Q computed
+    directly (the prefactor also gives the density, ``prefactor * a / x``)."""
     if x <= 0.0:
-        return 0.0, 1.0
+        return 0.0, 1.0, 0.0
     if math.isinf(x):
-        return 1.0, 0.0
+        return 1.0, 0.0, 0.0
+    prefactor = math.exp(_log_prefactor(a, x))
     if x < a + 1.0 or (a >= 30.0 and x < a + 2.5 * math.sqrt(a)):
-        lower = min(1.0, _series_lower(a, x))
-        return lower, 1.0 - lower
-    upper = min(1.0, _fraction_upper(a, x))
-    return 1.0 - upper, upper
+        lower = min(1.0, prefactor * _series(a, x))
+        return lower, 1.0 - lower, prefactor
+    upper = min(1.0, prefactor * a * _fraction(a, x))
+    return 1.0 - upper, upper, prefactor
 
 
 def regularized_lower_gamma(a: float, x: float) -> float:
@@ -137,7 +141,7 @@ def gamma_quantile(a: float, p: float) -> float:
     for _ in range(200):
         if x == 0.0:
             return 0.0  # the quantile is below the smallest double
-        lower, upper = _lower_upper(a, x)
+        lower, upper, prefactor = _lower_upper(a, x)
         f = lower - p if p <= 0.5 else q - upper
         if f == 0.0:
             return x
@@ -145,7 +149,7 @@ def gamma_quantile(a: float, p: float) -> float:
             hi = x
         else:
             lo = x
-        density = math.exp(_log_prefactor(a, x)) * a / x
+        density = prefactor * a / x
         x_new = math.nan
         if density > 0.0:
             step = f / density
