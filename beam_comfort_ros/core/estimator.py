@@ -469,52 +469,33 @@ class _FitCache:
     def __init__(self) -> None:
         self._terms: dict[WelchSegment, _SegmentTerms] = {}
 
-    def terms(self, seg: WelchSegment, speed_mps: float, band_hz: tuple[float, float],
-              omega_c_rad_m: float, omega_r_rad_m: float) -> _SegmentTerms:
-        t = self._terms.get(seg)
-        key = (speed_mps, band_hz[0], band_hz[1], omega_c_rad_m, omega_r_rad_m)
-        if t is None or t.key != key:
-            t = _segment_terms(seg, speed_mps, band_hz, omega_c_rad_m, omega_r_rad_m)
-            self._terms[seg] = t
-        return t
-
-    def prefetch(self, items: list[tuple[str, WelchSegment, float]],
-                 band_hz: tuple[float, float], omega_c_rad_m: float,
-                 omega_r_rad_m: float) -> None:
-        """Compute the missing terms of segments sharing a speed and a geometry together
-        (the case of one speed for the whole window, e.g. the delay speed)."""
-        key = (band_hz[0], band_hz[1], omega_c_rad_m, omega_r_rad_m)
-        groups: dict[tuple[float, int, float], list[WelchSegment]] = {}
-        for _, seg, v in items:
-            t = self._terms.get(seg)
-            if t is None or t.key != (v, *key):
-                groups.setdefault((v, seg.nperseg, seg.fs_hz), []).append(seg)
-        for (v, _, _), segs in groups.items():
-            if len(segs) < 2:
-                continue
-            for seg, terms in zip(segs, _batch_terms(segs, v, band_hz, omega_c_rad_m,
-                                                     omega_r_rad_m), strict=True):
-                self._terms[seg] = terms
-
     def collect(self, items: list[tuple[str, WelchSegment, float]], band_hz: tuple[float, float],
                 omega_c_rad_m: float, omega_r_rad_m: float) -> list[_SegmentTerms]:
-        """The terms of every item (computed where missing or out of date)."""
+        """The terms of every item, computing those missing or out of date (segments sharing
+        a speed and a geometry together: the case of one speed for the whole window, e.g.
+        the delay speed)."""
         tail = (band_hz[0], band_hz[1], omega_c_rad_m, omega_r_rad_m)
         known = self._terms
         out: list[_SegmentTerms | None] = []
-        missing = []
-        for item in items:
-            t = known.get(item[1])
-            if t is None or t.key != (item[2], *tail):
+        groups: dict[tuple[float, int, float], list[WelchSegment]] = {}
+        for _, seg, v in items:
+            t = known.get(seg)
+            if t is None or t.key != (v, *tail):
                 t = None
-                missing.append(item)
+                groups.setdefault((v, seg.nperseg, seg.fs_hz), []).append(seg)
             out.append(t)
-        if not missing:
+        if not groups:
             return [t for t in out if t is not None]  # all of them
-        self.prefetch(missing, band_hz, omega_c_rad_m, omega_r_rad_m)
-        return [t if t is not None else self.terms(seg, v, band_hz, omega_c_rad_m,
-                                                   omega_r_rad_m)
-                for t, (_, seg, v) in zip(out, items, strict=True)]
+        for (v, _, _), segs in groups.items():
+            if len(segs) < 2:
+                known[segs[0]] = _segment_terms(segs[0], v, band_hz, omega_c_rad_m,
+                                                omega_r_rad_m)
+                continue
+            for seg, terms in zip(segs, _batch_terms(segs, v, band_hz, omega_c_rad_m,
+                                                     omega_r_rad_m), strict=True):
+                known[seg] = terms
+        return [t if t is not None else known[seg] for t, (_, seg, _) in zip(out, items,
+                                                                             strict=True)]
 
     def retain(self, segments: Iterable[WelchSegment]) -> None:
         """Forget every entry but those of ``segments``."""
