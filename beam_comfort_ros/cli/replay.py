@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 from ..core.errors import BagError, ParameterError
 
 if TYPE_CHECKING:  # pragma: no cover
-    import numpy as np
+    from ..ros.conversions import ChannelSamples
 
 DEFAULT_FRONT_TOPIC = "/journal_box/front/imu"
 DEFAULT_REAR_TOPIC = "/journal_box/rear/imu"
@@ -146,21 +146,19 @@ class ReplayResult:
 
 @dataclass(frozen=True)
 class DecodedBatch:
-    """The samples of one topic in one chunk, as replay hands them to the pipeline.
+    """The samples of one topic in one chunk (or group of chunks), as replay hands them to
+    the pipeline.
 
-    ``messages`` counts the batch's messages; ``stamps_ns`` (header stamps, ns) and
-    ``values`` (linear_acceleration.z, m/s^2, or twist.linear.x, m/s) hold those that were
-    decoded, empty when ``msgtype`` is not the topic's expected type; ``failed`` gives the
-    reason for each message neither decoder could read.
+    ``messages`` counts the batch's messages; ``samples`` holds those that were decoded
+    (stamps, values, and why each message neither decoder could read was left out), empty
+    when ``msgtype`` is not the topic's expected type.
     """
 
     block: int
     topic: str
     msgtype: str
     messages: int
-    stamps_ns: np.ndarray
-    values: np.ndarray
-    failed: tuple[str, ...]
+    samples: ChannelSamples
 
 
 #: replay hands the pipeline the samples of consecutive chunks together, about this many
@@ -195,17 +193,16 @@ def decoded_batches(reader: Any, expected_types: Mapping[str, str],
 def _merged(group: dict[tuple[str, str], list[DecodedBatch]]) -> Iterator[DecodedBatch]:
     import numpy as np
 
+    from ..ros.conversions import ChannelSamples
+
     first = min((parts[0].block for parts in group.values()), default=0)
     for parts in group.values():
-        if len(parts) == 1:
-            yield DecodedBatch(first, parts[0].topic, parts[0].msgtype, parts[0].messages,
-                               parts[0].stamps_ns, parts[0].values, parts[0].failed)
-            continue
+        samples = parts[0].samples if len(parts) == 1 else ChannelSamples(
+            np.concatenate([p.samples.stamps_ns for p in parts]),
+            np.concatenate([p.samples.values for p in parts]),
+            tuple(f for p in parts for f in p.samples.failed))
         yield DecodedBatch(first, parts[0].topic, parts[0].msgtype,
-                           sum(p.messages for p in parts),
-                           np.concatenate([p.stamps_ns for p in parts]),
-                           np.concatenate([p.values for p in parts]),
-                           tuple(f for p in parts for f in p.failed))
+                           sum(p.messages for p in parts), samples)
 
 
 def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[DecodedBatch]:
@@ -215,12 +212,11 @@ def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[D
     from ..bag import cdr
     from ..ros import conversions
 
-    empty = np.zeros(0)
+    empty = conversions.ChannelSamples(np.zeros(0, dtype=np.int64), np.zeros(0))
     for batch in reader.message_batches(list(expected_types)):
         expected = expected_types[batch.topic]
         if batch.msgtype != expected:
-            yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch),
-                               empty.astype(np.int64), empty, ())
+            yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch), empty)
             continue
         decode = (cdr.decode_linear_x_buffer if expected == cdr.TWIST_STAMPED_TYPE
                   else cdr.decode_accel_z_buffer)
@@ -230,9 +226,7 @@ def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[D
         # counted.
         samples = conversions.channel_samples(decoded, lambda i, b=batch: b.datas[i],
                                               expected)
-        yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch),
-                           np.ascontiguousarray(samples.stamps_ns),
-                           np.ascontiguousarray(samples.values), tuple(samples.failed))
+        yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch), samples)
 
 
 def default_jobs() -> int:
@@ -380,13 +374,14 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
             if batch.msgtype != inp.expected_type:
                 inp.drop("wrong_type", n)
                 continue
-            stamps_ns, values = batch.stamps_ns, batch.values
-            if batch.failed:
-                inp.drop("undecodable", len(batch.failed))
+            stamps_ns, values, failed = (batch.samples.stamps_ns, batch.samples.values,
+                                         batch.samples.failed)
+            if failed:
+                inp.drop("undecodable", len(failed))
                 if batch.topic not in noted:
                     noted.add(batch.topic)
                     notes.append(f"topic {batch.topic}: undecodable messages, e.g. "
-                                 f"{batch.failed[0]}")
+                                 f"{failed[0]}")
             if stamps_ns.size == 0:
                 continue
             inp.decoded += int(stamps_ns.size)
