@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import BEAM_COMFORT, ros_env
 
 from beam_comfort_ros.bag import cdr
@@ -22,14 +23,14 @@ SECONDS = 2.0
 SPEED_HZ = 10
 
 
-def make_bag(path: Path) -> None:
-    """Two journal boxes at 1 kHz, a speed topic at 10 Hz, interleaved by time."""
+def make_bag(path: Path, imu_hz: int = IMU_HZ, seconds: float = SECONDS) -> None:
+    """Two journal boxes at ``imu_hz`` (1 kHz), a speed topic at 10 Hz, interleaved by time."""
     rng = np.random.default_rng(7)
-    n = int(IMU_HZ * SECONDS)
-    stamps = T0_NS + np.arange(n, dtype=np.int64) * (1_000_000_000 // IMU_HZ)
+    n = int(imu_hz * seconds)
+    stamps = T0_NS + np.arange(n, dtype=np.int64) * (1_000_000_000 // imu_hz)
     front = cdr.encode_imu_batch(stamps, "front", 9.81 + rng.normal(size=n))
     rear = cdr.encode_imu_batch(stamps, "rear", 9.81 + rng.normal(size=n))
-    sp_stamps = T0_NS + np.arange(int(SECONDS * SPEED_HZ), dtype=np.int64) * 100_000_000
+    sp_stamps = T0_NS + np.arange(int(seconds * SPEED_HZ), dtype=np.int64) * 100_000_000
     speed = cdr.encode_twist_stamped_batch(sp_stamps, "base",
                                            50.0 + np.arange(sp_stamps.size, dtype=float))
     with BagWriter(path) as w:
@@ -90,10 +91,11 @@ def test_record_what_play_publishes(tmp_path: Path, children, domain_id: int) ->
             .offered_qos_profiles} == {"best_effort"}
     assert {p.reliability for p in recorded.topics["/speed"].offered_qos_profiles} \
         == {"reliable"}
-    # Pacing: 2 s of bag at rate 2 arrive over about 1 s of wall time.
+    # Never ahead of the rate: 2 s of bag at rate 2 take at least about 1 s of wall time
+    # (at 4 000 messages/s a loaded machine may take longer: test_play_paces_by_rate checks
+    # the pace itself on a light bag).
     logs = np.array([m.log_time_ns for m in got["/journal_box/front/imu"]]) / 1e9
-    span = logs[-1] - logs[0]
-    assert 0.8 < span < 1.6, span
+    assert logs[-1] - logs[0] > 0.8, logs[-1] - logs[0]
     # /clock: monotonic bag time inside the bag's range, ~100 Hz of wall time or more.
     from rclpy.serialization import deserialize_message
     from rosgraph_msgs.msg import Clock
@@ -103,6 +105,37 @@ def test_record_what_play_publishes(tmp_path: Path, children, domain_id: int) ->
     assert np.all(np.diff(ns) > 0)
     assert ns[0] >= played.start_time_ns and ns[-1] <= played.end_time_ns
     assert len(ns) >= 80
+
+
+@pytest.mark.parametrize("rate", [0.5, 4.0])
+def test_play_paces_by_rate(tmp_path: Path, children, domain_id: int, rate: float) -> None:
+    """Arrival time against bag time has slope 1/rate (a light bag, 2 x 50 Hz + 10 Hz, so
+    that the machine's load does not set the pace)."""
+    env = ros_env(domain_id)
+    src = tmp_path / "src"
+    seconds = 1.5 if rate < 1 else 6.0
+    make_bag(src, imu_hz=50, seconds=seconds)
+    out = tmp_path / "rec"
+    rec = children([BEAM_COMFORT, "record", str(out), "/journal_box/front/imu",
+                    "--discovery-period", "0.2", "--quiet"], env, "record")
+    time.sleep(1.0)
+    play = children([BEAM_COMFORT, "play", str(src), "--rate", str(rate),
+                     "--wait-for-subscribers", "10", "--quiet"], env, "play")
+    assert play.wait(60) == 0, play.stderr
+    time.sleep(0.5)
+    assert rec.stop() == 0, rec.stderr
+    got = by_topic(BagReader(out))["/journal_box/front/imu"]
+    assert len(got) == int(50 * seconds)
+    bag_s = cdr.decode_imu_batch([m.data for m in got]).stamps_ns / 1e9
+    wall_s = np.array([m.log_time_ns for m in got]) / 1e9
+    slope = np.polyfit(bag_s - bag_s[0], wall_s - wall_s[0], 1)[0]
+    # at the other rate, or with the rate ignored, the slope would be 1.0 or 8x away
+    assert 0.8 / rate < slope < 1.25 / rate, slope
+    # and steady: three quarters of the messages within 50 ms of their schedule (its start
+    # taken as the median offset; the first messages may arrive late while the link settles)
+    lag = wall_s - bag_s / rate
+    lag -= np.median(lag)
+    assert np.mean(np.abs(lag) < 0.05) >= 0.75, np.round(lag, 3)
 
 
 def test_play_remap_topic_selection_and_offset(tmp_path: Path, children,
