@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from beam_comfort_ros.cli.main import main
+from beam_comfort_ros.cli.study import enters_prediction, numeric_parameters
 from beam_comfort_ros.core.model import comfort_profile
 from beam_comfort_ros.core.params import PARAMETERS, Settings
 
@@ -55,6 +56,37 @@ def test_integer_parameter_sweep(tmp_path):
     out = tmp_path / "n.json"
     assert main(["study", "structure.flexible_modes", "2", "6", "2", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["values"] == [2, 4, 6]
+
+
+@pytest.mark.parametrize("damping_model", ["complex", "viscous"])
+def test_which_parameters_enter_the_prediction(damping_model: str) -> None:
+    """``enters_prediction`` says for every numeric parameter whether c_I moves with it."""
+    base = Settings().replace({"structure.damping_model": damping_model})
+    for name in numeric_parameters():
+        value = base.to_flat()[name]
+        if name == "estimation.window_s":
+            changed = value * 2
+        elif PARAMETERS[name].kind == "int":
+            changed = value + 1
+        else:
+            changed = value * (0.8 if name.endswith("overlap") else 1.1)
+        moved = comfort_profile(base.replace({name: changed})).comfort_index
+        differs = not np.array_equal(moved, comfort_profile(base).comfort_index)
+        assert differs == enters_prediction(name), name
+
+
+def test_sweep_of_an_estimation_parameter_says_so(tmp_path, capsys):
+    out = tmp_path / "w.json"
+    assert main(["study", "estimation.window_s", "30", "90", "30", "--json", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "note: estimation.window_s does not change the predicted c_I" in err
+    assert "online estimation" in err
+    rows = np.array(json.loads(out.read_text())["comfort_index"])
+    assert np.all(rows == rows[0])
+    assert main(["study", "structure.storage_modulus_pa", "5e10", "9e10", "2e10"]) == 0
+    assert "E_r cancels" in capsys.readouterr().err
+    assert main(["study", "car.mass_kg", "30000", "40000", "10000"]) == 0
+    assert "note:" not in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv", [

@@ -24,6 +24,15 @@ from ..core.params import PARAMETERS, Settings, parse_assignment
 
 NUMERIC_KINDS = ("float", "int")
 MAX_VALUES = 100_000
+#: parameter groups the predicted comfort profile depends on (with ``speed.fixed_mps``); the
+#: others (``estimation.*``, ``publish_period_s``) shape the online estimation only
+MODEL_GROUPS = ("car", "suspension", "structure", "track", "comfort")
+#: why a parameter of :data:`MODEL_GROUPS` still leaves c_I unchanged
+NO_EFFECT = {
+    "structure.storage_modulus_pa": "the model takes the bending stiffness E_r I from "
+    "structure.first_bending_frequency_hz and the mass, and the viscous term nu I from "
+    "E_r I as well, so E_r cancels",
+}
 
 
 @dataclass(frozen=True)
@@ -49,6 +58,23 @@ class StudyResult:
 def numeric_parameters() -> list[str]:
     """Names of the parameters ``study`` can sweep."""
     return [n for n, s in PARAMETERS.items() if s.kind in NUMERIC_KINDS]
+
+
+def enters_prediction(parameter: str) -> bool:
+    """Whether ``parameter`` changes :func:`~beam_comfort_ros.core.model.comfort_profile`."""
+    if parameter in NO_EFFECT:
+        return False
+    return parameter.split(".", 1)[0] in MODEL_GROUPS or parameter == "speed.fixed_mps"
+
+
+def no_effect_note(parameter: str) -> str | None:
+    """What to tell a user sweeping a parameter that leaves c_I unchanged, else None."""
+    if enters_prediction(parameter):
+        return None
+    why = NO_EFFECT.get(parameter, "it shapes the online estimation only (see its effect "
+                        f"with `beam-comfort replay BAG --set {parameter}=VALUE`)")
+    return f"{parameter} does not change the predicted c_I, which is the same for every " \
+        f"value: {why}"
 
 
 def sweep_values(parameter: str, start: float, stop: float, step: float) -> list[float]:
@@ -153,6 +179,9 @@ def run(args: argparse.Namespace) -> int:
     settings = Settings().replace(changes)
     values = sweep_values(args.parameter, args.start, args.stop, args.step)
     settings.replace({args.parameter: values[0]})  # fail fast on a bad first value
+    note = no_effect_note(args.parameter)
+    if note is not None:
+        print(f"beam-comfort study: note: {note}", file=sys.stderr)
     result = run_study(settings, args.parameter, values)
     print(format_table(result))
     if args.json:
