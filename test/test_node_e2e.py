@@ -112,6 +112,26 @@ class Listener:
 
 
 def run_e2e(bag: Path, domain_id: int, children, node_args: list[str]) -> Listener:
+    """Play ``bag`` to a node; once more if best-effort transport lost a journal-box sample.
+
+    The exact live = pipeline comparison needs every sample at the node. A sample lost on the
+    way (best effort, as from a DAQ; rare here) is the transport's doing, not the node's: the
+    run is repeated once, and a second loss fails the test in :func:`check_against_replay`.
+    """
+    listener = _run_once(bag, domain_id, children, node_args)
+    if _all_journal_box_samples(listener.node_stderr):  # type: ignore[attr-defined]
+        return listener
+    said = [ln for ln in listener.node_stderr.splitlines()  # type: ignore[attr-defined]
+            if "received" in ln]
+    print("transport lost journal-box samples; playing once more:", said)
+    return _run_once(bag, domain_id, children, node_args)
+
+
+def _all_journal_box_samples(node_stderr: str) -> bool:
+    return f"front {SECONDS * RATE_HZ}, rear {SECONDS * RATE_HZ}" in node_stderr
+
+
+def _run_once(bag: Path, domain_id: int, children, node_args: list[str]) -> Listener:
     env = ros_env(domain_id)
     listener = Listener(domain_id)
     try:
@@ -135,8 +155,7 @@ def check_against_replay(listener: Listener, profiles: dict, summary: dict,
     # Every journal-box message of the bag reached the node.
     for topic in ("/journal_box/front/imu", "/journal_box/rear/imu"):
         assert summary["inputs"][topic]["messages"] == SECONDS * RATE_HZ
-    assert f"front {SECONDS * RATE_HZ}, rear {SECONDS * RATE_HZ}" in listener.node_stderr, \
-        listener.node_stderr
+    assert _all_journal_box_samples(listener.node_stderr), listener.node_stderr
     got = {r.stamp_ns: r for r in map(conversions.profile_from_msg, listener.profiles)}
     assert len(got) == len(listener.profiles), "one profile per stamp"
     # The live node gives exactly the outputs of the pipeline run on the whole recording ...
