@@ -218,6 +218,59 @@ def test_rate_halving_is_not_an_endless_gap():
     assert any(s.fs_hz == 100.0 for s in segs)
 
 
+def _by_chunks(t, x, size):
+    w = StreamingWelch(1.0, 0.5)
+    segs = []
+    for i in range(0, t.size, size):
+        segs += w.push(t[i:i + size], x[i:i + size])
+    return w, [(s.start_s, s.fs_hz, s.psd.tobytes()) for s in segs]
+
+
+@pytest.mark.parametrize(("new_hz", "dropped"), [(100.0, 1), (120.0, 1), (400.0, 2)])
+def test_rate_change_counted_once_whatever_the_chunking(new_hz, dropped):
+    """One rate change (a drop below 2/3 first looks like a gap per sample): the same
+    segments, rate and drop counts for every chunking, and no one-sample ``gap`` drops.
+    The rate is taken from the first samples, also when the first chunk holds both rates."""
+    t1 = T0 + np.arange(1000) / 200.0
+    t2 = t1[-1] + (1 + np.arange(1000)) / new_hz
+    t = np.concatenate((t1, t2))
+    x = np.random.default_rng(4).normal(size=t.size)
+    runs = [_by_chunks(t, x, size) for size in (1, 7, 50, 333, t.size)]
+    w0, segs0 = runs[0]
+    assert w0.rate_changes == 1 and w0.fs_hz == new_hz
+    # its drops: the segment in progress at the change (1 s segments, 0.5 s hop, started at
+    # 4.5 s), and for the rise, noticed some samples later, the one started at the change
+    assert w0.drops == {"rate_change": dropped}, w0.drops
+    assert {fs for _, fs, _ in segs0} == {200.0, new_hz}
+    for w, segs in runs[1:]:
+        assert (w.drops, w.rate_changes, w.fs_hz) == (w0.drops, 1, new_hz)
+        assert segs == segs0
+
+
+def test_gaps_without_a_rate_change_stay_gaps():
+    """Three single missing samples in a row, then the old rate again: three gaps, each
+    dropping what was in progress (the segment started at 4.5 s, then one-sample runs)."""
+    t = T0 + np.arange(2000) / 200.0
+    keep = np.ones(t.size, bool)
+    keep[[1000, 1002, 1004]] = False
+    t = t[keep]
+    x = np.random.default_rng(5).normal(size=t.size)
+    for size in (1, 50, t.size):
+        w, _ = _by_chunks(t, x, size)
+        assert w.drops == {"gap": 1 + 1 + 1} and w.rate_changes == 0 and w.fs_hz == 200.0
+
+
+def test_rate_from_the_first_samples_when_they_hold_no_spacing():
+    """The first 32 stamps all equal: they are dropped (one ``bad_stamp``) and the rate is
+    taken from the next 32, in one push as sample by sample."""
+    t = np.concatenate((np.full(32, T0), T0 + 1.0 + np.arange(3000) / 200.0))
+    x = np.random.default_rng(6).normal(size=t.size)
+    results = [_by_chunks(t, x, size) for size in (1, 40, t.size)]
+    for w, segs in results:
+        assert w.fs_hz == 200.0 and w.drops == {"bad_stamp": 1} and w.samples_discarded == 32
+        assert segs == results[0][1] and segs
+
+
 def test_memory_bounded_by_window():
     t, x = _signal(20000)
     w = StreamingWelch(1.0, 0.5)

@@ -275,6 +275,11 @@ class StreamingWelch:
         self._max = -math.inf
         self._min = math.inf
         self._out: list[WelchSegment] = []
+        #: segments dropped by the gap that opened the current streak of gaps, and by the
+        #: one-sample runs broken since; the streak goes on while ``samples_used`` equals
+        #: the mark (nothing but the last gap's sample added since)
+        self._gap_streak = [0, 0]
+        self._gap_streak_mark = -1
 
     # -- public --------------------------------------------------------------------------
     @property
@@ -301,39 +306,51 @@ class StreamingWelch:
             self._pre_t.append(t)
             self._pre_x.append(x)
             self._pre_n += t.size
-            if self._pre_n < self.rate_samples:
-                return []
-            t = np.concatenate(self._pre_t)
-            x = np.concatenate(self._pre_x)
-            self._pre_t, self._pre_x, self._pre_n = [], [], 0
-            d = np.diff(t[np.isfinite(t)])
-            d = d[d > 0]
-            if d.size == 0:
-                self._count("bad_stamp", 1)
-                self.samples_discarded += t.size
-                return []
-            self._set_rate(estimate_period_s(d))
+            while self.dt_s is None:
+                if self._pre_n < self.rate_samples:
+                    return []
+                t = np.concatenate(self._pre_t)
+                x = np.concatenate(self._pre_x)
+                # the rate from the first rate_samples stamps only, however they were chunked
+                head = t[:self.rate_samples]
+                d = np.diff(head[np.isfinite(head)])
+                d = d[d > 0]
+                if d.size == 0:  # no usable spacing: drop these and try the next ones
+                    self._count("bad_stamp", 1)
+                    self.samples_discarded += head.size
+                    t, x = t[head.size:], x[head.size:]
+                    self._pre_t, self._pre_x, self._pre_n = [t], [x], t.size
+                    continue
+                self._pre_t, self._pre_x, self._pre_n = [], [], 0
+                self._set_rate(estimate_period_s(d))
         self._process(t, x)
         out, self._out = self._out, []
         return out
 
     # -- internals -------------------------------------------------------------------------
     def _count(self, reason: str, n: int) -> None:
-        if n > 0:
-            self.drops[reason] = self.drops.get(reason, 0) + n
+        if n != 0:
+            total = self.drops.get(reason, 0) + n
+            if total:
+                self.drops[reason] = total
+            else:
+                del self.drops[reason]
 
     def _set_rate(self, dt: float) -> None:
         self.dt_s = dt
         self.nperseg, self.hop = segment_geometry(self.segment_s, self.overlap, 1.0 / dt)
 
-    def _break(self, reason: str) -> None:
-        """Drop the segments in progress and start a new grid."""
+    def _break(self, reason: str, count: bool = True) -> int:
+        """Drop the segments in progress and start a new grid; return how many were dropped
+        (counted under ``reason`` unless ``count`` is false)."""
         n = self._run.t.size
-        if n > 0:
-            self._count(reason, (n - 1) // self.hop + 1)
+        dropped = (n - 1) // self.hop + 1 if n > 0 else 0
+        if count:
+            self._count(reason, dropped)
         self._run = _Run()
         self._eq_run = 0
         self._last_x = math.nan
+        return dropped
 
     def _process(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> None:
         while t.size:
@@ -367,6 +384,7 @@ class StreamingWelch:
             if event == t.size:
                 return
             if kind == "reject":
+                self._gap_streak_mark = -1
                 ti = t[event]
                 if math.isfinite(ti) and ti < self._last_t - TIME_JUMP_S:
                     self._break("time_jump")
@@ -385,13 +403,29 @@ class StreamingWelch:
                 self._break(reason)
                 self.samples_discarded += 1
             elif kind == "gap":
-                self._break("gap")
+                in_streak = self._gap_streak_mark == self.samples_used
+                dropped = self._break("gap")
+                if not in_streak:  # a gap after good samples opens a streak
+                    self._gap_streak = [dropped, 0]
+                else:  # the one-sample run the last gap left is broken again
+                    self._gap_streak[1] += dropped
                 self._hist = np.concatenate((self._hist, d[event:event + 1]))[-(_HISTORY - 1):]
                 self._append(t[event:event + 1], x[event:event + 1])
+                self._gap_streak_mark = self.samples_used
             else:  # the median spacing moved away from the sample period at sample `event`
                 # more than half of the last _HISTORY spacings are new: the last half are
                 window = np.concatenate((self._hist, d[event:event + 1]))[-(_HISTORY // 2):]
-                self._break("rate_change")
+                if self._gap_streak_mark == self.samples_used:
+                    # the spacing that opened the gap streak is the new sample period: the
+                    # segments dropped then are this rate change's, and the one-sample runs
+                    # since (never segments of either rate) are not counted at all
+                    first, runs = self._gap_streak
+                    self._count("gap", -(first + runs))
+                    self._count("rate_change", first)
+                    self._break("rate_change", count=False)
+                else:
+                    self._break("rate_change")
+                self._gap_streak_mark = -1
                 self.rate_changes += 1
                 self._set_rate(estimate_period_s(window))
                 self._hist = np.empty(0)
