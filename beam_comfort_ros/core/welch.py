@@ -13,7 +13,10 @@ Sample rate
     watched; when it departs from the current sample period by more than ``rate_tolerance``
     (default 5 %), the rate is declared changed: the segments in progress are dropped (reason
     ``"rate_change"``), the new period is adopted and the stream restarts. ``nperseg`` follows
-    the new rate (``round(segment_s * fs)``).
+    the new rate (``round(segment_s * fs)``). A drop of the rate below 2/3 first shows as a
+    ``"gap"`` at every sample; when the change is recognised, the segments dropped by the gap
+    that began it are counted as ``"rate_change"`` instead and the one-sample runs the later
+    gaps broke are not counted (they were never segments of either rate).
 
 Drops (counted per reason in :attr:`StreamingWelch.drops`, in segments)
     ``"gap"``
