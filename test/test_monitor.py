@@ -1,7 +1,8 @@
 """``beam-comfort monitor``: the rendered view carries c_I with EN 12299 classes, A_v with its
 interval, speed, segments and every diagnostic status; as a separate process over DDS it
-prints the first complete view with ``--once``, gives up with exit 1 after ``--timeout``, and
-appends one block per new profile when its output is not a terminal."""
+prints the first complete view with ``--once``, gives up with exit 1 after ``--timeout``,
+appends one block per new profile when its output is not a terminal and redraws in place,
+throttled, on one."""
 
 from __future__ import annotations
 
@@ -158,3 +159,69 @@ def test_appends_a_block_per_profile(ros_context, children, domain_id: int,
         float(s.split("@")[1].split()[0]) for s in stamps)
     assert np.isclose(float(stamps[-1].split("@")[1].split()[0]), outputs[2].stamp_s)
     assert "Traceback" not in mon.stderr
+
+
+def test_redraws_in_place_on_a_terminal(ros_context, domain_id: int, outputs: list) -> None:
+    """On a terminal (a pseudo-terminal here) every redraw clears the screen and draws the
+    whole view again, at most once per ``--refresh``, the last one showing the last profile."""
+    import os
+    import pty
+    import subprocess
+
+    from beam_comfort_ros.cli.monitor import CLEAR
+
+    pub = Publisher(ros_context)
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([BEAM_COMFORT, "monitor", "--refresh", "0.2"], env=ros_env(domain_id),
+                            stdout=slave, stderr=subprocess.PIPE)
+    os.close(slave)
+    chunks: list[bytes] = []
+
+    def read_for(seconds: float) -> None:
+        import select
+
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            ready, _, _ = select.select([master], [], [], 0.05)
+            if ready:
+                try:
+                    chunks.append(os.read(master, 65536))
+                except OSError:  # the child closed its side
+                    return
+
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and pub.profile.get_subscription_count() == 0:
+            read_for(0.05)
+        read_for(0.5)
+        t_first = time.monotonic()
+        for out in outputs[:3]:
+            pub.send(out)
+            read_for(0.6)
+        # a burst: ten sends within 0.1 s are drawn at most once or twice
+        for _ in range(10):
+            pub.send(outputs[2])
+            read_for(0.01)
+        read_for(0.6)
+        elapsed = time.monotonic() - t_first
+    finally:
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(15)
+        read_for(0.2)
+        os.close(master)
+        pub.node.destroy_node()
+    err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+    assert code == 0, err
+    assert "Traceback" not in err
+    text = b"".join(chunks).decode(errors="replace")
+    frames = text.split(CLEAR)[1:]
+    assert len(frames) >= 3, text[:500]
+    assert len(frames) <= elapsed / 0.2 + 2
+    stamps = [f"comfort profile @ {o.stamp_s:.3f} s" for o in outputs[:3]]
+    # each frame shows one profile, never an older one than the frame before
+    shown = [[i for i, s in enumerate(stamps) if s in f] for f in frames]
+    shown = [i[0] for i in shown if i]
+    assert shown == sorted(shown) and len(set(shown)) >= 2, shown
+    last = frames[-1]
+    assert stamps[2] in last and stamps[0] not in last
+    assert "beam_comfort: fit: too few segments" in last
