@@ -8,7 +8,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export MPLBACKEND := Agg
 
-.PHONY: setup test demo bench lint clean
+.PHONY: setup test demo bench fuzz lint clean
 
 $(STAMP): requirements.lock setup.py setup.cfg
 	test -x $(PY) || $(BOOT_PYTHON) -m venv $(VENV)
@@ -26,6 +26,9 @@ demo: setup
 
 bench: setup
 	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-63} $(PY) bench/run_all.py
+
+fuzz: setup
+	HYPOTHESIS_PROFILE=explore $(PY) -m pytest -q -p no:cacheprovider test/test_fuzz.py
 
 lint: setup
 	$(VENV)/bin/ruff check beam_comfort_ros test bench

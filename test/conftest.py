@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV = Path(sys.executable).parent.parent
@@ -35,6 +36,12 @@ DOMAIN_IDS = {
     # nodes are created, but their callbacks are called directly
     "test_fast_paths": 53,
 }
+
+# Property-based tests draw the same examples on every run ("repeatable", the default: a red
+# CI run can be replayed); HYPOTHESIS_PROFILE=explore draws new ones each run (`make fuzz`).
+settings.register_profile("repeatable", derandomize=True)
+settings.register_profile("explore", derandomize=False, database=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 os.environ.setdefault("AMENT_PREFIX_PATH", str(VENV))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

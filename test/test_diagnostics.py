@@ -54,6 +54,8 @@ def speed(speed_mps: float | None, age_s: float | None, source: str = "topic",
     (speed(50.0, 3.0), d.WARN),
     (speed(50.0, 30.0), d.ERROR),
     (speed(2.0, 0.1), d.WARN),
+    (speed(200.0, 0.1), d.OK),
+    (speed(250.0, 0.1), d.WARN),
     (speed(83.3, None, source="fixed"), d.OK),
     (speed(None, None, source="delay"), d.WARN),
 ])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -13,7 +15,7 @@ from beam_comfort_ros.core.estimator import (
     hann_pair_correlation,
     spatial_psd_of_segment,
 )
-from beam_comfort_ros.core.params import EstimationParams, TrackParams
+from beam_comfort_ros.core.params import MAX_SPEED_MPS, EstimationParams, TrackParams
 from beam_comfort_ros.core.synth import synthesize
 from beam_comfort_ros.core.track_spectrum import ore_shape
 from beam_comfort_ros.core.welch import StreamingWelch, WelchSegment
@@ -154,6 +156,28 @@ def test_estimator_window_low_speed_and_reasons():
     for i in range(5):
         slow.add("front", _exact_segment(2.0 * i, 3.0), 3.0)
     assert "usable speed" in slow.estimate(20.0)
+
+
+def test_implausible_speeds_are_counted_and_not_used():
+    """Above MAX_SPEED_MPS (200 m/s) a segment is counted ``high_speed`` and never used, so a
+    corrupt speed (here 1e300 m/s with a tiny Omega_r, where Omega^2 + Omega_r^2 underflowed
+    and made A_v exactly 0) gives a reason instead of a number; 200 m/s itself is used."""
+    track = TrackParams(omega_r_rad_m=3.2e-201)
+    est = TrackEstimator(EstimationParams(window_s=20.0), track, 13.0)
+    for i in range(5):
+        est.add("front", _exact_segment(2.0 * i, 80.0), 1e300)
+    est.add("rear", _exact_segment(2.0, 80.0), math.inf)
+    assert est.drops == {"front": {"high_speed": 5}, "rear": {"high_speed": 1}}
+    reason = est.estimate(12.0)
+    assert isinstance(reason, str) and "<= 200 m/s" in reason
+    # the delay-estimated speed goes through the same check
+    ok = TrackEstimator(EstimationParams(window_s=20.0), TrackParams(), 13.0)
+    for i in range(5):
+        ok.add("front", _exact_segment(2.0 * i, 200.0), 200.0)
+    assert ok.drops == {"front": {}, "rear": {}}
+    e = ok.estimate(12.0)
+    assert isinstance(e, TrackEstimate) and e.a_v_m_rad > 0
+    assert isinstance(ok.estimate(12.0, speed_override_mps=MAX_SPEED_MPS * 1.01), str)
 
 
 def test_measured_psd_function_uses_fit_outside_range():

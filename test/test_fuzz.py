@@ -10,13 +10,19 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from beam_comfort_ros.core.errors import ParameterError
 from beam_comfort_ros.core.estimator import TrackEstimator, fit_a_v
 from beam_comfort_ros.core.model import CarBodyModel, comfort_profile
-from beam_comfort_ros.core.params import PARAMETERS, EstimationParams, Settings, TrackParams
+from beam_comfort_ros.core.params import (
+    MAX_SPEED_MPS,
+    PARAMETERS,
+    EstimationParams,
+    Settings,
+    TrackParams,
+)
 from beam_comfort_ros.core.track_spectrum import ore_psd
 from beam_comfort_ros.core.welch import StreamingWelch
 
@@ -165,6 +171,8 @@ def accel() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(st.one_of(assignments(ESTIMATION_NAMES), assignments(ESTIMATION_NAMES, True)),
        st.one_of(st.floats(0.01, 200.0), _weird))
+# found by exploring: Omega^2 + Omega_r^2 underflowed to 0 at 1e300 m/s and gave A_v = 0
+@example(values={"track.omega_r_rad_m": 3.215461309911882e-201}, speed=1e300)
 def test_estimator_parameters_give_finite_estimates_or_a_named_error(accel, values: dict,
                                                                      speed) -> None:
     s = settings_or_error(values)
@@ -190,10 +198,8 @@ def test_estimator_parameters_give_finite_estimates_or_a_named_error(accel, valu
     result = estimator.estimate(stamp)
     if isinstance(result, str):
         assert result  # a reason in words
-        usable = math.isfinite(v) and v >= est.min_speed_mps and v > 0
         return
-    usable = math.isfinite(v) and v >= est.min_speed_mps and v > 0
-    assert usable
+    assert est.min_speed_mps <= v <= MAX_SPEED_MPS and v > 0
     assert math.isfinite(result.a_v_m_rad) and result.a_v_m_rad > 0, (values, speed)
     lo, hi = result.a_v_ci95
     assert math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= result.a_v_m_rad <= hi

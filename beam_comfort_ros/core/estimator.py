@@ -59,7 +59,7 @@ from numpy.typing import NDArray
 
 from .chi2 import chi2_quantile
 from .errors import ParameterError
-from .params import EstimationParams, TrackParams
+from .params import MAX_SPEED_MPS, EstimationParams, TrackParams
 from .track_spectrum import ore_shape
 from .welch import WelchSegment
 
@@ -638,12 +638,18 @@ class TrackEstimator:
 
     def add(self, channel: str, segment: WelchSegment, speed_mps: float) -> None:
         """Keep one finished segment; a known speed below the minimum is counted
-        (``"low_speed"``) and the segment is not used while the minimum stays above it."""
+        (``"low_speed"``) and the segment is not used while the minimum stays above it; one
+        above :data:`~.params.MAX_SPEED_MPS` is counted (``"high_speed"``) and never used."""
         if channel not in CHANNELS:
             raise ParameterError("channel", channel, f"must be one of {list(CHANNELS)}")
+        reason = None
         if math.isfinite(speed_mps) and speed_mps < self.estimation.min_speed_mps:
+            reason = "low_speed"
+        elif speed_mps > MAX_SPEED_MPS:  # inf included
+            reason = "high_speed"
+        if reason is not None:
             counts = self.drops[channel]
-            counts["low_speed"] = counts.get("low_speed", 0) + 1
+            counts[reason] = counts.get(reason, 0) + 1
         self._kept.append(KeptSegment(channel, segment, float(speed_mps)))
 
     def evict(self, stamp_s: float) -> None:
@@ -662,12 +668,14 @@ class TrackEstimator:
 
     def usable(self, stamp_s: float, speed_override_mps: float | None = None,
                ) -> list[tuple[str, WelchSegment, float]]:
-        """``(channel, segment, speed)`` of the window's segments fast enough to be used."""
+        """``(channel, segment, speed)`` of the window's segments whose speed can be used:
+        at least ``estimation.min_speed_mps`` (and > 0), at most :data:`~.params.MAX_SPEED_MPS`.
+        """
         vmin = self.estimation.min_speed_mps
         out = []
         for k in self.window(stamp_s):
             v = k.speed_mps if speed_override_mps is None else speed_override_mps
-            if math.isfinite(v) and v >= vmin and v > 0:
+            if v >= vmin and 0 < v <= MAX_SPEED_MPS:  # False for NaN
                 out.append((k.channel, k.segment, v))
         return out
 
@@ -681,7 +689,7 @@ class TrackEstimator:
             if inwin >= MIN_SEGMENTS:
                 return (f"only {len(items)} of {inwin} segments in the window have a usable "
                         f"speed (>= estimation.min_speed_mps={self.estimation.min_speed_mps:g}"
-                        " m/s)")
+                        f" m/s, <= {MAX_SPEED_MPS:g} m/s)")
             return f"too few segments in the window ({inwin} < {MIN_SEGMENTS})"
         band = (float(self.estimation.band_hz[0]), float(self.estimation.band_hz[1]))
         wc, wr = float(self.track.omega_c_rad_m), float(self.track.omega_r_rad_m)

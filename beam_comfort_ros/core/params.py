@@ -144,6 +144,10 @@ def default_positions_m(length_m: float, points: int = 9) -> tuple[float, ...]:
 
 
 DEFAULT_POSITIONS_M: tuple[float, ...] = default_positions_m(13.0)
+#: Highest speed the package takes for a train, m/s (720 km/h; the fastest rail vehicles run
+#: below 170 m/s): the ceiling of ``speed.fixed_mps``; segments at a higher measured or
+#: delay-estimated speed are not used (``"high_speed"``).
+MAX_SPEED_MPS = 200.0
 
 #: Every parameter of the package, by contract name (SPEC section 4), in declaration order.
 PARAMETERS: dict[str, ParameterSpec] = {
@@ -194,11 +198,11 @@ PARAMETERS: dict[str, ParameterSpec] = {
               "[low, high] of the A_v fit", unit="Hz", minimum=0.01, maximum=1000.0,
               length=(2, 2)),
         _spec("estimation.min_speed_mps", "float", 5.0, "Segments slower than this are not "
-              "used", unit="m/s", minimum=0.0, maximum=200.0),
+              "used", unit="m/s", minimum=0.0, maximum=MAX_SPEED_MPS),
         _spec("speed.source", "str", "topic", "Where the speed comes from: the speed topic, "
               "speed.fixed_mps, or the front/rear delay", choices=("topic", "fixed", "delay")),
         _spec("speed.fixed_mps", "float", 83.333, "Speed when speed.source is fixed, and for "
-              "studies", unit="m/s", minimum=0.0, maximum=200.0, exclusive_minimum=True),
+              "studies", unit="m/s", minimum=0.0, maximum=MAX_SPEED_MPS, exclusive_minimum=True),
         _spec("publish_period_s", "float", 1.0, "Output period (data time)", unit="s",
               minimum=0.05, maximum=60.0),
     )

@@ -17,7 +17,8 @@ Concerns and levels
 ``<node>: speed``
     OK for a fresh speed; WARN when the speed topic is older than ``stale_s`` of data time,
     ERROR when older than ``lost_s`` or never received although the boxes send data; WARN when
-    the train is slower than ``estimation.min_speed_mps`` (segments are not used).
+    the train is slower than ``estimation.min_speed_mps`` or faster than
+    :data:`~beam_comfort_ros.core.params.MAX_SPEED_MPS` (segments are not used).
 ``<node>: fit``
     STALE before any data; WARN while data comes in without an estimate yet, with too few
     segments in the window or a poor fit
@@ -35,6 +36,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+from ..core.params import MAX_SPEED_MPS
 from ..core.weighting import comfort_class
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -205,6 +207,10 @@ def speed_status(prefix: str, speed: SpeedSnapshot, stale_s: float,
     if speed.speed_mps < speed.min_speed_mps:
         return StatusReport(name, WARN, f"below estimation.min_speed_mps "
                             f"({speed.speed_mps:.2f} < {speed.min_speed_mps:g} m/s): segments "
+                            "not used", values)
+    if speed.speed_mps > MAX_SPEED_MPS:
+        return StatusReport(name, WARN, f"implausible: {speed.speed_mps:.4g} m/s is above "
+                            f"{MAX_SPEED_MPS:g} m/s ({MAX_SPEED_MPS * 3.6:g} km/h): segments "
                             "not used", values)
     return StatusReport(name, OK, f"{speed.speed_mps:.2f} m/s from {speed.source}", values)
 
