@@ -112,23 +112,27 @@ class Listener:
 
 
 def run_e2e(bag: Path, domain_id: int, children, node_args: list[str]) -> Listener:
-    """Play ``bag`` to a node; once more if best-effort transport lost a journal-box sample.
+    """Play ``bag`` to a node; once more if the delivery was not like for like.
 
-    The exact live = pipeline comparison needs every sample at the node. A sample lost on the
-    way (best effort, as from a DAQ; rare here) is the transport's doing, not the node's: the
-    run is repeated once, and a second loss fails the test in :func:`check_against_replay`.
+    The exact live = pipeline comparison needs every sample at the node, and no stream more
+    than the pipeline's grace time (2 s of data, 0.5 s of wall time at rate 4) behind the
+    others when a boundary settles. A sample lost on the way (best effort, as from a DAQ) or
+    a stream held back that long (a machine starved of CPU) is the transport's or the
+    machine's doing, and the node says so in its summary line: the run is repeated once, and
+    a second such run fails the test in :func:`check_against_replay`.
     """
     listener = _run_once(bag, domain_id, children, node_args)
-    if _all_journal_box_samples(listener.node_stderr):  # type: ignore[attr-defined]
+    if _delivered_like_for_like(listener.node_stderr):  # type: ignore[attr-defined]
         return listener
     said = [ln for ln in listener.node_stderr.splitlines()  # type: ignore[attr-defined]
             if "received" in ln]
-    print("transport lost journal-box samples; playing once more:", said)
+    print("delivery not like for like; playing once more:", said)
     return _run_once(bag, domain_id, children, node_args)
 
 
-def _all_journal_box_samples(node_stderr: str) -> bool:
-    return f"front {SECONDS * RATE_HZ}, rear {SECONDS * RATE_HZ}" in node_stderr
+def _delivered_like_for_like(node_stderr: str) -> bool:
+    return (f"front {SECONDS * RATE_HZ}, rear {SECONDS * RATE_HZ}" in node_stderr
+            and "settled without" not in node_stderr)
 
 
 def _run_once(bag: Path, domain_id: int, children, node_args: list[str]) -> Listener:
@@ -155,7 +159,7 @@ def check_against_replay(listener: Listener, profiles: dict, summary: dict,
     # Every journal-box message of the bag reached the node.
     for topic in ("/journal_box/front/imu", "/journal_box/rear/imu"):
         assert summary["inputs"][topic]["messages"] == SECONDS * RATE_HZ
-    assert _all_journal_box_samples(listener.node_stderr), listener.node_stderr
+    assert _delivered_like_for_like(listener.node_stderr), listener.node_stderr
     got = {r.stamp_ns: r for r in map(conversions.profile_from_msg, listener.profiles)}
     assert len(got) == len(listener.profiles), "one profile per stamp"
     # The live node gives exactly the outputs of the pipeline run on the whole recording ...

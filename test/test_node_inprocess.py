@@ -230,6 +230,37 @@ def test_diagnostics_report_drops_in_the_last_period(ros_context, feed: Feed) ->
         node.destroy_node()
 
 
+def test_a_drain_takes_every_buffer_before_working(ros_context, feed: Feed) -> None:
+    """Samples that arrive while a drain pushes the front box wait for the next drain for
+    every stream: the streams the pipeline sees never drift apart (here 3 s of data arrive
+    during each front push, more than the pipeline's 2 s grace)."""
+    node = make_node(ros_context)
+    got: list = []
+    node.output_listeners.append(got.append)
+    pipeline = node._pipeline
+    push_imu = pipeline.push_imu
+    fed = {"to_s": 0.0}
+
+    def push_and_receive_more(channel, stamps_s, values):
+        push_imu(channel, stamps_s, values)
+        if channel == "front" and fed["to_s"] < 24.0:  # arrivals while the worker is busy
+            start = fed["to_s"]
+            fed["to_s"] = min(start + 3.0, 24.0)
+            feed.into_node(node, start, fed["to_s"])
+
+    pipeline.push_imu = push_and_receive_more
+    try:
+        fed["to_s"] = 3.0
+        feed.into_node(node, 0.0, 3.0)
+        for _ in range(12):
+            node.process_pending()
+    finally:
+        node.destroy_node()
+    assert fed["to_s"] == 24.0
+    assert pipeline.settled_without == {}
+    assert outputs_equal(got, direct_outputs(feed, 24.0), rtol=0)
+
+
 def test_worker_keeps_subscriptions_responsive(ros_context, feed: Feed) -> None:
     """Callbacks only append; the worker thread does the pipeline work off the executor."""
     from rclpy.executors import SingleThreadedExecutor
@@ -240,8 +271,11 @@ def test_worker_keeps_subscriptions_responsive(ros_context, feed: Feed) -> None:
     got: list = []
     node.output_listeners.append(got.append)
     try:
-        feed.into_node(node, 0.0, 24.0)
-        assert spin_until(executor, lambda: len(got) >= 15, timeout_s=20)
+        # second by second, as the streams arrive (all of one box before the other would let
+        # the running worker settle boundaries without the second box: the grace rule)
+        for t_s in range(24):
+            feed.into_node(node, float(t_s), t_s + 1.0)
+        assert spin_until(executor, lambda: len(got) >= 15, timeout_s=20), node.summary()
     finally:
         node.destroy_node()
     assert outputs_equal(got, direct_outputs(feed, 24.0)[:len(got)], rtol=0)

@@ -72,6 +72,29 @@ def test_outputs_independent_of_chunking_and_interleaving():
                                       b.comfort_index_measured_psd)
 
 
+def test_boundaries_settled_without_a_lagging_stream_are_counted():
+    """A box held back by more than GRACE_S: the boundaries the others settle without it are
+    counted per stream (and the outputs differ from the like-for-like run); none otherwise."""
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=1)
+    s = Settings().replace(FAST)
+    like = ComfortPipeline(s)
+    outs_like = _feed_interleaved(like, rec)
+    assert like.settled_without == {}
+    late = ComfortPipeline(s)
+    half = rec.imu_stamps_s.size // 2
+    late.push_imu("front", rec.imu_stamps_s, rec.front_mps2)
+    late.push_imu("rear", rec.imu_stamps_s[:half], rec.rear_mps2[:half])
+    late.push_speed(rec.speed_stamps_s, rec.speed_mps)
+    outs = late.pop_outputs()  # rear stops before 20 s: boundaries 20 to 37 s settle without it
+    late.push_imu("rear", rec.imu_stamps_s[half:], rec.rear_mps2[half:])
+    outs += late.pop_outputs()
+    assert set(late.settled_without) == {"rear"}
+    assert late.settled_without["rear"] == 37 - 20 + 1
+    assert [o.stamp_s for o in outs] == [o.stamp_s for o in outs_like]
+    assert any(a.estimate.segments != b.estimate.segments
+               for a, b in zip(outs, outs_like, strict=True))
+
+
 def test_output_fields_and_stamps():
     rec = synthesize(seconds=30.0, rate_hz=200.0, seed=2)
     s = Settings().replace(FAST)

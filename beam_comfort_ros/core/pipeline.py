@@ -12,7 +12,8 @@ Finality of a boundary
     ``t_k - SPEED_LOOKBACK_S`` (see Speed), or when any stream is more than :data:`GRACE_S` past
     it (a silent stream cannot hold the outputs back). The outputs are therefore independent of
     chunking and interleaving as long as no stream lags another by more than the grace time
-    and each stream arrives in stamp order.
+    and each stream arrives in stamp order; the boundaries settled before a stream reached
+    them are counted per stream in :attr:`ComfortPipeline.settled_without`.
 
 What a boundary does
     Welch segments (see :mod:`.welch`) that end at or before ``t_k`` get their speed and join
@@ -184,6 +185,10 @@ class ComfortPipeline:
         self._model_key: tuple[Any, ...] | None = None
         self._epoch = 0
         self._stream_epoch = {"front": 0, "rear": 0, "speed": 0}
+        #: boundaries settled by the grace rule before this stream ("front", "rear", "speed")
+        #: reached them (silent, or more than GRACE_S behind the latest stream): outputs that
+        #: may differ from a run on the whole recording
+        self.settled_without: dict[str, int] = {}
 
     # -- inputs --------------------------------------------------------------------------
     def push_imu(self, channel: str, stamps_s: ArrayLike, accel_z_mps2: ArrayLike) -> None:
@@ -432,6 +437,10 @@ class ComfortPipeline:
             t_k = self._next_k * p
             if not (lowest >= t_k or latest - GRACE_S > t_k):
                 break
+            if lowest < t_k:
+                for name, reached in zip(("front", "rear", "speed"), vals, strict=False):
+                    if reached < t_k:
+                        self.settled_without[name] = self.settled_without.get(name, 0) + 1
             self._boundary(t_k)
             self._next_k += 1
             p = self._settings.publish_period_s

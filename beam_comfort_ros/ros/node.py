@@ -43,6 +43,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..core.errors import BeamComfortError, ParameterError
 from ..core.params import Settings
+from ..core.pipeline import GRACE_S
 from . import diagnostics as diag
 from .params import ParameterBinding, declare_all
 from .qos import output_qos, sensor_qos
@@ -376,8 +377,13 @@ class ComfortNode(Node):
                 self._pipeline.apply_settings(pending)
                 self._settings = pending
             now = time.monotonic()
+            # all three buffers first, then the work: taking one box's buffer only after the
+            # other's was decoded and pushed would let the streams drift apart by however much
+            # arrived meanwhile (seconds of data in a fast replay: the grace rule then settles
+            # boundaries without the box taken first)
+            taken = {c: self._buffers[c].take() for c in ("front", "rear", "speed")}
             for channel in ("front", "rear"):
-                items = self._buffers[channel].take()
+                items = taken[channel]
                 if not items:
                     continue
                 self._last_rx[channel] = now
@@ -396,7 +402,7 @@ class ComfortNode(Node):
                         self._last_imu_s[channel] = latest
                 self._push(lambda b=batch, c=channel: self._pipeline.push_imu(c, b.stamps_s,
                                                                                b.values))
-            items = self._buffers["speed"].take()
+            items = taken["speed"]
             if items:
                 self._last_rx["speed"] = now
                 self._rx_in_period["speed"] += len(items)
@@ -501,8 +507,12 @@ class ComfortNode(Node):
     def summary(self) -> str:
         """Messages received per input and outputs published, in words."""
         received = ", ".join(f"{c} {b.received}" for c, b in self._buffers.items())
+        lagged = getattr(self._pipeline, "settled_without", {})
         return (f"received {received} messages; published {self.outputs_published} outputs"
-                + (f"; {self.worker_errors} processing errors" if self.worker_errors else ""))
+                + (f"; {self.worker_errors} processing errors" if self.worker_errors else "")
+                + ("; boundaries settled without a stream more than "
+                   f"{GRACE_S:g} s behind the others: "
+                   + ", ".join(f"{c} {n}" for c, n in sorted(lagged.items())) if lagged else ""))
 
     def destroy_node(self) -> None:
         self.stop_worker()
