@@ -29,14 +29,15 @@ def direct_outputs(feed: Feed, t_to_s: float, settings: Settings | None = None) 
     return pipeline.pop_outputs()
 
 
-def test_over_dds_outputs_equal_pipeline(ros_context) -> None:
+def _run_over_dds(ros_context, feed: Feed) -> dict:
+    """Publish ``feed`` from a peer node to a node with its worker, over DDS in-process;
+    what the node received and published."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import Imu, JointState
 
     from beam_comfort_ros.ros.qos import output_qos, sensor_qos
 
-    feed = Feed(seconds=24.0, rate_hz=100.0, seed=5)
     node = make_node(ros_context, start_worker=True, diagnostics_period_s=0.3)
     peer = __import__("rclpy").create_node("test_peer", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
@@ -83,7 +84,25 @@ def test_over_dds_outputs_equal_pipeline(ros_context) -> None:
         spinner.join(5)
         node.destroy_node()
         peer.destroy_node()
-    assert {c: b.received for c, b in node._buffers.items()} == {
+    return {"received": {c: b.received for c, b in node._buffers.items()},
+            "settled_without": dict(node._pipeline.settled_without), "want": want,
+            "profiles": profiles, "estimates": estimates, "diags": diags}
+
+
+def test_over_dds_outputs_equal_pipeline(ros_context) -> None:
+    """Over DDS the node gives exactly the pipeline's outputs. Needs a like-for-like
+    delivery: on a CPU-starved machine the executor can fall seconds of data behind, and the
+    10 Hz speed topic then runs more than the grace time ahead of the 100 Hz boxes (the
+    pipeline counts that in ``settled_without``); such a run is repeated once."""
+    feed = Feed(seconds=24.0, rate_hz=100.0, seed=5)
+    run = _run_over_dds(ros_context, feed)
+    if run["settled_without"]:
+        print("delivery not like for like; once more:", run["settled_without"])
+        run = _run_over_dds(ros_context, feed)
+    assert run["settled_without"] == {}
+    want, profiles, estimates, diags = (run[k] for k in ("want", "profiles", "estimates",
+                                                          "diags"))
+    assert run["received"] == {
         "front": feed.imu_ns.size, "rear": feed.imu_ns.size, "speed": feed.speed_ns.size}
     assert len(want) >= 15
     got = [conversions.profile_from_msg(m) for m in profiles]

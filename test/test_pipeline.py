@@ -95,6 +95,28 @@ def test_boundaries_settled_without_a_lagging_stream_are_counted():
                for a, b in zip(outs, outs_like, strict=True))
 
 
+def test_speed_running_ahead_does_not_settle_boundaries():
+    """After a backlog the 10 Hz speed topic is seconds ahead of the 200 Hz boxes: that alone
+    settles nothing, and the outputs are those of the like-for-like run."""
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=1)
+    s = Settings().replace(FAST)
+    outs_like = _feed_interleaved(ComfortPipeline(s), rec)
+    ahead = ComfortPipeline(s)
+    ahead.push_speed(rec.speed_stamps_s, rec.speed_mps)  # all 40 s of speed first
+    outs = []
+    for lo in range(0, rec.imu_stamps_s.size, 400):  # then the boxes, 2 s at a time
+        for ch, x in (("front", rec.front_mps2), ("rear", rec.rear_mps2)):
+            ahead.push_imu(ch, rec.imu_stamps_s[lo:lo + 400], x[lo:lo + 400])
+        outs += ahead.pop_outputs()
+        boxes_reached_s = rec.imu_stamps_s[min(lo + 400, rec.imu_stamps_s.size) - 1]
+        assert not outs or outs[-1].stamp_s <= boxes_reached_s
+    assert ahead.settled_without == {}
+    assert [o.stamp_s for o in outs] == [o.stamp_s for o in outs_like]
+    for a, b in zip(outs, outs_like, strict=True):
+        assert a.estimate.a_v_m_rad == b.estimate.a_v_m_rad
+        np.testing.assert_array_equal(a.comfort_index, b.comfort_index)
+
+
 def test_output_fields_and_stamps():
     rec = synthesize(seconds=30.0, rate_hz=200.0, seed=2)
     s = Settings().replace(FAST)

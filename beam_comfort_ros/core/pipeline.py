@@ -9,11 +9,13 @@ Finality of a boundary
     caller that pushes a whole recording and then pops gets the same outputs as one that pops
     after every small push. ``t_k`` is final when both journal-box streams have data at or
     past ``t_k`` and, when ``speed.source`` is ``"topic"``, the speed stream has data at or past
-    ``t_k - SPEED_LOOKBACK_S`` (see Speed), or when any stream is more than :data:`GRACE_S` past
-    it (a silent stream cannot hold the outputs back). The outputs are therefore independent of
-    chunking and interleaving as long as no stream lags another by more than the grace time
-    and each stream arrives in stamp order; the boundaries settled before a stream reached
-    them are counted per stream in :attr:`ComfortPipeline.settled_without`.
+    ``t_k - SPEED_LOOKBACK_S`` (see Speed), or when a journal-box stream is more than
+    :data:`GRACE_S` past it (a silent stream cannot hold the outputs back; the speed topic does
+    not count here: after a backlog its few samples run ahead of the boxes' many, and boundaries
+    would be settled without box data that is still on its way). The outputs are therefore
+    independent of chunking and interleaving as long as no box lags the other by more than the
+    grace time and each stream arrives in stamp order; the boundaries settled before a stream
+    reached them are counted per stream in :attr:`ComfortPipeline.settled_without`.
 
 What a boundary does
     Welch segments (see :mod:`.welch`) that end at or before ``t_k`` get their speed and join
@@ -63,7 +65,7 @@ from .welch import TIME_JUMP_S, StreamingWelch, WelchSegment
 __all__ = ["ChannelStatus", "ComfortOutput", "ComfortPipeline", "PipelineStatus",
            "SpeedStatus", "TrackEstimate", "GRACE_S", "SPEED_LOOKBACK_S", "SPEED_STALE_S"]
 
-#: a stream more than this past a boundary settles it, s
+#: a journal-box stream more than this past a boundary settles it, s
 GRACE_S = 2.0
 #: speed samples further apart than this (or older at a boundary) are stale, s
 SPEED_STALE_S = 2.0
@@ -186,8 +188,8 @@ class ComfortPipeline:
         self._epoch = 0
         self._stream_epoch = {"front": 0, "rear": 0, "speed": 0}
         #: boundaries settled by the grace rule before this stream ("front", "rear", "speed")
-        #: reached them (silent, or more than GRACE_S behind the latest stream): outputs that
-        #: may differ from a run on the whole recording
+        #: reached them (silent, or more than GRACE_S behind the latest journal box): outputs
+        #: that may differ from a run on the whole recording
         self.settled_without: dict[str, int] = {}
 
     # -- inputs --------------------------------------------------------------------------
@@ -409,7 +411,7 @@ class ComfortPipeline:
     def _stream_ends(self) -> tuple[list[float], float | None]:
         """How far each expected stream settles boundaries (-inf if silent; the journal
         boxes: their last stamps, the speed: its last stamp plus the look-back) and the latest
-        stamp of any stream."""
+        journal-box stamp (None before any)."""
         vals = []
         for c in CHANNELS:
             e = self._welch[c].last_stamp_s
@@ -420,7 +422,6 @@ class ComfortPipeline:
             old = self._stream_epoch["speed"] < self._epoch
             # the speed settles boundaries up to SPEED_LOOKBACK_S past its last stamp
             vals.append(-math.inf if old else self._speed_last_t + SPEED_LOOKBACK_S)
-            stamps.append(-math.inf if old else self._speed_last_t)
         finite = [v for v in stamps if math.isfinite(v)]
         return vals, (max(finite) if finite else None)
 
