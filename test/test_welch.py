@@ -220,9 +220,7 @@ def test_rate_halving_is_not_an_endless_gap():
 
 def _by_chunks(t, x, size):
     w = StreamingWelch(1.0, 0.5)
-    segs = []
-    for i in range(0, t.size, size):
-        segs += w.push(t[i:i + size], x[i:i + size])
+    segs = _push(w, t, x, [size] * (t.size // size))
     return w, [(s.start_s, s.fs_hz, s.psd.tobytes()) for s in segs]
 
 

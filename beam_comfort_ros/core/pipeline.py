@@ -417,13 +417,12 @@ class ComfortPipeline:
             e = self._welch[c].last_stamp_s
             old = self._stream_epoch[c] < self._epoch
             vals.append(-math.inf if (e is None or old) else e)
-        stamps = list(vals)
+        boxes = [v for v in vals if math.isfinite(v)]
         if self._settings.speed.source == "topic":
             old = self._stream_epoch["speed"] < self._epoch
             # the speed settles boundaries up to SPEED_LOOKBACK_S past its last stamp
             vals.append(-math.inf if old else self._speed_last_t + SPEED_LOOKBACK_S)
-        finite = [v for v in stamps if math.isfinite(v)]
-        return vals, (max(finite) if finite else None)
+        return vals, (max(boxes) if boxes else None)
 
     def _settle(self) -> None:
         vals, latest = self._stream_ends()
@@ -439,7 +438,7 @@ class ComfortPipeline:
             if not (lowest >= t_k or latest - GRACE_S > t_k):
                 break
             if lowest < t_k:
-                for name, reached in zip(("front", "rear", "speed"), vals, strict=False):
+                for name, reached in zip((*CHANNELS, "speed"), vals, strict=False):
                     if reached < t_k:
                         self.settled_without[name] = self.settled_without.get(name, 0) + 1
             self._boundary(t_k)

@@ -17,8 +17,8 @@ time, the diagnostics (stamped with the node clock, which follows ``/clock`` whe
 work never delays the subscriptions, and parameter changes are handed over to it.
 
 Before the subscriptions exist, the node runs a throwaway pipeline once over a few seconds of
-synthetic samples (:func:`warm_up_pipeline`): the pipeline's first output imports SciPy and
-builds the car-body model, which holds the interpreter for a second or more; done in the
+synthetic samples (:func:`warm_up_pipeline`): the pipeline's first output builds the car-body
+model and fills the pipeline's tables, which holds the interpreter for a while; done in the
 worker while samples arrive, that would overflow the input queues.
 """
 
@@ -43,7 +43,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..core.errors import BeamComfortError, ParameterError
 from ..core.params import Settings
-from ..core.pipeline import GRACE_S
+from ..core.pipeline import GRACE_S, ComfortPipeline
 from . import diagnostics as diag
 from .params import ParameterBinding, declare_all
 from .qos import output_qos, sensor_qos
@@ -143,11 +143,10 @@ class _Buffer:
 def warm_up_pipeline(settings: Settings) -> None:
     """Run a throwaway pipeline over a few seconds of synthetic samples (fixed speed).
 
-    Its first output imports what the pipeline imports lazily (SciPy) and exercises the model
-    and the output conversions, so that the node's first real output costs what every later one
-    costs. Best effort: a failure here only means the first real output is slower.
+    Its first output builds the model and exercises the output conversions, so that the
+    node's first real output costs what every later one costs. Best effort: a failure here
+    only means the first real output is slower.
     """
-    from ..core.pipeline import ComfortPipeline
     from . import conversions
 
     try:
@@ -204,8 +203,6 @@ class ComfortNode(Node):
         super().__init__(NODE_NAME, context=context, **node_kwargs)
         settings = declare_all(self)
         if pipeline_factory is None:
-            from ..core.pipeline import ComfortPipeline
-
             pipeline_factory = ComfortPipeline
             if warm_up:
                 warm_up_pipeline(settings)
@@ -507,12 +504,15 @@ class ComfortNode(Node):
     def summary(self) -> str:
         """Messages received per input and outputs published, in words."""
         received = ", ".join(f"{c} {b.received}" for c, b in self._buffers.items())
-        lagged = getattr(self._pipeline, "settled_without", {})
-        return (f"received {received} messages; published {self.outputs_published} outputs"
-                + (f"; {self.worker_errors} processing errors" if self.worker_errors else "")
-                + ("; boundaries settled without a stream more than "
-                   f"{GRACE_S:g} s behind the others: "
-                   + ", ".join(f"{c} {n}" for c, n in sorted(lagged.items())) if lagged else ""))
+        parts = [f"received {received} messages", f"published {self.outputs_published} outputs"]
+        if self.worker_errors:
+            parts.append(f"{self.worker_errors} processing errors")
+        lagged = getattr(self._pipeline, "settled_without", {})  # test pipelines may lack it
+        if lagged:
+            parts.append(f"boundaries settled without a stream (silent, or more than "
+                         f"{GRACE_S:g} s behind the journal boxes): "
+                         + ", ".join(f"{c} {n}" for c, n in sorted(lagged.items())))
+        return "; ".join(parts)
 
     def destroy_node(self) -> None:
         self.stop_worker()
