@@ -36,9 +36,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from beam_comfort_ros.core import pipeline as pipeline_mod
-from beam_comfort_ros.core.estimator import TrackEstimator
+from beam_comfort_ros.core.estimator import TrackEstimate, TrackEstimator
 from beam_comfort_ros.core.params import Settings
+from beam_comfort_ros.core.pipeline import ComfortPipeline
 
 RATE_HZ = 200.0
 SPEED_HZ = 10.0
@@ -487,27 +487,21 @@ class RecordingEstimator(TrackEstimator):
     def estimate(self, stamp_s, **kwargs):
         items = self.usable(stamp_s, kwargs.get("speed_override_mps"))
         result = super().estimate(stamp_s, **kwargs)
-        if not isinstance(result, str):
+        if isinstance(result, TrackEstimate):
             self.used[float(stamp_s)] = np.array(
                 [(s.start_s, s.end_s, v, CHANNEL_CODE[c]) for c, s, v in items], dtype=float)
         return result
 
 
-def recording_pipeline(settings: Settings):
+def recording_pipeline(settings: Settings) -> ComfortPipeline:
     """A ComfortPipeline whose estimator records the segments of every estimate."""
-    saved = pipeline_mod.TrackEstimator
-    pipeline_mod.TrackEstimator = RecordingEstimator
-    try:
-        return pipeline_mod.ComfortPipeline(settings)
-    finally:
-        pipeline_mod.TrackEstimator = saved
+    return ComfortPipeline(settings, estimator_factory=RecordingEstimator)
 
 
-def estimator_of(pipeline) -> RecordingEstimator:
-    for value in vars(pipeline).values():
-        if isinstance(value, RecordingEstimator):
-            return value
-    raise AssertionError("the pipeline holds no RecordingEstimator")
+def estimator_of(pipeline: ComfortPipeline) -> RecordingEstimator:
+    estimator = pipeline.estimator
+    assert isinstance(estimator, RecordingEstimator), "the pipeline holds no RecordingEstimator"
+    return estimator
 
 
 @dataclass(frozen=True)
@@ -543,16 +537,13 @@ class Observation:
 
 
 class SimClock:
-    """Stands in for the ``time`` module inside the node: ``monotonic()`` is simulated."""
+    """A simulated monotonic clock, given to the node as its ``clock``."""
 
     def __init__(self) -> None:
         self.now = 1000.0
 
     def monotonic(self) -> float:
         return self.now
-
-    def __getattr__(self, name: str):
-        return getattr(_time, name)
 
 
 def _settings(case: FaultCase) -> Settings:
@@ -600,13 +591,12 @@ def run_node_case(case: FaultCase, context, *, raw_imu: bool = True,
     streams = case.streams()
     obs = Observation(case)
     clock = SimClock()
-    saved_time = node_mod.time
-    node_mod.time = clock  # the node reads time.monotonic() for silence and rx times
     wall0 = _time.perf_counter()
     node = None
     try:
+        # the node reads its clock for silence and receive times
         node = node_mod.ComfortNode(context=context, start_worker=False, raw_imu=raw_imu,
-                                    pipeline_factory=recording_pipeline,
+                                    pipeline_factory=recording_pipeline, clock=clock.monotonic,
                                     parameter_overrides=_overrides(case))
         estimator = estimator_of(node.pipeline)
         pending: list = []
@@ -660,7 +650,6 @@ def run_node_case(case: FaultCase, context, *, raw_imu: bool = True,
             obs.error(f"worker errors: {node.worker_errors}")
         obs.drops = {k: dict(v) for k, v in node.pipeline.drops.items()}
     finally:
-        node_mod.time = saved_time
         if node is not None:
             node.destroy_node()
     obs.wall_s = _time.perf_counter() - wall0
@@ -971,12 +960,10 @@ def run_long(context, seconds: float, rate_hz: float = 1000.0, rss_every_s: floa
     gen = EndlessRecording(rate_hz=rate_hz)
     run = LongRun(period_s=gen.period_m / gen.speed_mps)
     clock = SimClock()
-    saved_time = node_mod.time
-    node_mod.time = clock
     node = None
     t_wall = _time.perf_counter()
     try:
-        node = node_mod.ComfortNode(context=context, start_worker=False)
+        node = node_mod.ComfortNode(context=context, start_worker=False, clock=clock.monotonic)
         stamps_out, a_v_out = run.stamps_s, run.a_v
 
         def on_output(out) -> None:
@@ -1022,7 +1009,6 @@ def run_long(context, seconds: float, rate_hz: float = 1000.0, rss_every_s: floa
                     progress(t_data, run)
         run.worker_errors = node.worker_errors
     finally:
-        node_mod.time = saved_time
         if node is not None:
             node.destroy_node()
     run.wall_s = _time.perf_counter() - t_wall

@@ -18,7 +18,7 @@ from beam_comfort_ros.ros import conversions as conv
 def _estimate(stamp_s: float = 1_700_000_060.0, delay: float = math.nan) -> TrackEstimate:
     return TrackEstimate(
         stamp_s=stamp_s, a_v_m_rad=6.1e-7, a_v_ci95=(5.2e-7, 7.3e-7), speed_mps=83.33,
-        segments=58, dof=91.5, fit_residual=0.071, omega_rad_m=np.array([0.1, 0.2]),
+        segments=58, dof=91.5, pairs=1600, fit_residual=0.071, omega_rad_m=np.array([0.1, 0.2]),
         spatial_psd=np.array([1e-6, 2e-7]), omega_c_rad_m=0.8246, omega_r_rad_m=0.0206,
         speed_source="topic", delay_speed_mps=delay, delay_coherence=0.93)
 
@@ -64,7 +64,9 @@ def test_round_trip_through_cdr() -> None:
     profile = conv.profile_from_msg(deserialize_message(
         serialize_message(conv.comfort_profile_msg(out)), JointState))
     assert profile.stamp_ns == 1_700_000_061_250_000_000
-    assert profile.stamp_s == 1_700_000_061.25
+    # seconds as every input stamp is read (integer ns as a double, / 1e9): within one ulp
+    assert profile.stamp_s == 1_700_000_061_250_000_000 / 1e9
+    assert abs(profile.stamp_s - 1_700_000_061.25) <= math.ulp(1_700_000_061.25)
     assert profile.positions_m.tolist() == out.positions_m.tolist()
     assert profile.comfort_index.tolist() == out.comfort_index.tolist()
     assert profile.comfort_index_measured_psd.tolist() == \

@@ -9,6 +9,7 @@ import pytest
 
 from beam_comfort_ros.core.estimator import (
     OMEGA_GRID_RAD_M,
+    NoEstimate,
     TrackEstimate,
     TrackEstimator,
     fit_a_v,
@@ -136,7 +137,7 @@ def test_shape_fit_recovers_corners():
 
 def test_estimator_window_low_speed_and_reasons():
     est = TrackEstimator(EstimationParams(window_s=20.0), TrackParams(), 13.0)
-    assert "too few" in est.estimate(10.0)
+    assert "too few" in est.estimate(10.0).reason
     for i in range(12):
         est.add("front", _exact_segment(2.0 * i, 80.0), 80.0)
     est.add("rear", _exact_segment(24.0, 3.0), 3.0)  # below min_speed_mps = 5
@@ -155,7 +156,7 @@ def test_estimator_window_low_speed_and_reasons():
     slow = TrackEstimator(EstimationParams(), TrackParams(), 13.0)
     for i in range(5):
         slow.add("front", _exact_segment(2.0 * i, 3.0), 3.0)
-    assert "usable speed" in slow.estimate(20.0)
+    assert "usable speed" in slow.estimate(20.0).reason
 
 
 def test_implausible_speeds_are_counted_and_not_used():
@@ -169,7 +170,7 @@ def test_implausible_speeds_are_counted_and_not_used():
     est.add("rear", _exact_segment(2.0, 80.0), math.inf)
     assert est.drops == {"front": {"high_speed": 5}, "rear": {"high_speed": 1}}
     reason = est.estimate(12.0)
-    assert isinstance(reason, str) and "<= 200 m/s" in reason
+    assert isinstance(reason, NoEstimate) and "<= 200 m/s" in reason.reason
     # the delay-estimated speed goes through the same check
     ok = TrackEstimator(EstimationParams(window_s=20.0), TrackParams(), 13.0)
     for i in range(5):
@@ -177,7 +178,7 @@ def test_implausible_speeds_are_counted_and_not_used():
     assert ok.drops == {"front": {}, "rear": {}}
     e = ok.estimate(12.0)
     assert isinstance(e, TrackEstimate) and e.a_v_m_rad > 0
-    assert isinstance(ok.estimate(12.0, speed_override_mps=MAX_SPEED_MPS * 1.01), str)
+    assert isinstance(ok.estimate(12.0, speed_override_mps=MAX_SPEED_MPS * 1.01), NoEstimate)
 
 
 def test_measured_psd_function_uses_fit_outside_range():

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from beam_comfort_ros.core.estimator import TrackEstimate, TrackEstimator
+from beam_comfort_ros.core.estimator import NoEstimate, TrackEstimate, TrackEstimator
 from beam_comfort_ros.core.params import EstimationParams, Settings, TrackParams
 from beam_comfort_ros.core.pipeline import ComfortPipeline
 from beam_comfort_ros.core.speed_estimation import DelayCache, estimate_delay
@@ -78,7 +78,7 @@ def test_cached_estimator_equals_reference_over_a_sliding_window(rec, segments):
     n_est = 0
     for x, y in zip(a, b, strict=True):
         assert type(x) is type(y)
-        if isinstance(x, str):
+        if isinstance(x, NoEstimate):
             assert x == y
             continue
         n_est += 1
@@ -103,7 +103,7 @@ def test_cache_follows_band_corner_and_speed_changes(rec, segments):
     a, b = _stream([cached, ref], segments, stamps, configure)
     values = set()
     for x, y in zip(a, b, strict=True):
-        if isinstance(x, str):
+        if isinstance(x, NoEstimate):
             assert x == y
             continue
         _assert_same_estimate(x, y)

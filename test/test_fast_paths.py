@@ -28,6 +28,7 @@ from sensor_msgs.msg import Imu
 
 from beam_comfort_ros.bag import cdr
 from beam_comfort_ros.bag.reader import BagReader
+from beam_comfort_ros.core.pipeline import ComfortPipeline
 
 ROOT = Path(__file__).resolve().parents[1]
 BAG_DIRS = (ROOT / "bags", REF_BAGS)
@@ -244,7 +245,8 @@ def _any_estimate():
     from beam_comfort_ros.core.estimator import TrackEstimate
 
     return TrackEstimate(stamp_s=1_700_000_123.25, a_v_m_rad=6e-7, a_v_ci95=(5.5e-7, 6.5e-7),
-                         speed_mps=83.3, segments=58, dof=3000.0, fit_residual=0.1,
+                         speed_mps=83.3, segments=58, dof=3000.0, pairs=1600,
+                         fit_residual=0.1,
                          omega_rad_m=np.array([0.1, 1.0]), spatial_psd=np.array([1e-6, 1e-8]),
                          omega_c_rad_m=0.8246, omega_r_rad_m=0.0206, speed_source="topic",
                          delay_speed_mps=83.2, delay_coherence=0.9)
@@ -335,35 +337,24 @@ def test_decoder_never_turns_a_bad_payload_into_a_number() -> None:
 
 
 # -- node: raw path vs message-object path -------------------------------------------------------
-class _RecordingPipeline:
+class _RecordingPipeline(ComfortPipeline):
     """A real ComfortPipeline that also records every push (bit-exact copies)."""
 
     def __init__(self, settings) -> None:
-        from beam_comfort_ros.core.pipeline import ComfortPipeline
-
-        self._real = ComfortPipeline(settings)
+        super().__init__(settings)
         self.pushes: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {
             "front": [], "rear": [], "speed": []}
 
-    def push_imu(self, channel, stamps_s, accel_z_mps2) -> None:
-        self.pushes[channel].append((np.array(stamps_s, dtype=float),
-                                     np.array(accel_z_mps2, dtype=float)))
-        self._real.push_imu(channel, stamps_s, accel_z_mps2)
-
-    def push_speed(self, stamps_s, speed_mps) -> None:
-        self.pushes["speed"].append((np.array(stamps_s, dtype=float),
-                                     np.array(speed_mps, dtype=float)))
-        self._real.push_speed(stamps_s, speed_mps)
+    def push(self, name, stamps_s, values) -> None:
+        self.pushes[name].append((np.array(stamps_s, dtype=float),
+                                  np.array(values, dtype=float)))
+        super().push(name, stamps_s, values)
 
     def joined(self, channel: str) -> tuple[np.ndarray, np.ndarray]:
         parts = self.pushes[channel]
         if not parts:
             return np.empty(0), np.empty(0)
         return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
-
-    def __getattr__(self, name):
-        return getattr(self._real, name)
-
 
 
 def _feed_messages(seconds: float, rate_hz: float, frame_ids: tuple[str, str]):
@@ -433,8 +424,7 @@ def test_node_raw_path_feeds_the_pipeline_what_the_message_path_feeds(ros_contex
 
 
 # -- replay vs the node's message path ---------------------------------------------------------
-def test_replay_feeds_the_pipeline_what_the_node_message_path_feeds(tmp_path: Path,
-                                                                     monkeypatch) -> None:
+def test_replay_feeds_the_pipeline_what_the_node_message_path_feeds(tmp_path: Path) -> None:
     """Same recording: replay's bulk decoding and the node's per-message path agree."""
     from beam_comfort_ros.cli import replay as replay_mod
     from beam_comfort_ros.core.params import Settings
@@ -446,8 +436,7 @@ def test_replay_feeds_the_pipeline_what_the_node_message_path_feeds(tmp_path: Pa
         made.append(_RecordingPipeline(settings))
         return made[-1]
 
-    monkeypatch.setattr(replay_mod, "make_pipeline", factory)
-    replay_mod.replay(bag, tmp_path / "out", Settings(), plots=False)
+    replay_mod.replay(bag, tmp_path / "out", Settings(), plots=False, pipeline_factory=factory)
     (pipe,) = made
     reader = BagReader(bag)
     reference: dict[str, tuple[list, list]] = {"front": ([], []), "rear": ([], []),

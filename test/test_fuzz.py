@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from beam_comfort_ros.core.errors import ParameterError
-from beam_comfort_ros.core.estimator import TrackEstimator, fit_a_v
+from beam_comfort_ros.core.estimator import NoEstimate, TrackEstimator, fit_a_v
 from beam_comfort_ros.core.model import CarBodyModel, comfort_profile
 from beam_comfort_ros.core.params import (
     MAX_SPEED_MPS,
@@ -196,8 +196,8 @@ def test_estimator_parameters_give_finite_estimates_or_a_named_error(accel, valu
             estimator.add(channel, seg, v)
     stamp = float(t[-1]) + 1e-3
     result = estimator.estimate(stamp)
-    if isinstance(result, str):
-        assert result  # a reason in words
+    if isinstance(result, NoEstimate):
+        assert result.reason  # a reason in words
         return
     assert est.min_speed_mps <= v <= MAX_SPEED_MPS and v > 0
     assert math.isfinite(result.a_v_m_rad) and result.a_v_m_rad > 0, (values, speed)

@@ -26,21 +26,23 @@ import json
 import math
 import sys
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ..core import streams as registry
 from ..core.errors import BagError, ParameterError
+from ..core.jsonsafe import json_safe
 
 if TYPE_CHECKING:  # pragma: no cover
+    from ..core.params import Settings
+    from ..core.pipeline import ComfortOutput, ComfortPipeline
     from ..ros.conversions import ChannelSamples
 
-DEFAULT_FRONT_TOPIC = "/journal_box/front/imu"
-DEFAULT_REAR_TOPIC = "/journal_box/rear/imu"
-DEFAULT_SPEED_TOPIC = "/speed"
-#: streams further apart than this (data time) hold the outputs back until they catch up, s
-LAG_S = 1.0
+DEFAULT_FRONT_TOPIC = registry.stream("front").bag_topic
+DEFAULT_REAR_TOPIC = registry.stream("rear").bag_topic
+DEFAULT_SPEED_TOPIC = registry.stream("speed").bag_topic
 PROFILE_TOPIC = "/comfort/profile"
 ESTIMATE_TOPIC = "/track/estimate"
 
@@ -69,7 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def load_settings(params: str | None, assignments: list[str]) -> Any:
+def load_settings(params: str | None, assignments: list[str]) -> Settings:
     """Settings from an optional params file and ``NAME=VALUE`` overrides (ParameterError)."""
     from ..core.params import Settings, parse_assignment, settings_from_params_file
 
@@ -79,8 +81,8 @@ def load_settings(params: str | None, assignments: list[str]) -> Any:
     return settings
 
 
-def make_pipeline(settings: Any) -> Any:
-    """The pipeline replay drives (a function, so that tests can substitute it)."""
+def make_pipeline(settings: Settings) -> ComfortPipeline:
+    """The pipeline replay drives by default (see ``pipeline_factory`` of :func:`replay`)."""
     from ..core.pipeline import ComfortPipeline
 
     return ComfortPipeline(settings)
@@ -98,29 +100,6 @@ class _Input:
     def drop(self, reason: str, n: int) -> None:
         if n:
             self.dropped[reason] = self.dropped.get(reason, 0) + int(n)
-
-
-def _finite(value: Any) -> Any:
-    """JSON-safe: NaN/inf -> None, numpy -> Python, recursively."""
-    if isinstance(value, Mapping):
-        return {str(k): _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    if hasattr(value, "tolist"):
-        return _finite(value.tolist())
-    if isinstance(value, bool) or value is None or isinstance(value, str | int):
-        return value
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        return str(value)
-    return number if math.isfinite(number) else None
-
-
-def _pipeline_drops(pipeline: Any) -> dict[str, dict[str, int]]:
-    """The pipeline's drop counters as ``{channel: {reason: n}}`` with plain ints."""
-    return {str(channel): {str(reason): int(n) for reason, n in reasons.items()}
-            for channel, reasons in pipeline.drops.items()}
 
 
 @dataclass(frozen=True)
@@ -237,10 +216,13 @@ def default_jobs() -> int:
     return 2 if (os.cpu_count() or 1) > 1 else 1
 
 
-def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
+def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
            front_topic: str = DEFAULT_FRONT_TOPIC, rear_topic: str = DEFAULT_REAR_TOPIC,
            speed_topic: str = DEFAULT_SPEED_TOPIC, plots: bool = True,
-           on_progress: Any = None, jobs: int | None = None) -> ReplayResult:
+           on_progress: Callable[[int, int, int], None] | None = None,
+           jobs: int | None = None,
+           pipeline_factory: Callable[[Settings], ComfortPipeline] = make_pipeline
+           ) -> ReplayResult:
     """Replay ``bag`` through the pipeline and write the outputs to ``out_dir``.
 
     ``on_progress(done_messages, total_messages, outputs)`` is called after every group of
@@ -248,6 +230,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
     (forked) process while this one runs the pipeline; ``jobs=1`` does everything here. The
     outputs are the same; the default is :func:`default_jobs`, and one process is used where
     forking is not safe (:func:`~beam_comfort_ros.cli.prefetch.can_fork`).
+    ``pipeline_factory(settings)`` makes the pipeline (tests give one that records).
 
     Raises
     ------
@@ -255,7 +238,6 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
         If the bag cannot be read, lacks the journal-box topics, or ``out_dir`` cannot be
         written.
     """
-    from ..bag import cdr
     from ..bag.reader import BagReader
     from .prefetch import ForkedProducer, can_fork
 
@@ -269,13 +251,14 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
                              "the three input topics must differ")
     t_start = time.perf_counter()
     reader = BagReader(bag)
-    inputs = {
-        front_topic: _Input(front_topic, cdr.IMU_TYPE, "front"),
-        rear_topic: _Input(rear_topic, cdr.IMU_TYPE, "rear"),
-        speed_topic: _Input(speed_topic, cdr.TWIST_STAMPED_TYPE, "speed"),
-    }
+    chosen = {"front": front_topic, "rear": rear_topic, "speed": speed_topic}
+    inputs = {}
+    for spec in registry.streams():
+        topic = chosen.get(spec.name, spec.bag_topic)
+        inputs[topic] = _Input(topic, spec.msgtype, spec.name)
     notes = list(reader.problems)
-    missing = [t for t in (front_topic, rear_topic) if t not in reader.topics]
+    missing = [t for t, inp in inputs.items()
+               if registry.stream(inp.channel).required and t not in reader.topics]
     if missing:
         listed = ", ".join(sorted(reader.topics)) or "none"
         raise BagError(f"{bag}: no topic {' or '.join(missing)} in the recording "
@@ -307,7 +290,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
         source = decoded_batches(reader, expected_types)
     try:
         return _run_replay(reader, source, producer, inputs, notes, out, settings, bag,
-                           t_start, plots, on_progress)
+                           t_start, plots, on_progress, pipeline_factory)
     finally:
         close = getattr(source, "close", None)
         if close is not None:
@@ -315,22 +298,24 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
 
 
 def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
-                inputs: dict[str, _Input], notes: list[str], out: Path, settings: Any,
-                bag: str | Path, t_start: float, plots: bool, on_progress: Any
-                ) -> ReplayResult:
+                inputs: dict[str, _Input], notes: list[str], out: Path, settings: Settings,
+                bag: str | Path, t_start: float, plots: bool,
+                on_progress: Callable[[int, int, int], None] | None,
+                pipeline_factory: Callable[[Settings], ComfortPipeline]) -> ReplayResult:
     import numpy as np
 
     from ..bag.writer import BagWriter
+    from ..core.stamps import seconds
     from ..ros import conversions
 
-    pipeline = make_pipeline(settings)
-    outputs: list[Any] = []
+    pipeline = pipeline_factory(settings)
+    outputs: list[ComfortOutput] = []
     writer = BagWriter(out / "comfort", overwrite=True)
     writer.add_topic(PROFILE_TOPIC, "sensor_msgs/msg/JointState")
     writer.add_topic(ESTIMATE_TOPIC, "sensor_msgs/msg/JointState")
 
-    def emit() -> None:
-        for output in pipeline.pop_outputs():
+    def emit(more_to_come: Collection[str] = ()) -> None:
+        for output in pipeline.pop_outputs(more_to_come):
             outputs.append(output)
             sec, nanosec = conversions.split_seconds(output.stamp_s)
             log_ns = max(0, sec * 1_000_000_000 + nanosec)
@@ -342,22 +327,15 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     total = sum(reader.topics[t].message_count for t in inputs if t in reader.topics)
     done = 0
     noted: set[str] = set()
-    # Outputs are popped after a whole chunk has been pushed, and only while the input
-    # streams that still have messages to come are within LAG_S of each other: the pipeline
-    # settles a boundary once one stream is far past it, which in a recording only means
-    # that the others come later in the file.
+    # Outputs are popped after a whole chunk has been pushed, telling the pipeline which
+    # streams the recording still holds messages of (it holds the outputs back while one of
+    # them lags: see core/readiness.py).
     expected = {t: reader.topics[t].message_count for t in inputs
-                if t in reader.topics and reader.topics[t].msgtype == inputs[t].expected_type
-                and (inputs[t].channel != "speed" or settings.speed.source == "topic")}
-    heads: dict[str, float] = {}
+                if t in reader.topics and reader.topics[t].msgtype == inputs[t].expected_type}
     block = None
 
     def maybe_emit() -> None:
-        pending = [heads.get(t, -math.inf) for t, n in expected.items()
-                   if inputs[t].messages < n]
-        lead = max((heads.get(t, -math.inf) for t in expected), default=-math.inf)
-        if not pending or lead - min(pending) <= LAG_S:
-            emit()
+        emit({inputs[t].channel for t, n in expected.items() if inputs[t].messages < n})
 
     try:
         for batch in source:
@@ -385,12 +363,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
             if stamps_ns.size == 0:
                 continue
             inp.decoded += int(stamps_ns.size)
-            stamps_s = stamps_ns.astype(np.float64) / 1e9  # as the node: ns, then / 1e9
-            heads[batch.topic] = max(heads.get(batch.topic, -math.inf), float(stamps_s.max()))
-            if inp.channel == "speed":
-                pipeline.push_speed(stamps_s, values)
-            else:
-                pipeline.push_imu(inp.channel, stamps_s, values)
+            pipeline.push(inp.channel, seconds(stamps_ns), values)
         emit()
     finally:
         writer.close()
@@ -402,19 +375,20 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
 
     # The pipeline counts speed drops in samples (= messages) and journal-box drops in Welch
     # segments; the latter are reported apart, under "segments_dropped".
-    drops = _pipeline_drops(pipeline)
+    drops = pipeline.drops
     inputs_json = {}
     for topic, inp in inputs.items():
         pipeline_drops = {r: n for r, n in drops.get(inp.channel, {}).items() if n}
         entry: dict[str, Any] = {"messages": inp.messages}
-        if inp.channel == "speed":
+        per_sample = registry.stream(inp.channel).drop_unit is registry.DropUnit.SAMPLES
+        if per_sample:  # counted in messages: part of "dropped"
             for reason, n in pipeline_drops.items():
                 inp.drop(reason, n)
             entry["used"] = max(0, inp.decoded - sum(pipeline_drops.values()))
         else:
             entry["used"] = inp.decoded
         entry["dropped"] = dict(sorted(inp.dropped.items()))
-        if inp.channel != "speed":
+        if not per_sample:
             entry["segments_dropped"] = dict(sorted(pipeline_drops.items()))
             if pipeline_drops:
                 notes.append(f"topic {topic}: Welch segments dropped: " + ", ".join(
@@ -441,7 +415,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
             "comfort_index": np.asarray(last.comfort_index).tolist(),
             "comfort_index_measured_psd": np.asarray(last.comfort_index_measured_psd).tolist(),
             "segments": last.estimate.segments,
-            "speed_source": getattr(last.estimate, "speed_source", ""),
+            "speed_source": last.estimate.speed_source,
         }
     else:
         final = {"stamp_s": None, "a_v_m_rad": None, "a_v_ci95": [None, None],
@@ -463,7 +437,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         "notes": notes,
     }
     try:
-        (out / "summary.json").write_text(json.dumps(_finite(summary), indent=2,
+        (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2,
                                                      allow_nan=False) + "\n")
     except OSError as exc:
         raise BagError(f"{out / 'summary.json'}: cannot write: {exc}") from None
@@ -474,7 +448,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                         outputs=len(outputs), processes=2 if producer is not None else 1)
 
 
-def write_plots(out: Path, outputs: list[Any]) -> None:
+def write_plots(out: Path, outputs: list[ComfortOutput]) -> None:
     """``comfort_heatmap.png`` (c_I over position and time) and ``a_v.png`` (A_v, 95 %)."""
     import matplotlib
 

@@ -49,6 +49,7 @@ Per-output cost
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -60,8 +61,9 @@ from numpy.typing import NDArray
 from .chi2 import chi2_quantile
 from .errors import ParameterError
 from .params import MAX_SPEED_MPS, EstimationParams, TrackParams
-from .track_spectrum import ore_shape
-from .welch import WelchSegment
+from .streams import names, streams_of_kind
+from .track_spectrum import OMEGA_C_RAD_M, OMEGA_R_RAD_M, ore_shape
+from .welch import WelchSegment, band_mask
 
 #: log-spaced common grid of the measured spatial PSD, rad/m (24 points per decade)
 OMEGA_GRID_RAD_M: NDArray[np.float64] = np.logspace(-3.0, 2.0, 5 * 24 + 1)
@@ -71,7 +73,8 @@ _EDGES = np.concatenate(([OMEGA_GRID_RAD_M[0] ** 2 / _EDGES[0]], _EDGES,
 
 #: fewest segments that make an estimate
 MIN_SEGMENTS = 3
-CHANNELS = ("front", "rear")
+#: the journal-box streams (:mod:`.streams`)
+CHANNELS: tuple[str, ...] = names(streams_of_kind("journal_box"))
 
 _LAG_MAX = 16
 _D_TABLE = np.linspace(-1.0, 1.0, 2001)
@@ -103,7 +106,7 @@ def _band_corr(n_bins: int) -> NDArray[np.float64]:
     """``sum_Delta c(D, Delta) (n_bins - |Delta|)`` on :data:`_D_TABLE` (read-only)."""
     lag = np.arange(-_LAG_MAX, _LAG_MAX + 1)
     weights = np.clip(n_bins - np.abs(lag), 0, None).astype(float)
-    per_d = _hann_corr_table() @ weights
+    per_d: NDArray[np.float64] = _hann_corr_table() @ weights
     per_d.setflags(write=False)
     return per_d
 
@@ -121,23 +124,19 @@ def hann_pair_correlation(offset_frac: NDArray[np.float64], n_bins: int) -> NDAr
 
 
 @dataclass(frozen=True, eq=False)
-class TrackEstimate:
-    """The track estimate of one window.
+class FitResult:
+    """A_v fit of a set of segments (no stamp, no speed source).
 
     Attributes
     ----------
-    stamp_s : float
-        End of the data window (data time), s.
     a_v_m_rad : float
         Fitted ORE level A_v, m rad.
     a_v_ci95 : (float, float)
         95 % interval of A_v, m rad.
-    speed_mps : float
-        Speed the comfort is predicted at: mean speed of the most recent segment, m/s.
-    segments : int
-        Segments averaged (both channels).
     dof : float
         Effective degrees of freedom of ``a_v_m_rad``.
+    pairs : int
+        (segment, bin) pairs averaged.
     fit_residual : float
         rms of log10(measured / fitted) over the band's grid cells.
     omega_rad_m, spatial_psd : ndarray
@@ -145,6 +144,31 @@ class TrackEstimate:
         m^2/(rad/m).
     omega_c_rad_m, omega_r_rad_m : float
         ORE corner frequencies used (fitted when the shape fit is on), rad/m.
+    """
+
+    a_v_m_rad: float
+    a_v_ci95: tuple[float, float]
+    dof: float
+    pairs: int
+    fit_residual: float
+    omega_rad_m: NDArray[np.float64]
+    spatial_psd: NDArray[np.float64]
+    omega_c_rad_m: float
+    omega_r_rad_m: float
+
+
+@dataclass(frozen=True, eq=False)
+class TrackEstimate(FitResult):
+    """The track estimate of one window: its :class:`FitResult` and what it was made from.
+
+    Attributes (beside those of :class:`FitResult`)
+    ----------
+    stamp_s : float
+        End of the data window (data time), s.
+    speed_mps : float
+        Speed the comfort is predicted at: mean speed of the most recent segment, m/s.
+    segments : int
+        Segments averaged (both channels).
     speed_source : str
         ``"topic"``, ``"fixed"`` or ``"delay"``.
     delay_speed_mps : float
@@ -154,19 +178,22 @@ class TrackEstimate:
     """
 
     stamp_s: float
-    a_v_m_rad: float
-    a_v_ci95: tuple[float, float]
     speed_mps: float
     segments: int
-    dof: float
-    fit_residual: float
-    omega_rad_m: NDArray[np.float64]
-    spatial_psd: NDArray[np.float64]
-    omega_c_rad_m: float
-    omega_r_rad_m: float
     speed_source: str
     delay_speed_mps: float
     delay_coherence: float
+
+    @classmethod
+    def of(cls, fit: FitResult, *, stamp_s: float, speed_mps: float, segments: int,
+           speed_source: str, delay_speed_mps: float = math.nan,
+           delay_coherence: float = math.nan) -> TrackEstimate:
+        """The estimate of ``fit`` with its stamp, speed and provenance."""
+        fields = {f.name: getattr(fit, f.name) for f in dataclasses.fields(FitResult)}
+        return cls(**fields, stamp_s=float(stamp_s), speed_mps=float(speed_mps),
+                   segments=int(segments), speed_source=speed_source,
+                   delay_speed_mps=float(delay_speed_mps),
+                   delay_coherence=float(delay_coherence))
 
     def spatial_psd_function(self, omega_rad_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """The ORE fit as a callable S_z(Omega), m^2/(rad/m)."""
@@ -188,6 +215,13 @@ class TrackEstimate:
         return out
 
 
+@dataclass(frozen=True)
+class NoEstimate:
+    """Why a window has no estimate (the reason in words, for diagnostics and logs)."""
+
+    reason: str
+
+
 @dataclass(frozen=True, eq=False)
 class KeptSegment:
     """A Welch segment kept by the estimator, with the speed it was measured at."""
@@ -203,21 +237,6 @@ class KeptSegment:
     @property
     def end_s(self) -> float:
         return self.segment.end_s
-
-
-@dataclass(frozen=True)
-class FitResult:
-    """A_v fit of a set of segments (no stamp, no speed source)."""
-
-    a_v_m_rad: float
-    a_v_ci95: tuple[float, float]
-    dof: float
-    pairs: int
-    fit_residual: float
-    omega_rad_m: NDArray[np.float64]
-    spatial_psd: NDArray[np.float64]
-    omega_c_rad_m: float
-    omega_r_rad_m: float
 
 
 def spatial_psd_of_segment(freq_hz: NDArray[np.float64], psd: NDArray[np.float64],
@@ -249,7 +268,7 @@ def fit_a_v(segments: Iterable[tuple[str, WelchSegment, float]], band_hz: tuple[
     speeds: list[float] = []
     for channel, seg, v in items:
         f = seg.freq_hz
-        band = (f >= lo) & (f <= hi) & (f > 0) & (f < seg.fs_hz / 2)
+        band = band_mask(f, seg.fs_hz, band_hz)
         if not np.any(band):
             continue
         om, sz = spatial_psd_of_segment(f[band], seg.psd[band], v)
@@ -268,13 +287,20 @@ def fit_a_v(segments: Iterable[tuple[str, WelchSegment, float]], band_hz: tuple[
     for om, sz in zip(omegas, szs, strict=True):
         ratios.append(sz / ore_shape(om, wc, wr))
     allr = np.concatenate(ratios)
-    m = allr.size
-    a_v = float(np.mean(allr))
-    # effective degrees of freedom
+    grid, grid_psd = grid_average(omegas, szs, wc, wr)
+    return _fit_result(float(np.mean(allr)), allr.size, starts, chans, speeds, keys, nbins,
+                       car_length_m, grid, grid_psd, wc, wr)
+
+
+def _fit_result(a_v: float, m: int, starts: list[float], chans: list[str], speeds: list[float],
+                keys: list[tuple[int, float]], nbins: list[int], car_length_m: float,
+                grid: NDArray[np.float64], grid_psd: NDArray[np.float64], wc: float,
+                wr: float) -> FitResult:
+    """The end of every A_v fit: the effective dof and interval of ``a_v`` (the mean of ``m``
+    ratios), and the residual of the grid PSD against the fitted ORE shape."""
     rho_sum = _rho_sum(np.array(starts), chans, speeds, keys, nbins, car_length_m)
     dof = 2.0 * m * m / rho_sum
     ci = chi2_interval(a_v, dof)
-    grid, grid_psd = grid_average(omegas, szs, wc, wr)
     with np.errstate(divide="ignore", invalid="ignore"):
         resid = np.log10(grid_psd / (a_v * ore_shape(grid, wc, wr)))
     resid = resid[np.isfinite(resid)]
@@ -329,7 +355,7 @@ def chi2_interval(a_v: float, dof: float, level: float = 0.95) -> tuple[float, f
 
 
 def grid_average(omegas: list[NDArray[np.float64]], szs: list[NDArray[np.float64]],
-                 omega_c_rad_m: float = 0.8246, omega_r_rad_m: float = 0.0206,
+                 omega_c_rad_m: float = OMEGA_C_RAD_M, omega_r_rad_m: float = OMEGA_R_RAD_M,
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Average segment spectra onto :data:`OMEGA_GRID_RAD_M` (covered cells only).
 
@@ -407,7 +433,7 @@ def _segment_terms(seg: WelchSegment, speed_mps: float, band_hz: tuple[float, fl
     lo, hi = band_hz
     key = (speed_mps, lo, hi, omega_c_rad_m, omega_r_rad_m)
     f = seg.freq_hz
-    band = (f >= lo) & (f <= hi) & (f > 0) & (f < seg.fs_hz / 2)
+    band = band_mask(f, seg.fs_hz, band_hz)
     nb = int(np.count_nonzero(band))
     if nb == 0:
         return _SegmentTerms(key, 0, 0.0, None, None)
@@ -426,7 +452,7 @@ def _batch_terms(segs: list[WelchSegment], speed_mps: float, band_hz: tuple[floa
     lo, hi = band_hz
     key = (speed_mps, lo, hi, omega_c_rad_m, omega_r_rad_m)
     f = segs[0].freq_hz
-    band = (f >= lo) & (f <= hi) & (f > 0) & (f < segs[0].fs_hz / 2)
+    band = band_mask(f, segs[0].fs_hz, band_hz)
     nb = int(np.count_nonzero(band))
     if nb == 0:
         return [_SegmentTerms(key, 0, 0.0, None, None) for _ in segs]
@@ -542,10 +568,6 @@ def _fit_a_v_cached(items: list[tuple[str, WelchSegment, float]], band_hz: tuple
             counts.append(t.grid_count)
     if m == 0:
         return None
-    a_v = ratio_total / m
-    rho_sum = _rho_sum(np.array(starts), chans, speeds, keys, nbins, car_length_m)
-    dof = 2.0 * m * m / rho_sum
-    ci = chi2_interval(a_v, dof)
     if values:
         total = np.sum(np.array(values), axis=0)
         count = np.sum(np.array(counts), axis=0)
@@ -553,19 +575,14 @@ def _fit_a_v_cached(items: list[tuple[str, WelchSegment, float]], band_hz: tuple
         grid, grid_psd = OMEGA_GRID_RAD_M[have].copy(), total[have] / count[have]
     else:
         grid, grid_psd = np.empty(0), np.empty(0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        resid = np.log10(grid_psd / (a_v * ore_shape(grid, wc, wr)))
-    resid = resid[np.isfinite(resid)]
-    fit_residual = float(np.sqrt(np.mean(resid ** 2))) if resid.size else math.nan
-    return FitResult(a_v_m_rad=a_v, a_v_ci95=ci, dof=dof, pairs=m, fit_residual=fit_residual,
-                     omega_rad_m=grid, spatial_psd=grid_psd, omega_c_rad_m=wc,
-                     omega_r_rad_m=wr)
+    return _fit_result(ratio_total / m, m, starts, chans, speeds, keys, nbins, car_length_m,
+                       grid, grid_psd, wc, wr)
 
 
 def _fit_shape(omegas: list[NDArray[np.float64]], szs: list[NDArray[np.float64]],
                wc0: float, wr0: float) -> tuple[float, float]:
     """Least-squares fit of Omega_c, Omega_r (and a level) to the grid-averaged PSD, log10."""
-    from scipy.optimize import least_squares
+    from scipy.optimize import least_squares  # type: ignore[import-untyped, unused-ignore]
 
     grid, psd = grid_average(omegas, szs, wc0, wr0)
     if grid.size < 4:
@@ -577,7 +594,8 @@ def _fit_shape(omegas: list[NDArray[np.float64]], szs: list[NDArray[np.float64]]
     def resid(p: NDArray[np.float64]) -> NDArray[np.float64]:
         la, lwc, lwr = p
         wc2, wr2 = 10.0 ** (2 * lwc), 10.0 ** (2 * lwr)
-        return y - (la + np.log10(wc2 / ((om2 + wr2) * (om2 + wc2))))
+        r: NDArray[np.float64] = y - (la + np.log10(wc2 / ((om2 + wr2) * (om2 + wc2))))
+        return r
 
     a0 = float(np.mean(psd / ore_shape(grid, wc0, wr0)))
     res = least_squares(resid, x0=[math.log10(a0), math.log10(wc0), math.log10(wr0)],
@@ -681,16 +699,17 @@ class TrackEstimator:
 
     def estimate(self, stamp_s: float, *, speed_override_mps: float | None = None,
                  speed_source: str = "topic", delay_speed_mps: float = math.nan,
-                 delay_coherence: float = math.nan) -> TrackEstimate | str:
-        """The estimate for the window ending at ``stamp_s``, or the reason there is none."""
+                 delay_coherence: float = math.nan) -> TrackEstimate | NoEstimate:
+        """The estimate for the window ending at ``stamp_s``, or why there is none."""
         items = self.usable(stamp_s, speed_override_mps)
         if len(items) < MIN_SEGMENTS:
             inwin = len(self.window(stamp_s))
             if inwin >= MIN_SEGMENTS:
-                return (f"only {len(items)} of {inwin} segments in the window have a usable "
-                        f"speed (>= estimation.min_speed_mps={self.estimation.min_speed_mps:g}"
-                        f" m/s, <= {MAX_SPEED_MPS:g} m/s)")
-            return f"too few segments in the window ({inwin} < {MIN_SEGMENTS})"
+                return NoEstimate(
+                    f"only {len(items)} of {inwin} segments in the window have a usable "
+                    f"speed (>= estimation.min_speed_mps={self.estimation.min_speed_mps:g}"
+                    f" m/s, <= {MAX_SPEED_MPS:g} m/s)")
+            return NoEstimate(f"too few segments in the window ({inwin} < {MIN_SEGMENTS})")
         band = (float(self.estimation.band_hz[0]), float(self.estimation.band_hz[1]))
         wc, wr = float(self.track.omega_c_rad_m), float(self.track.omega_r_rad_m)
         if self.cache and not self.fit_shape:
@@ -698,18 +717,15 @@ class TrackEstimator:
         else:
             fit = fit_a_v(items, band, self.car_length_m, wc, wr, self.fit_shape)
         if fit is None:
-            return f"no spectral bin inside estimation.band_hz={list(band)}"
+            return NoEstimate(f"no spectral bin inside estimation.band_hz={list(band)}")
         if not (math.isfinite(fit.a_v_m_rad) and all(math.isfinite(c) for c in fit.a_v_ci95)):
             speeds = [v for _, _, v in items]
-            return (f"the A_v fit is not finite (segment speeds {min(speeds):g} to "
-                    f"{max(speeds):g} m/s put the band outside representable spatial "
-                    "frequencies)")
+            return NoEstimate(f"the A_v fit is not finite (segment speeds {min(speeds):g} to "
+                              f"{max(speeds):g} m/s put the band outside representable "
+                              "spatial frequencies)")
         last = max(items, key=lambda it: it[1].end_s)[1].end_s
         recent = [v for _, s, v in items if s.end_s == last]
-        return TrackEstimate(
-            stamp_s=float(stamp_s), a_v_m_rad=fit.a_v_m_rad, a_v_ci95=fit.a_v_ci95,
-            speed_mps=float(np.mean(recent)), segments=len(items), dof=fit.dof,
-            fit_residual=fit.fit_residual, omega_rad_m=fit.omega_rad_m,
-            spatial_psd=fit.spatial_psd, omega_c_rad_m=fit.omega_c_rad_m,
-            omega_r_rad_m=fit.omega_r_rad_m, speed_source=speed_source,
-            delay_speed_mps=float(delay_speed_mps), delay_coherence=float(delay_coherence))
+        return TrackEstimate.of(fit, stamp_s=stamp_s, speed_mps=float(np.mean(recent)),
+                                segments=len(items), speed_source=speed_source,
+                                delay_speed_mps=delay_speed_mps,
+                                delay_coherence=delay_coherence)

@@ -4,18 +4,22 @@ The one object both the live node and the offline replay drive. It is fed numpy 
 size, in any interleaving of the front, rear and speed streams, and produces one
 :class:`ComfortOutput` per publish boundary ``t_k = k * publish_period_s`` (data time).
 
+Inputs
+    The streams of :mod:`.streams` (``front``, ``rear``: journal boxes; ``speed``), pushed
+    with :meth:`ComfortPipeline.push` (or :meth:`~ComfortPipeline.push_imu` /
+    :meth:`~ComfortPipeline.push_speed`).
+
 Finality of a boundary
     Boundaries are settled in :meth:`ComfortPipeline.pop_outputs` (never in the pushes), so a
     caller that pushes a whole recording and then pops gets the same outputs as one that pops
-    after every small push. ``t_k`` is final when both journal-box streams have data at or
-    past ``t_k`` and, when ``speed.source`` is ``"topic"``, the speed stream has data at or past
-    ``t_k - SPEED_LOOKBACK_S`` (see Speed), or when a journal-box stream is more than
-    :data:`GRACE_S` past it (a silent stream cannot hold the outputs back; the speed topic does
-    not count here: after a backlog its few samples run ahead of the boxes' many, and boundaries
-    would be settled without box data that is still on its way). The outputs are therefore
-    independent of chunking and interleaving as long as no box lags the other by more than the
-    grace time and each stream arrives in stamp order; the boundaries settled before a stream
-    reached them are counted per stream in :attr:`ComfortPipeline.settled_without`.
+    after every small push. The rule is that of :mod:`.readiness`: ``t_k`` is final when both
+    journal-box streams have data at or past ``t_k`` and, when ``speed.source`` is
+    ``"topic"``, the speed stream has data at or past ``t_k - SPEED_LOOKBACK_S`` (see Speed),
+    or when a journal-box stream is more than :data:`~.readiness.GRACE_S` past it. The
+    boundaries settled before a stream reached them are counted per stream in
+    :attr:`ComfortPipeline.settled_without`. A driver reading a recording passes the streams
+    that still have messages to come to :meth:`~ComfortPipeline.pop_outputs` (the offline
+    hold-back); a live driver may wake at :meth:`~ComfortPipeline.wake_stamp_ns`.
 
 What a boundary does
     Welch segments (see :mod:`.welch`) that end at or before ``t_k`` get their speed and join
@@ -50,23 +54,37 @@ Settings changes (:meth:`ComfortPipeline.apply_settings`)
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import readiness
 from .errors import DataError, ParameterError
-from .estimator import CHANNELS, TrackEstimate, TrackEstimator
-from .params import Settings
+from .estimator import CHANNELS, NoEstimate, TrackEstimate, TrackEstimator
+from .params import EstimationParams, Settings, TrackParams
 from .speed_estimation import DelayCache, DelayEstimate, estimate_delay
+from .streams import Role, StreamSpec, merge_counts, stream, streams
 from .welch import TIME_JUMP_S, StreamingWelch, WelchSegment
 
-__all__ = ["ChannelStatus", "ComfortOutput", "ComfortPipeline", "PipelineStatus",
-           "SpeedStatus", "TrackEstimate", "GRACE_S", "SPEED_LOOKBACK_S", "SPEED_STALE_S"]
+if TYPE_CHECKING:  # pragma: no cover
+    from .model import CarBodyModel
 
-#: a journal-box stream more than this past a boundary settles it, s
-GRACE_S = 2.0
+__all__ = ["ChannelStatus", "ComfortOutput", "ComfortPipeline", "EstimatorFactory",
+           "PipelineStatus", "SpeedStatus", "TrackEstimate", "SPEED_LOOKBACK_S",
+           "SPEED_STALE_S"]
+
+
+
+class EstimatorFactory(Protocol):
+    """Makes the pipeline's estimator (:class:`~.estimator.TrackEstimator` or a subclass)."""
+
+    def __call__(self, estimation: EstimationParams, track: TrackParams, car_length_m: float,
+                 *, cache: bool) -> TrackEstimator: ...
+
+
 #: speed samples further apart than this (or older at a boundary) are stale, s
 SPEED_STALE_S = 2.0
 #: a boundary t_k uses the speed samples stamped at or before t_k - this, s (>= the period of
@@ -153,9 +171,13 @@ class ComfortPipeline:
         Keep per-segment fit terms and per-pair cross-spectra from one output to the next
         (default). False recomputes everything at every output (the reference path; same
         results to rounding).
+    estimator_factory : callable
+        Makes the :class:`~.estimator.TrackEstimator` (called as ``TrackEstimator``); tests
+        give a subclass that records what each estimate used.
     """
 
-    def __init__(self, settings: Settings, *, cache: bool = True) -> None:
+    def __init__(self, settings: Settings, *, cache: bool = True,
+                 estimator_factory: EstimatorFactory = TrackEstimator) -> None:
         if not isinstance(settings, Settings):
             raise ParameterError("settings", type(settings).__name__, "must be a Settings")
         self._settings = settings
@@ -165,8 +187,8 @@ class ComfortPipeline:
         self._new_streams()
         self._pending: dict[str, list[WelchSegment]] = {c: [] for c in CHANNELS}
         self._cache = bool(cache)
-        self._estimator = TrackEstimator(settings.estimation, settings.track,
-                                         settings.car.length_m, cache=self._cache)
+        self._estimator = estimator_factory(settings.estimation, settings.track,
+                                            settings.car.length_m, cache=self._cache)
         self._speed_t = np.empty(0)
         self._speed_v = np.empty(0)
         self._speed_last_t = -math.inf
@@ -183,16 +205,42 @@ class ComfortPipeline:
         self._reason: str | None = "no data yet"
         self._delay: DelayEstimate | None = None
         self._delay_cache: DelayCache | None = DelayCache() if self._cache else None
-        self._model: Any = None
-        self._model_key: tuple[Any, ...] | None = None
+        self._model: CarBodyModel | None = None
+        self._model_key: tuple[object, ...] | None = None
         self._epoch = 0
-        self._stream_epoch = {"front": 0, "rear": 0, "speed": 0}
+        self._stream_epoch = {s.name: 0 for s in streams()}
+        #: latest stamp handed to :meth:`push` per stream (the offline hold-back)
+        self._heads: dict[str, float] = {}
         #: boundaries settled by the grace rule before this stream ("front", "rear", "speed")
         #: reached them (silent, or more than GRACE_S behind the latest journal box): outputs
         #: that may differ from a run on the whole recording
         self.settled_without: dict[str, int] = {}
 
     # -- inputs --------------------------------------------------------------------------
+    def push(self, name: str, stamps_s: ArrayLike, values: ArrayLike) -> None:
+        """Add samples of the registered stream ``name`` (:mod:`.streams`): journal-box
+        specific force (m/s^2, :meth:`push_imu`) or speed (m/s, :meth:`push_speed`).
+
+        Raises
+        ------
+        ParameterError
+            For a stream nobody registered.
+        DataError
+            For arrays of different lengths.
+        """
+        spec = stream(name)
+        t = np.asarray(stamps_s, dtype=np.float64)
+        fin = t[np.isfinite(t)]
+        if fin.size:
+            self._heads[name] = max(self._heads.get(name, -math.inf), float(np.max(fin)))
+        if spec.kind == "speed":
+            self.push_speed(t, values)
+        elif spec.kind == "journal_box":
+            self.push_imu(name, t, values)
+        else:
+            raise ParameterError("channel", name, f"the pipeline has no consumer for streams "
+                                 f"of kind {spec.kind!r}")
+
     def push_imu(self, channel: str, stamps_s: ArrayLike, accel_z_mps2: ArrayLike) -> None:
         """Add journal-box samples (specific force, gravity included, m/s^2).
 
@@ -275,11 +323,35 @@ class ComfortPipeline:
             self._speed_last_t = float(self._speed_t[-1])
 
     # -- outputs -------------------------------------------------------------------------
-    def pop_outputs(self) -> list[ComfortOutput]:
-        """Settle every boundary the data has passed; return their outputs (oldest first)."""
+    def pop_outputs(self, more_to_come: Collection[str] = ()) -> list[ComfortOutput]:
+        """Settle every boundary the data has passed; return their outputs (oldest first).
+
+        ``more_to_come``: offline, the streams of which the recording still holds messages.
+        While one of them lags the others by more than :data:`~.readiness.LAG_S`, nothing is
+        settled and the list is empty (:func:`~.readiness.may_settle_offline`): a live run
+        would have had that stream's data in time.
+        """
+        if more_to_come and not readiness.may_settle_offline(self._heads, self._reaches(),
+                                                             more_to_come):
+            return []
         self._settle()
         out, self._outputs = self._outputs, []
         return out
+
+    def wake_stamp_ns(self) -> int | None:
+        """Stamp (integer ns) of the first boundary past what both journal boxes delivered:
+        a journal-box sample stamped at or after it may make an output ready (None until
+        both have data). See :func:`~.readiness.wake_stamp_ns`."""
+        return readiness.wake_stamp_ns(self._settings.publish_period_s, self._reaches())
+
+    def settle_note(self) -> str | None:
+        """:attr:`settled_without` in words, None when every boundary had every stream."""
+        return readiness.settled_without_note(self.settled_without)
+
+    @property
+    def estimator(self) -> TrackEstimator:
+        """The track estimator (read it; the pipeline feeds it)."""
+        return self._estimator
 
     @property
     def drops(self) -> dict[str, dict[str, int]]:
@@ -289,13 +361,13 @@ class ComfortPipeline:
         ``"low_speed"``); speed counts are in samples.
         """
         out: dict[str, dict[str, int]] = {}
-        for c in CHANNELS:
-            merged: dict[str, int] = dict(self._old_drops[c])
-            for src in (self._welch[c].drops, self._seg_drops[c], self._estimator.drops[c]):
-                for k, n in src.items():
-                    merged[k] = merged.get(k, 0) + n
-            out[c] = merged
-        out["speed"] = dict(self._speed_drops)
+        for spec in streams():
+            c = spec.name
+            if spec.kind == "speed":
+                out[c] = merge_counts(self._speed_drops)
+            elif spec.kind == "journal_box":
+                out[c] = merge_counts(self._old_drops[c], self._welch[c].drops,
+                                      self._seg_drops[c], self._estimator.drops[c])
         return out
 
     def status(self, now_s: float | None = None) -> PipelineStatus:
@@ -304,9 +376,7 @@ class ComfortPipeline:
         chans = {}
         for c in CHANNELS:
             w = self._welch[c]
-            flagged = dict(self._old_flagged[c])
-            for k, n in w.samples_flagged.items():
-                flagged[k] = flagged.get(k, 0) + n
+            flagged = merge_counts(self._old_flagged[c], w.samples_flagged)
             chans[c] = ChannelStatus(last_stamp_s=w.last_stamp_s, sample_rate_hz=w.fs_hz,
                                      samples_used=w.samples_used, samples_in=w.samples_in,
                                      segments=w.segments_out, drops=drops[c],
@@ -356,17 +426,16 @@ class ComfortPipeline:
         if (old.estimation.segment_s != settings.estimation.segment_s
                 or old.estimation.overlap != settings.estimation.overlap):
             for c in CHANNELS:
-                for k, n in self._welch[c].drops.items():
-                    self._old_drops[c][k] = self._old_drops[c].get(k, 0) + n
-                for k, n in self._welch[c].samples_flagged.items():
-                    self._old_flagged[c][k] = self._old_flagged[c].get(k, 0) + n
+                self._old_drops[c] = merge_counts(self._old_drops[c], self._welch[c].drops)
+                self._old_flagged[c] = merge_counts(self._old_flagged[c],
+                                                    self._welch[c].samples_flagged)
             self._new_streams()
             self._pending = {c: [] for c in CHANNELS}
             self._estimator.clear()
         self._estimator.configure(settings.estimation, settings.track, settings.car.length_m)
         if old.publish_period_s != settings.publish_period_s and self._settled_stamp is not None:
-            p = settings.publish_period_s
-            self._next_k = int(math.floor(self._settled_stamp / p + 1e-9)) + 1
+            self._next_k = readiness.boundary_after(self._settled_stamp,
+                                                    settings.publish_period_s)
 
     # -- internals -----------------------------------------------------------------------
     def _new_streams(self) -> None:
@@ -408,42 +477,38 @@ class ComfortPipeline:
         d = self._seg_drops[channel]
         d[reason] = d.get(reason, 0) + 1
 
-    def _stream_ends(self) -> tuple[list[float], float | None]:
-        """How far each expected stream settles boundaries (-inf if silent; the journal
-        boxes: their last stamps, the speed: its last stamp plus the look-back) and the latest
-        journal-box stamp (None before any)."""
-        vals = []
-        for c in CHANNELS:
-            e = self._welch[c].last_stamp_s
-            old = self._stream_epoch[c] < self._epoch
-            vals.append(-math.inf if (e is None or old) else e)
-        boxes = [v for v in vals if math.isfinite(v)]
-        if self._settings.speed.source == "topic":
-            old = self._stream_epoch["speed"] < self._epoch
-            # the speed settles boundaries up to SPEED_LOOKBACK_S past its last stamp
-            vals.append(-math.inf if old else self._speed_last_t + SPEED_LOOKBACK_S)
-        return vals, (max(boxes) if boxes else None)
+    def _reached_s(self, spec: StreamSpec) -> float:
+        """How far stream ``spec`` settles boundaries (-inf while silent or on an old time
+        line): a journal box its last stamp, the speed its last stamp plus the look-back."""
+        if self._stream_epoch.get(spec.name, self._epoch) < self._epoch:
+            return -math.inf
+        if spec.kind == "speed":
+            return self._speed_last_t + SPEED_LOOKBACK_S
+        if spec.kind == "journal_box":
+            e = self._welch[spec.name].last_stamp_s
+            return -math.inf if e is None else e
+        raise ParameterError("channel", spec.name, f"the pipeline has no consumer for streams "
+                             f"of kind {spec.kind!r}")
+
+    def _reaches(self) -> list[readiness.Reach]:
+        return [readiness.Reach(s.name, self._reached_s(s), s.role(self._settings))
+                for s in streams()]
 
     def _settle(self) -> None:
-        vals, latest = self._stream_ends()
-        if latest is None:
+        reaches = self._reaches()
+        settling = [r.reached_s for r in reaches
+                    if r.role is Role.SETTLES and math.isfinite(r.reached_s)]
+        if not settling:
             return
         p = self._settings.publish_period_s
         if self._next_k is None:
-            first = self._first_stamp if self._first_stamp is not None else latest
-            self._next_k = int(math.floor(first / p + 1e-9)) + 1
-        lowest = min(vals)
-        while True:
-            t_k = self._next_k * p
-            if not (lowest >= t_k or latest - GRACE_S > t_k):
-                break
-            if lowest < t_k:
-                for name, reached in zip((*CHANNELS, "speed"), vals, strict=False):
-                    if reached < t_k:
-                        self.settled_without[name] = self.settled_without.get(name, 0) + 1
+            first = self._first_stamp if self._first_stamp is not None else max(settling)
+            self._next_k = readiness.boundary_after(first, p)
+        for k, t_k, missing in readiness.due_boundaries(self._next_k, p, reaches):
+            for name in missing:
+                self.settled_without[name] = self.settled_without.get(name, 0) + 1
             self._boundary(t_k)
-            self._next_k += 1
-            p = self._settings.publish_period_s
+            self._next_k = k + 1
         self._trim_speed()
 
     def _trim_speed(self) -> None:
@@ -458,7 +523,7 @@ class ComfortPipeline:
             self._speed_t = self._speed_t[i:]
             self._speed_v = self._speed_v[i:]
 
-    def _speed_samples(self, t_k: float) -> tuple[np.ndarray, np.ndarray]:
+    def _speed_samples(self, t_k: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The speed samples boundary ``t_k`` may use (stamped <= t_k - SPEED_LOOKBACK_S)."""
         n = int(np.searchsorted(self._speed_t, t_k - SPEED_LOOKBACK_S, side="right"))
         return self._speed_t[:n], self._speed_v[:n]
@@ -528,8 +593,8 @@ class ComfortPipeline:
             override = d.speed_mps
         est = self._estimator.estimate(t_k, speed_override_mps=override, speed_source=src,
                                        delay_speed_mps=d_speed, delay_coherence=d_coh)
-        if isinstance(est, str):
-            self._fail(est)
+        if isinstance(est, NoEstimate):
+            self._fail(est.reason)
             return
         model = self._model_for(settings)
         v = round(est.speed_mps, 2)
@@ -548,7 +613,7 @@ class ComfortPipeline:
         self._reason = reason
         self._latest = None
 
-    def _model_for(self, settings: Settings) -> Any:
+    def _model_for(self, settings: Settings) -> CarBodyModel:
         key = (settings.car, settings.suspension, settings.structure, settings.comfort)
         if self._model is None or key != self._model_key:
             from .model import CarBodyModel

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ParameterError
-from .welch import WelchSegment
+from .welch import WelchSegment, band_mask
 
 
 @dataclass(frozen=True)
@@ -142,8 +142,8 @@ class DelayCache:
 def _lag_grid(nfft: int, pad: int, fs_hz: float, nperseg: int,
               ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Lags (s) of an ``nfft``-point correlation and the mask ``|lag| < T/2`` (read-only)."""
-    lags = np.arange(nfft)
-    lags = np.where(lags < nfft // 2, lags, lags - nfft) / (pad * fs_hz)
+    k = np.arange(nfft)
+    lags: NDArray[np.float64] = np.where(k < nfft // 2, k, k - nfft) / (pad * fs_hz)
     search = np.abs(lags) < 0.5 * nperseg / fs_hz
     lags.setflags(write=False)
     search.setflags(write=False)
@@ -178,7 +178,7 @@ def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
     freq = f0.freq_hz
     fs = f0.fs_hz
     nperseg = f0.nperseg
-    band = (freq >= band_hz[0]) & (freq <= band_hz[1]) & (freq > 0) & (freq < fs / 2)
+    band = band_mask(freq, fs, (float(band_hz[0]), float(band_hz[1])))
     if np.count_nonzero(band) < 4:
         return None
     n = len(pairs)

@@ -54,6 +54,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -158,8 +159,16 @@ def segment_periodograms(segments: NDArray[np.float64], fs_hz: float,
         psd[:, 1:-1] *= 2.0
     else:
         psd[:, 1:] *= 2.0
-    freq = np.fft.rfftfreq(nperseg, 1.0 / fs_hz)
+    freq = cast(NDArray[np.float64], np.fft.rfftfreq(nperseg, 1.0 / fs_hz))
     return freq, spectra, psd, means
+
+
+def band_mask(freq_hz: NDArray[np.float64], fs_hz: float,
+              band_hz: tuple[float, float]) -> NDArray[np.bool_]:
+    """Bins of ``freq_hz`` (Hz) inside ``band_hz = (low, high)`` (inclusive, Hz), never the
+    DC bin nor the Nyquist bin of sample rate ``fs_hz``."""
+    f = freq_hz
+    return (f >= band_hz[0]) & (f <= band_hz[1]) & (f > 0) & (f < fs_hz / 2)
 
 
 def welch_segments(x: ArrayLike, fs_hz: float, nperseg: int, noverlap: int,
@@ -171,7 +180,8 @@ def welch_segments(x: ArrayLike, fs_hz: float, nperseg: int, noverlap: int,
     x = np.asarray(x, dtype=np.float64)
     hop = nperseg - noverlap
     if x.size < nperseg:
-        return np.fft.rfftfreq(nperseg, 1.0 / fs_hz), np.empty((0, nperseg // 2 + 1))
+        freq = cast(NDArray[np.float64], np.fft.rfftfreq(nperseg, 1.0 / fs_hz))
+        return freq, np.empty((0, nperseg // 2 + 1))
     view = np.lib.stride_tricks.sliding_window_view(x, nperseg)[::hop]
     freq, _, psd, _ = segment_periodograms(view, fs_hz)
     return freq, psd

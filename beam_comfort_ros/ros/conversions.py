@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..core.errors import DataError
+from ..core.stamps import NS_PER_S, seconds_of
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..core.pipeline import ComfortOutput, TrackEstimate
@@ -37,9 +38,6 @@ ESTIMATE_NAMES: tuple[str, ...] = (
     "a_v_m_rad", "a_v_low_m_rad", "a_v_high_m_rad", "speed_mps", "segments", "fit_residual",
     "dof", "omega_c_rad_m", "omega_r_rad_m", "delay_speed_mps", "delay_coherence",
 )
-
-_NS_PER_S = 1_000_000_000
-
 
 # --- stamps ------------------------------------------------------------------------------------
 
@@ -60,8 +58,8 @@ def split_seconds(stamp_s: float) -> tuple[int, int]:
         raise DataError(f"stamp {stamp_s!r} s is not a finite time")
     sec = math.floor(stamp_s)
     nanosec = round((stamp_s - sec) * 1e9)
-    if nanosec >= _NS_PER_S:
-        sec, nanosec = sec + 1, nanosec - _NS_PER_S
+    if nanosec >= NS_PER_S:
+        sec, nanosec = sec + 1, nanosec - NS_PER_S
     if not -(2**31) <= sec < 2**31:
         raise DataError(f"stamp {stamp_s!r} s does not fit builtin_interfaces/Time")
     return int(sec), int(nanosec)
@@ -76,13 +74,14 @@ def stamp_from_seconds(stamp_s: float) -> Any:
 
 
 def seconds_from_stamp(stamp: Any) -> float:
-    """Float seconds of a ``builtin_interfaces/Time``."""
-    return int(stamp.sec) + int(stamp.nanosec) * 1e-9
+    """Float seconds of a ``builtin_interfaces/Time`` (:func:`~..core.stamps.seconds_of`:
+    the same double replay gets from the recorded integer nanoseconds)."""
+    return seconds_of(stamp.sec, stamp.nanosec)
 
 
 def stamp_ns(stamp: Any) -> int:
     """Integer nanoseconds of a ``builtin_interfaces/Time``."""
-    return int(stamp.sec) * _NS_PER_S + int(stamp.nanosec)
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
 
 
 # --- comfort/profile ---------------------------------------------------------------------------

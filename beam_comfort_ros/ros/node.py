@@ -6,10 +6,13 @@ and ``speed`` (``geometry_msgs/TwistStamped``, sensor-data QoS). Publications (r
 ``comfort/profile`` and ``track/estimate`` (``sensor_msgs/JointState``, see
 :mod:`beam_comfort_ros.ros.conversions`) and ``/diagnostics`` (``DiagnosticArray``, about 1 Hz).
 
+The inputs are the streams of :mod:`beam_comfort_ros.core.streams`, one subscription each.
 The subscription callbacks only append ``(stamp, value)`` (or the raw CDR bytes) to buffers,
-and wake the worker thread when a sample reaches the next publish boundary (the stamp is read
-straight from the CDR bytes on the raw path). The worker drains the buffers at those wake-ups
-and at least every ``worker_period_s``, pushes the samples into the
+and wake the worker thread when a journal-box sample reaches the stamp the pipeline names
+(:meth:`~beam_comfort_ros.core.pipeline.ComfortPipeline.wake_stamp_ns`; the stamp is read
+straight from the CDR bytes on the raw path). The worker drains the buffers
+(:func:`~beam_comfort_ros.core.streams.drain`) at those wake-ups and at least every
+``worker_period_s``, pushes the samples into the
 :class:`~beam_comfort_ros.core.pipeline.ComfortPipeline`, publishes every output the pipeline
 has ready (stamped with the data time it covers, never ``now()``) and, once a second of wall
 time, the diagnostics (stamped with the node clock, which follows ``/clock`` when
@@ -25,6 +28,7 @@ worker while samples arrive, that would overflow the input queues.
 from __future__ import annotations
 
 import math
+import operator
 import signal
 import struct
 import sys
@@ -32,6 +36,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import rclpy
@@ -41,33 +46,38 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
+from ..core import streams as registry
 from ..core.errors import BeamComfortError, ParameterError
+from ..core.jsonsafe import finite_or_none
 from ..core.params import Settings
-from ..core.pipeline import GRACE_S, ComfortPipeline
+from ..core.pipeline import SPEED_STALE_S, ComfortOutput, ComfortPipeline, PipelineStatus
+from ..core.stamps import NS_PER_S, seconds
+from ..core.streams import IMU_TYPE, TWIST_STAMPED_TYPE, Role, StreamSpec
 from . import diagnostics as diag
+from .conversions import seconds_from_stamp
 from .params import ParameterBinding, declare_all
 from .qos import output_qos, sensor_qos
 
 NODE_NAME = "beam_comfort"
-TOPIC_FRONT = "journal_box/front/imu"
-TOPIC_REAR = "journal_box/rear/imu"
-TOPIC_SPEED = "speed"
+TOPIC_FRONT = registry.stream("front").topic
+TOPIC_REAR = registry.stream("rear").topic
+TOPIC_SPEED = registry.stream("speed").topic
 TOPIC_PROFILE = "comfort/profile"
 TOPIC_ESTIMATE = "track/estimate"
 TOPIC_DIAGNOSTICS = "/diagnostics"
 
 #: Wall-clock seconds without a message after which an input counts as silent.
 INPUT_TIMEOUT_S = 2.0
-#: Speed older than this (data time, relative to the journal-box data) is stale (WARN) ...
-SPEED_STALE_S = 2.0
-#: ... and older than this is lost (ERROR).
+#: Speed older than the pipeline's SPEED_STALE_S (data time, relative to the journal-box data)
+#: is stale (WARN); older than this it is lost (ERROR).
 SPEED_LOST_S = 10.0
 
 #: ``header.stamp`` (sec int32, nanosec uint32) right after the 4-byte CDR encapsulation.
 _CDR_STAMP = struct.Struct("<iI")
-_NS_PER_S = 1_000_000_000
-#: wake threshold while the worker has not yet seen both journal boxes: no early wake-ups
+#: wake threshold while the pipeline names none (not both journal boxes seen): no early wake-ups
 _WAKE_NEVER = 2**63 - 1
+#: message classes of the stream registry's types
+_MESSAGE_CLASSES: dict[str, Any] = {IMU_TYPE: Imu, TWIST_STAMPED_TYPE: TwistStamped}
 
 
 @dataclass(frozen=True)
@@ -78,11 +88,6 @@ class _Batch:
     values: np.ndarray
     #: messages that could not be decoded (left out)
     undecodable: int = 0
-
-
-def _stamp_s(stamp) -> float:
-    """A ``builtin_interfaces/Time`` in seconds (via integer nanoseconds, as the bag decoder)."""
-    return (stamp.sec * 1_000_000_000 + stamp.nanosec) / 1e9
 
 
 def decode_imu_messages(blobs: Sequence[bytes]) -> _Batch:
@@ -98,9 +103,8 @@ def decode_imu_messages(blobs: Sequence[bytes]) -> _Batch:
 
     if not blobs:
         return _Batch(np.empty(0), np.empty(0))
-    samples = channel_samples(cdr.decode_imu_batch(blobs), blobs.__getitem__,
-                              "sensor_msgs/msg/Imu")
-    return _Batch(samples.stamps_ns / 1e9, samples.values, len(samples.failed))
+    samples = channel_samples(cdr.decode_imu_batch(blobs), blobs.__getitem__, IMU_TYPE)
+    return _Batch(seconds(samples.stamps_ns), samples.values, len(samples.failed))
 
 
 def decode_imu_reference(blobs: Sequence[bytes]) -> _Batch:
@@ -109,7 +113,7 @@ def decode_imu_reference(blobs: Sequence[bytes]) -> _Batch:
     values = np.empty(len(blobs))
     for i, blob in enumerate(blobs):
         msg = deserialize_message(blob, Imu)
-        stamps[i] = _stamp_s(msg.header.stamp)
+        stamps[i] = seconds_from_stamp(msg.header.stamp)
         values[i] = msg.linear_acceleration.z
     return _Batch(stamps, values)
 
@@ -185,11 +189,14 @@ class ComfortNode(Node):
         How often the worker publishes ``/diagnostics`` (wall time).
     pipeline_factory : callable, optional
         ``factory(settings)`` making the pipeline; the package's ``ComfortPipeline`` by
-        default.
+        default (tests give one with a recording estimator).
     input_timeout_s : float
         Wall-clock silence after which an input is reported silent.
     warm_up : bool
         Run :func:`warm_up_pipeline` before subscribing (only with the default pipeline).
+    clock : callable
+        Monotonic wall clock in seconds (silence, receive times, the diagnostics period);
+        ``time.monotonic`` by default, a simulated one in tests.
     **node_kwargs
         Passed to :class:`rclpy.node.Node` (``namespace``, ``cli_args``,
         ``parameter_overrides``, ...).
@@ -197,16 +204,17 @@ class ComfortNode(Node):
 
     def __init__(self, *, context=None, raw_imu: bool = True, start_worker: bool = True,
                  worker_period_s: float = 0.1, diagnostics_period_s: float = 1.0,
-                 pipeline_factory: Callable[[Settings], object] | None = None,
+                 pipeline_factory: Callable[[Settings], ComfortPipeline] | None = None,
                  input_timeout_s: float = INPUT_TIMEOUT_S, warm_up: bool = True,
-                 **node_kwargs) -> None:
+                 clock: Callable[[], float] = time.monotonic, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, context=context, **node_kwargs)
+        self._monotonic = clock
         settings = declare_all(self)
         if pipeline_factory is None:
             pipeline_factory = ComfortPipeline
             if warm_up:
                 warm_up_pipeline(settings)
-        self._pipeline = pipeline_factory(settings)
+        self._pipeline: ComfortPipeline = pipeline_factory(settings)
         self._settings = settings
         self._pending_settings: Settings | None = None
         self._pending_lock = threading.Lock()
@@ -217,50 +225,47 @@ class ComfortNode(Node):
         self.worker_period_s = worker_period_s
         self.diagnostics_period_s = diagnostics_period_s
 
-        self._buffers = {"front": _Buffer(), "rear": _Buffer(), "speed": _Buffer()}
-        #: set by the callbacks when a journal-box sample reaches ``_wake_ns`` (the next publish
-        #: boundary, integer ns of data time) and by every speed sample once both boxes have
-        #: been seen: the worker runs then (and at least every ``worker_period_s``)
+        specs = registry.streams()
+        self._streams = {s.name: s for s in specs}
+        self._buffers = {s.name: _Buffer() for s in specs}
+        #: set by the callbacks when a journal-box sample reaches ``_wake_ns`` (the pipeline's
+        #: wake stamp, integer ns of data time) and by every other sample once the pipeline
+        #: names one: the worker runs then (and at least every ``worker_period_s``)
         self._wake = threading.Event()
         self._wake_ns = _WAKE_NEVER
-        self._last_imu_s: dict[str, float] = {}
-        #: journal-box messages the node could not decode, by channel
-        self._undecodable = {"front": 0, "rear": 0}
-        self._last_rx: dict[str, float | None] = {"front": None, "rear": None, "speed": None}
-        self._first_rx: dict[str, float | None] = {"front": None, "rear": None, "speed": None}
-        self._rx_in_period = {"front": 0, "rear": 0, "speed": 0}
+        #: messages the node could not decode, by channel
+        self._undecodable = {s.name: 0 for s in specs}
+        self._last_rx: dict[str, float | None] = {s.name: None for s in specs}
+        self._first_rx: dict[str, float | None] = {s.name: None for s in specs}
+        self._rx_in_period = {s.name: 0 for s in specs}
         self._drops_at_last_diag: dict[str, dict[str, int]] = {}
-        self._last_output = None
+        self._last_output: ComfortOutput | None = None
         #: Called with every output after it is published (embedding, tests).
-        self.output_listeners: list[Callable[[object], None]] = []
+        self.output_listeners: list[Callable[[ComfortOutput], None]] = []
         self.outputs_published = 0
         self.worker_errors = 0
         self.hardware_id = self.get_fully_qualified_name()
 
         qos_in = sensor_qos()
         self._topics: dict[str, str] = {}
-        self._input_subs: dict[str, object] = {}
-        for channel, topic in (("front", TOPIC_FRONT), ("rear", TOPIC_REAR)):
-            buf = self._buffers[channel]
-            if raw_imu:
-                sub = self.create_subscription(Imu, topic, self._raw_imu_callback(buf), qos_in,
+        self._input_subs: dict[str, Any] = {}
+        #: streams subscribed with raw CDR (their buffers hold bytes)
+        self._raw: set[str] = set()
+        for spec in specs:
+            buf = self._buffers[spec.name]
+            settles = spec.role(settings) is Role.SETTLES
+            cls = _MESSAGE_CLASSES[spec.msgtype]
+            if raw_imu and spec.msgtype == IMU_TYPE:
+                self._raw.add(spec.name)
+                sub = self.create_subscription(cls, spec.topic,
+                                               self._raw_imu_callback(buf, settles), qos_in,
                                                raw=True)
             else:
-                sub = self.create_subscription(Imu, topic, self._imu_callback(buf), qos_in)
-            self._topics[channel] = sub.topic_name
-            self._input_subs[channel] = sub
-        speed_buf = self._buffers["speed"]
-
-        wake = self._wake
-
-        def on_speed(msg: TwistStamped) -> None:
-            speed_buf.append((_stamp_s(msg.header.stamp), msg.twist.linear.x))
-            if self._wake_ns != _WAKE_NEVER:
-                wake.set()
-
-        sub = self.create_subscription(TwistStamped, TOPIC_SPEED, on_speed, qos_in)
-        self._topics["speed"] = sub.topic_name
-        self._input_subs["speed"] = sub
+                sub = self.create_subscription(cls, spec.topic,
+                                               self._message_callback(buf, spec, settles),
+                                               qos_in)
+            self._topics[spec.name] = sub.topic_name
+            self._input_subs[spec.name] = sub
 
         qos_out = output_qos()
         self._pub_profile = self.create_publisher(JointState, TOPIC_PROFILE, qos_out)
@@ -281,18 +286,25 @@ class ComfortNode(Node):
             f"publish_period_s={settings.publish_period_s:g}")
 
     # -- callbacks (cheap) -----------------------------------------------------------------
-    def _imu_callback(self, buf: _Buffer) -> Callable[[Imu], None]:
+    def _message_callback(self, buf: _Buffer, spec: StreamSpec,
+                          settles: bool) -> Callable[[Any], None]:
+        """Append ``(stamp s, value)``; a sample of a stream that settles boundaries wakes the
+        worker at the wake stamp, any other once the pipeline names one."""
         wake = self._wake
+        value_of = operator.attrgetter(spec.value_field)
 
-        def on_imu(msg: Imu) -> None:
+        def on_message(msg: Any) -> None:
             stamp = msg.header.stamp
-            buf.append((_stamp_s(stamp), msg.linear_acceleration.z))
-            if stamp.sec * _NS_PER_S + stamp.nanosec >= self._wake_ns:
+            buf.append((seconds_from_stamp(stamp), value_of(msg)))
+            if settles:
+                if stamp.sec * NS_PER_S + stamp.nanosec >= self._wake_ns:
+                    wake.set()
+            elif self._wake_ns != _WAKE_NEVER:
                 wake.set()
 
-        return on_imu
+        return on_message
 
-    def _raw_imu_callback(self, buf: _Buffer) -> Callable[[bytes], None]:
+    def _raw_imu_callback(self, buf: _Buffer, settles: bool) -> Callable[[bytes], None]:
         """Append the CDR bytes; read only the stamp (to wake the worker at a boundary)."""
         wake = self._wake
         append = buf.append
@@ -300,11 +312,15 @@ class ComfortNode(Node):
 
         def on_raw_imu(data: bytes) -> None:
             append(data)
+            if not settles:
+                if self._wake_ns != _WAKE_NEVER:
+                    wake.set()
+                return
             try:
                 sec, nanosec = unpack(data, 4)
             except struct.error:  # too short: the decoder reports it
                 return
-            if sec * _NS_PER_S + nanosec >= self._wake_ns:
+            if sec * NS_PER_S + nanosec >= self._wake_ns:
                 wake.set()
 
         return on_raw_imu
@@ -323,12 +339,12 @@ class ComfortNode(Node):
         return self._binding.settings
 
     @property
-    def pipeline(self):
+    def pipeline(self) -> ComfortPipeline:
         """The estimation pipeline (touch it from the worker or with the worker stopped)."""
         return self._pipeline
 
     @property
-    def input_subscriptions(self) -> dict[str, object]:
+    def input_subscriptions(self) -> dict[str, Any]:
         """The input subscriptions by channel (``"front"``, ``"rear"``, ``"speed"``)."""
         return dict(self._input_subs)
 
@@ -344,7 +360,7 @@ class ComfortNode(Node):
 
     # -- worker ----------------------------------------------------------------------------
     def _run_worker(self) -> None:
-        next_diag = time.monotonic() + self.diagnostics_period_s
+        next_diag = self._monotonic() + self.diagnostics_period_s
         while True:
             self._wake.wait(self.worker_period_s)
             self._wake.clear()
@@ -352,8 +368,8 @@ class ComfortNode(Node):
                 break
             try:
                 self.process_pending()
-                if time.monotonic() >= next_diag:
-                    next_diag = time.monotonic() + self.diagnostics_period_s
+                if self._monotonic() >= next_diag:
+                    next_diag = self._monotonic() + self.diagnostics_period_s
                     self.publish_diagnostics()
             except Exception as exc:  # keep the node alive; say what happened
                 self.worker_errors += 1
@@ -373,62 +389,37 @@ class ComfortNode(Node):
             if pending is not None:
                 self._pipeline.apply_settings(pending)
                 self._settings = pending
-            now = time.monotonic()
-            # all three buffers first, then the work: taking one box's buffer only after the
-            # other's was decoded and pushed would let the streams drift apart by however much
-            # arrived meanwhile (seconds of data in a fast replay: the grace rule then settles
-            # boundaries without the box taken first)
-            taken = {c: self._buffers[c].take() for c in ("front", "rear", "speed")}
-            for channel in ("front", "rear"):
-                items = taken[channel]
+            now = self._monotonic()
+            taken = registry.drain({name: buf.take for name, buf in self._buffers.items()})
+            for name, items in taken.items():
                 if not items:
                     continue
-                self._last_rx[channel] = now
-                if self._first_rx[channel] is None:
-                    self._first_rx[channel] = now
-                self._rx_in_period[channel] += len(items)
-                if self.raw_imu:
+                self._last_rx[name] = now
+                if self._first_rx[name] is None:
+                    self._first_rx[name] = now
+                self._rx_in_period[name] += len(items)
+                if name in self._raw:
                     batch = decode_imu_messages(items)
-                    self._undecodable[channel] += batch.undecodable
+                    self._undecodable[name] += batch.undecodable
                 else:
                     arr = np.asarray(items, dtype=float)
                     batch = _Batch(arr[:, 0], arr[:, 1])
-                if batch.stamps_s.size:
-                    latest = float(np.max(batch.stamps_s))
-                    if latest > self._last_imu_s.get(channel, -math.inf):
-                        self._last_imu_s[channel] = latest
-                self._push(lambda b=batch, c=channel: self._pipeline.push_imu(c, b.stamps_s,
-                                                                               b.values))
-            items = taken["speed"]
-            if items:
-                self._last_rx["speed"] = now
-                self._rx_in_period["speed"] += len(items)
-                arr = np.asarray(items, dtype=float)
-                self._push(lambda: self._pipeline.push_speed(arr[:, 0], arr[:, 1]))
+                self._push(name, batch)
             outputs = self._pipeline.pop_outputs()
             for out in outputs:
                 self._publish_output(out)
-            self._set_wake_boundary()
+            wake_ns = self._pipeline.wake_stamp_ns()
+            self._wake_ns = _WAKE_NEVER if wake_ns is None else wake_ns
             return len(outputs)
 
-    def _set_wake_boundary(self) -> None:
-        """Wake at the first publish boundary past what both journal boxes have delivered."""
-        if len(self._last_imu_s) < 2:
-            self._wake_ns = _WAKE_NEVER
-            return
-        period_s = self._settings.publish_period_s
-        lowest = min(self._last_imu_s.values())
-        self._wake_ns = int(round((math.floor(lowest / period_s + 1e-9) + 1) * period_s
-                                  * _NS_PER_S))
-
-    def _push(self, call: Callable[[], None]) -> None:
+    def _push(self, name: str, batch: _Batch) -> None:
         try:
-            call()
+            self._pipeline.push(name, batch.stamps_s, batch.values)
         except BeamComfortError as exc:
             self.get_logger().warning(f"samples not used: {exc}",
                                       throttle_duration_sec=5.0)
 
-    def _publish_output(self, out) -> None:
+    def _publish_output(self, out: ComfortOutput) -> None:
         from . import conversions
 
         self._pub_profile.publish(conversions.comfort_profile_msg(out))
@@ -442,7 +433,7 @@ class ComfortNode(Node):
     def diagnostic_reports(self) -> list[diag.StatusReport]:
         """The four statuses (inputs, speed, fit, comfort) as of now."""
         with self._work_lock:
-            return self._reports_locked(time.monotonic())
+            return self._reports_locked(self._monotonic())
 
     def publish_diagnostics(self) -> list[diag.StatusReport]:
         """Publish ``/diagnostics`` (stamped with the node clock) and return the statuses."""
@@ -454,16 +445,16 @@ class ComfortNode(Node):
     def _reports_locked(self, now: float) -> list[diag.StatusReport]:
         prefix = self.get_name()
         status = self._pipeline.status()
-        drops = _drops_by_channel(self._pipeline)
+        drops = self._pipeline.drops
         for channel, n in self._undecodable.items():
             if n:  # messages, beside the pipeline's segment counts
                 drops.setdefault(channel, {})["undecodable"] = n
         for channel, info in status.channels.items():
-            for reason, n in getattr(info, "samples_flagged", {}).items():
+            for reason, n in info.samples_flagged.items():
                 if n:  # bad samples as they arrive, before their segments complete
                     drops.setdefault(channel, {})[f"{reason} samples"] = int(n)
         channels = []
-        for channel in ("front", "rear", "speed"):
+        for channel in self._buffers:
             total = dict(drops.get(channel, {}))
             before = self._drops_at_last_diag.get(channel, {})
             in_period = {r: n - before.get(r, 0) for r, n in total.items()
@@ -482,7 +473,8 @@ class ComfortNode(Node):
             self._rx_in_period[channel] = 0
         self._drops_at_last_diag = {c: dict(d) for c, d in drops.items()}
         settings = self._settings
-        imu_active = any(c.silent_s is not None for c in channels[:2])
+        imu_active = any(c.silent_s is not None for c in channels
+                         if self._streams[c.channel].kind == "journal_box")
         reports = [
             diag.inputs_status(prefix, channels, self.input_timeout_s),
             diag.speed_status(prefix, _speed_snapshot(status, settings, imu_active),
@@ -507,11 +499,9 @@ class ComfortNode(Node):
         parts = [f"received {received} messages", f"published {self.outputs_published} outputs"]
         if self.worker_errors:
             parts.append(f"{self.worker_errors} processing errors")
-        lagged = getattr(self._pipeline, "settled_without", {})  # test pipelines may lack it
-        if lagged:
-            parts.append(f"boundaries settled without a stream (silent, or more than "
-                         f"{GRACE_S:g} s behind the journal boxes): "
-                         + ", ".join(f"{c} {n}" for c, n in sorted(lagged.items())))
+        note = self._pipeline.settle_note()
+        if note is not None:
+            parts.append(note)
         return "; ".join(parts)
 
     def destroy_node(self) -> None:
@@ -520,21 +510,16 @@ class ComfortNode(Node):
 
 
 # -- mapping the pipeline's status onto the diagnostics snapshots ---------------------------
-def _drops_by_channel(pipeline) -> dict[str, dict[str, int]]:
-    drops = pipeline.drops
-    return {str(c): {str(r): int(n) for r, n in d.items()} for c, d in drops.items()}
+_finite = finite_or_none
 
 
-def _finite(value) -> float | None:
-    return None if value is None or not math.isfinite(value) else float(value)
-
-
-def _channel_rate(status, channel: str) -> float | None:
+def _channel_rate(status: PipelineStatus, channel: str) -> float | None:
     info = status.channels.get(channel)
     return None if info is None else _finite(info.sample_rate_hz)
 
 
-def _speed_snapshot(status, settings: Settings, imu_active: bool) -> diag.SpeedSnapshot:
+def _speed_snapshot(status: PipelineStatus, settings: Settings,
+                    imu_active: bool) -> diag.SpeedSnapshot:
     speed = status.speed
     return diag.SpeedSnapshot(
         source=str(speed.source),
@@ -553,7 +538,7 @@ def segments_in_full_window(settings: Settings) -> int:
     return 2 * per_channel
 
 
-def _fit_snapshot(status, settings: Settings) -> diag.FitSnapshot:
+def _fit_snapshot(status: PipelineStatus, settings: Settings) -> diag.FitSnapshot:
     est = status.estimate
     full = segments_in_full_window(settings)
     reason = str(status.reason or "")
@@ -568,7 +553,7 @@ def _fit_snapshot(status, settings: Settings) -> diag.FitSnapshot:
     )
 
 
-def _comfort_snapshot(out) -> diag.ComfortSnapshot:
+def _comfort_snapshot(out: ComfortOutput | None) -> diag.ComfortSnapshot:
     if out is None:
         return diag.ComfortSnapshot(None, (), (), ())
     return diag.ComfortSnapshot(float(out.stamp_s), tuple(out.positions_m),

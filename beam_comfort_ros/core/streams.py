@@ -1,0 +1,201 @@
+"""The input streams of the pipeline: a registry of what each one is and how it is handled.
+
+Each input stream (``"front"``, ``"rear"``, ``"speed"``; issue 12 adds ``car_body/imu_<i>``)
+is one :class:`StreamSpec`: its name, its topic, its message type and the field its value
+comes from (the decoding), what it does for the readiness of an output boundary (its
+:class:`Role`, see :mod:`.readiness`), and in which unit its drops are counted. The live node
+subscribes to, the offline replay reads, and the pipeline settles boundaries over, exactly the
+streams listed here, in this order. Adding a stream kind is registering it
+(:func:`register`) and giving the pipeline a consumer for it; no settle code changes
+(``docs/architecture.md``, "Adding an input stream").
+
+No rclpy here: message types are named by their ROS type string, values by their field path.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import TypeVar
+
+from .errors import ParameterError
+from .params import Settings
+
+__all__ = ["IMU_TYPE", "REGISTRY", "TWIST_STAMPED_TYPE", "DropUnit", "Role", "StreamRegistry",
+           "StreamSpec", "drain", "merge_counts", "names", "register", "stream", "streams",
+           "streams_of_kind"]
+
+IMU_TYPE = "sensor_msgs/msg/Imu"
+TWIST_STAMPED_TYPE = "geometry_msgs/msg/TwistStamped"
+
+_T = TypeVar("_T")
+
+
+class Role(enum.Enum):
+    """What a stream does for the readiness of an output boundary (:mod:`.readiness`)."""
+
+    #: a boundary waits for this stream, and this stream being far past a boundary settles it
+    #: (the journal boxes)
+    SETTLES = "settles"
+    #: a boundary waits for this stream, but its being ahead settles nothing (the speed topic:
+    #: after a backlog its few samples run ahead of the boxes' many)
+    AWAITED = "awaited"
+    #: boundaries neither wait for it nor are settled by it
+    IGNORED = "ignored"
+
+
+class DropUnit(enum.Enum):
+    """What the pipeline's drop counters of a stream count."""
+
+    #: Welch segments (a stream analysed in segments: the journal boxes)
+    SEGMENTS = "segments"
+    #: samples, i.e. messages (a stream used sample by sample: the speed)
+    SAMPLES = "samples"
+
+
+def _always(role: Role) -> Callable[[Settings], Role]:
+    def role_of(settings: Settings) -> Role:
+        return role
+
+    return role_of
+
+
+@dataclass(frozen=True)
+class StreamSpec:
+    """One input stream.
+
+    Attributes
+    ----------
+    name : str
+        The pipeline's name of the stream (``"front"``); the key of every per-stream count.
+    kind : str
+        What consumes it in the pipeline: ``"journal_box"`` (Welch segments, the track fit) or
+        ``"speed"`` (the speed of the segments).
+    topic : str
+        Relative topic of the live node (``journal_box/front/imu``); replay reads it with a
+        leading ``/`` by default.
+    msgtype : str
+        ROS message type.
+    value_field : str
+        Dotted path of the value in the message (``linear_acceleration.z``); the stamp is
+        always ``header.stamp``.
+    unit : str
+        Unit of the value.
+    role : callable
+        ``role(settings) -> Role``: the stream's part in the readiness of a boundary under
+        these settings (the speed topic counts only with ``speed.source = "topic"``).
+    drop_unit : DropUnit
+        What its drop counters count.
+    required : bool
+        Replay refuses a recording without it.
+    """
+
+    name: str
+    kind: str
+    topic: str
+    msgtype: str
+    value_field: str
+    unit: str
+    role: Callable[[Settings], Role]
+    drop_unit: DropUnit
+    required: bool = False
+
+    @property
+    def bag_topic(self) -> str:
+        """The topic as recorded by ``ros2 bag record`` (absolute)."""
+        return "/" + self.topic.lstrip("/")
+
+
+def _speed_role(settings: Settings) -> Role:
+    return Role.AWAITED if settings.speed.source == "topic" else Role.IGNORED
+
+
+class StreamRegistry:
+    """Input streams by name, in registration order (the package's is :data:`REGISTRY`)."""
+
+    def __init__(self) -> None:
+        self._specs: dict[str, StreamSpec] = {}
+
+    def register(self, spec: StreamSpec) -> StreamSpec:
+        """Add a stream after those already there; returns it.
+
+        Raises
+        ------
+        ParameterError
+            If a stream of that name or topic is registered already.
+        """
+        if spec.name in self._specs:
+            raise ParameterError("stream", spec.name, "is registered already")
+        if any(s.topic == spec.topic for s in self._specs.values()):
+            raise ParameterError("stream topic", spec.topic, "is registered already")
+        self._specs[spec.name] = spec
+        return spec
+
+    def streams(self) -> tuple[StreamSpec, ...]:
+        """Every registered stream, in registration order."""
+        return tuple(self._specs.values())
+
+    def stream(self, name: str) -> StreamSpec:
+        """The registered stream ``name``.
+
+        Raises
+        ------
+        ParameterError
+            For a name nobody registered.
+        """
+        try:
+            return self._specs[name]
+        except KeyError:
+            raise ParameterError("channel", name,
+                                 f"must be one of {list(self._specs)}") from None
+
+    def of_kind(self, kind: str) -> tuple[StreamSpec, ...]:
+        """The registered streams of one kind, in registration order."""
+        return tuple(s for s in self._specs.values() if s.kind == kind)
+
+
+#: the package's streams: what the node subscribes to, replay reads and the pipeline settles
+#: boundaries over
+REGISTRY = StreamRegistry()
+register = REGISTRY.register
+streams = REGISTRY.streams
+stream = REGISTRY.stream
+streams_of_kind = REGISTRY.of_kind
+
+
+for _name in ("front", "rear"):
+    register(StreamSpec(name=_name, kind="journal_box", topic=f"journal_box/{_name}/imu",
+                        msgtype=IMU_TYPE, value_field="linear_acceleration.z", unit="m/s^2",
+                        role=_always(Role.SETTLES), drop_unit=DropUnit.SEGMENTS,
+                        required=True))
+register(StreamSpec(name="speed", kind="speed", topic="speed", msgtype=TWIST_STAMPED_TYPE,
+                    value_field="twist.linear.x", unit="m/s", role=_speed_role,
+                    drop_unit=DropUnit.SAMPLES))
+
+
+def drain(take: Mapping[str, Callable[[], _T]],
+          registry: StreamRegistry = REGISTRY) -> dict[str, _T]:
+    """Take what every stream's buffer holds, all buffers before any is decoded or pushed.
+
+    ``take[name]()`` empties the buffer of stream ``name``. Taking one buffer only after the
+    samples of another were decoded and pushed would let the streams drift apart by whatever
+    arrived meanwhile (seconds of data in a fast replay), and the readiness rule would then
+    settle boundaries without the stream taken first. Returned in registry order, the order
+    the samples are to be pushed in.
+    """
+    return {s.name: take[s.name]() for s in registry.streams() if s.name in take}
+
+
+def merge_counts(*sources: Mapping[str, int]) -> dict[str, int]:
+    """Counts by reason added up over ``sources`` (plain ints; reasons in first-seen order)."""
+    out: dict[str, int] = {}
+    for src in sources:
+        for reason, n in src.items():
+            out[str(reason)] = out.get(str(reason), 0) + int(n)
+    return out
+
+
+def names(specs: Iterable[StreamSpec]) -> tuple[str, ...]:
+    """The names of ``specs``."""
+    return tuple(s.name for s in specs)

@@ -1,0 +1,150 @@
+"""The settle rule (core/readiness.py), the stream registry (core/streams.py) and the stamp
+conversion (core/stamps.py), on their own."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from beam_comfort_ros.core import readiness, stamps
+from beam_comfort_ros.core import streams as reg
+from beam_comfort_ros.core.errors import ParameterError
+from beam_comfort_ros.core.params import Settings
+from beam_comfort_ros.core.pipeline import ComfortPipeline
+from beam_comfort_ros.core.readiness import GRACE_S, LAG_S, Reach
+from beam_comfort_ros.core.streams import Role
+from beam_comfort_ros.core.synth import synthesize
+
+S, A, IGN = Role.SETTLES, Role.AWAITED, Role.IGNORED
+
+
+def _due(next_k: int, period: float, *reaches: Reach) -> list[tuple[int, float, tuple]]:
+    return list(readiness.due_boundaries(next_k, period, reaches))
+
+
+def test_boundary_after_counts_a_stamp_on_a_boundary_as_on_it() -> None:
+    assert readiness.boundary_after(10.0, 1.0) == 11
+    assert readiness.boundary_after(10.999, 1.0) == 11
+    assert readiness.boundary_after(11.0 - 1e-12, 1.0) == 12  # within 1e-9 period
+    assert readiness.boundary_after(0.3, 0.1) == 4  # 0.3 / 0.1 = 2.9999999999999996
+
+
+def test_a_boundary_waits_for_every_awaited_stream() -> None:
+    got = _due(11, 1.0, Reach("front", 14.0, S), Reach("rear", 13.2, S),
+               Reach("speed", 12.25, A))
+    assert [(k, t, m) for k, t, m in got] == [(11, 11.0, ()), (12, 12.0, ())]
+    # an ignored stream holds nothing back
+    got = _due(11, 1.0, Reach("front", 15.5, S), Reach("rear", 14.0, S),
+               Reach("speed", -math.inf, IGN))
+    assert [k for k, _, _ in got] == [11, 12, 13, 14]
+
+
+def test_a_settling_stream_far_ahead_settles_without_the_others() -> None:
+    front = 20.0
+    got = _due(11, 1.0, Reach("front", front, S), Reach("rear", 12.0, S),
+               Reach("speed", 30.0, A))
+    # boundaries up to the rear's reach with everyone, then by the grace time without it
+    assert [k for k, _, m in got if not m] == [11, 12]
+    late = [(k, m) for k, _, m in got if m]
+    assert late == [(k, ("rear",)) for k in range(13, 18)]
+    assert all(front - GRACE_S > t for _, t, m in got if m)
+
+
+def test_an_awaited_stream_ahead_settles_nothing() -> None:
+    got = _due(11, 1.0, Reach("front", 12.0, S), Reach("rear", 12.0, S),
+               Reach("speed", 500.0, A))
+    assert [k for k, _, _ in got] == [11, 12]
+
+
+def test_nothing_before_a_settling_stream_has_data() -> None:
+    assert _due(1, 1.0, Reach("front", -math.inf, S), Reach("rear", -math.inf, S),
+                Reach("speed", 100.0, A)) == []
+
+
+def test_wake_stamp_is_the_first_boundary_past_both_boxes() -> None:
+    reaches = [Reach("front", 12.4, S), Reach("rear", 11.7, S), Reach("speed", 99.0, A)]
+    assert readiness.wake_stamp_ns(0.5, reaches) == 12_000_000_000
+    assert readiness.wake_stamp_ns(0.5, [Reach("front", 12.4, S),
+                                         Reach("rear", -math.inf, S)]) is None
+
+
+def test_offline_hold_back() -> None:
+    reaches = [Reach("front", 0, S), Reach("rear", 0, S), Reach("speed", 0, A)]
+    heads = {"front": 20.0, "rear": 20.0 - LAG_S - 0.5, "speed": 20.0}
+    assert not readiness.may_settle_offline(heads, reaches, {"rear"})
+    assert readiness.may_settle_offline(heads, reaches, set())  # the rear has ended
+    heads["rear"] = 20.0 - LAG_S
+    assert readiness.may_settle_offline(heads, reaches, {"front", "rear", "speed"})
+    # an ignored stream with data to come holds nothing back
+    ignored = [Reach("front", 0, S), Reach("rear", 0, S), Reach("speed", 0, IGN)]
+    assert readiness.may_settle_offline({"front": 20.0, "rear": 20.0}, ignored, {"speed"})
+
+
+def test_pipeline_holds_back_while_a_stream_with_data_to_come_lags() -> None:
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=2)
+    p = ComfortPipeline(Settings().replace({"estimation.window_s": 12.0}))
+    p.push("front", rec.imu_stamps_s, rec.front_mps2)
+    p.push("speed", rec.speed_stamps_s, rec.speed_mps)
+    half = rec.imu_stamps_s.size // 2
+    p.push("rear", rec.imu_stamps_s[:half], rec.rear_mps2[:half])
+    assert p.pop_outputs(more_to_come={"rear"}) == []
+    assert p.settled_without == {}
+    p.push("rear", rec.imu_stamps_s[half:], rec.rear_mps2[half:])
+    outs = p.pop_outputs(more_to_come=set())
+    assert len(outs) >= 20 and p.settled_without == {} and p.settle_note() is None
+    assert p.wake_stamp_ns() == round((outs[-1].stamp_s + 1.0) * 1e9)
+
+
+def test_registry_refuses_a_second_stream_of_a_name_or_topic() -> None:
+    r = reg.StreamRegistry()
+    box = reg.stream("front")
+    r.register(box)
+    with pytest.raises(ParameterError, match="front"):
+        r.register(box)
+    with pytest.raises(ParameterError, match="registered already"):
+        r.register(reg.StreamSpec(**{**vars(box), "name": "other"}))
+    with pytest.raises(ParameterError, match="channel='nope'"):
+        r.stream("nope")
+
+
+def test_package_registry_is_the_contract() -> None:
+    assert [s.name for s in reg.streams()] == ["front", "rear", "speed"]
+    assert [s.topic for s in reg.streams()] == ["journal_box/front/imu",
+                                                "journal_box/rear/imu", "speed"]
+    topic, fixed = Settings(), Settings().replace({"speed.source": "fixed"})
+    assert [s.role(topic) for s in reg.streams()] == [S, S, A]
+    assert [s.role(fixed) for s in reg.streams()] == [S, S, IGN]
+
+
+def test_drain_takes_every_buffer_before_returning() -> None:
+    taken: list[str] = []
+    buffers = {"speed": [3], "rear": [2], "front": [1]}
+
+    def taker(name: str):
+        def take() -> list[int]:
+            taken.append(name)
+            return buffers[name]
+        return take
+
+    out = reg.drain({n: taker(n) for n in buffers})
+    assert taken == ["front", "rear", "speed"] and list(out) == taken
+    assert out == {"front": [1], "rear": [2], "speed": [3]}
+
+
+def test_merge_counts() -> None:
+    assert reg.merge_counts({"gap": 1}, {"nan": np.int64(2), "gap": 3}) == {"gap": 4, "nan": 2}
+    assert type(reg.merge_counts({"gap": np.int64(2)})["gap"]) is int
+
+
+def test_seconds_of_a_stamp_equals_seconds_of_its_nanoseconds() -> None:
+    rng = np.random.default_rng(1)
+    ns = rng.integers(0, 2**62, 2000, dtype=np.int64)
+    arr = stamps.seconds(ns)
+    one = np.array([stamps.seconds(int(x)) for x in ns])
+    pairs = np.array([stamps.seconds_of(*divmod(int(x), stamps.NS_PER_S)) for x in ns])
+    assert arr.tobytes() == one.tobytes() == pairs.tobytes()
+    # what sec + nanosec * 1e-9 would give is not always the same double
+    sums = np.array([float(s) + n * 1e-9 for s, n in (divmod(int(x), 10**9) for x in ns)])
+    assert np.any(sums != arr)
