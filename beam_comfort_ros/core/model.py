@@ -29,6 +29,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import DataError, ParameterError
 from .modes import bending_roots, modal_masses_kg, mode_shapes
 from .params import CarParams, Settings, StructureParams, SuspensionParams
-from .track_spectrum import ore_psd
+from .track_spectrum import OMEGA_C_RAD_M, OMEGA_R_RAD_M, ore_psd
 from .weighting import comfort_class, wb
 
 SpatialPsd = Callable[[NDArray[np.float64]], NDArray[np.float64]]
@@ -86,7 +87,8 @@ def second_moment_of_area_m4(car: CarParams, structure: StructureParams) -> floa
     """I from the first bending frequency: ``I = (2 pi f3)^2 mu / (E_r beta_3^4)``, m^4."""
     beta3 = bending_roots(1)[0] / car.length_m
     omega3 = 2.0 * math.pi * structure.first_bending_frequency_hz
-    return omega3**2 * car.mass_per_length_kg_m / (structure.storage_modulus_pa * beta3**4)
+    return cast(float, omega3**2 * car.mass_per_length_kg_m
+                / (structure.storage_modulus_pa * beta3**4))
 
 
 def viscous_modulus_pa_s(car: CarParams, structure: StructureParams,
@@ -121,7 +123,8 @@ def stiff_support_transfer(positions_m: ArrayLike, freq_hz: ArrayLike, speed_mps
     f = _check_freq(freq_hz)
     v = _check_speed(speed_mps)
     a = (x / length)[:, None]
-    return (1.0 - a) + a * np.exp(-2j * np.pi * f[None, :] * length / v)
+    out = (1.0 - a) + a * np.exp(-2j * np.pi * f[None, :] * length / v)
+    return cast(NDArray[np.complex128], out)
 
 
 class CarBodyModel:
@@ -222,7 +225,7 @@ class CarBodyModel:
         d = (self.k_n_m + 1j * omega * self.c_n_s_m)[:, None, None] * a[None, :, :]
         j = np.arange(idx.size)
         d[:, j, j] += diag
-        return d
+        return cast(NDArray[np.complex128], d)
 
     def _responses(self, freq_hz: NDArray[np.float64]
                    ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
@@ -305,7 +308,7 @@ class CarBodyModel:
         f = f[(f > 0.0) & (f < f_max)]
         f = np.unique(np.append(f, f_max))
         keep = np.concatenate([[True], np.diff(f) > 1e-9 * f_max])
-        return f[keep]
+        return cast(NDArray[np.float64], f[keep])
 
     # -- public API -----------------------------------------------------------------------
     def modal_stiffness(self, freq_hz: ArrayLike) -> NDArray[np.complex128]:
@@ -315,7 +318,8 @@ class CarBodyModel:
         the viscous model; zero for the two rigid modes. Suspension terms are not included.
         """
         omega = 2.0 * np.pi * _check_freq(freq_hz)
-        return self._k_modal[None, :] + 1j * omega[:, None] * self._c_modal[None, :]
+        return cast(NDArray[np.complex128], self._k_modal[None, :]
+                    + 1j * omega[:, None] * self._c_modal[None, :])
 
     def transfer_function(self, freq_hz: ArrayLike, speed_mps: float
                           ) -> NDArray[np.complex128]:
@@ -339,7 +343,7 @@ class CarBodyModel:
         else:
             p0, pl = self._responses(f)
         delay = np.exp(-2j * np.pi * f * self.car.length_m / v)
-        return p0 + delay[None, :] * pl
+        return cast(NDArray[np.complex128], p0 + delay[None, :] * pl)
 
     def weighted_response_power(self, speed_mps: float) -> NDArray[np.float64]:
         """Integration kernel ``|H2 H_c|^2 w^4 / v`` times the grid weights (rad/s).
@@ -378,7 +382,7 @@ class CarBodyModel:
                             f"{omega_sp.shape} (one value per spatial frequency)")
         if not np.all(np.isfinite(s)) or np.any(s < 0.0):
             raise DataError("spatial PSD holds negative or non-finite values")
-        return kernel @ s
+        return cast(NDArray[np.float64], kernel @ s)
 
     def comfort_index(self, speed_mps: float, spatial_psd: SpatialPsd) -> ComfortProfile:
         """Comfort index c_I = 6 sqrt(E[a_w^2]) at every position.
@@ -397,8 +401,8 @@ class CarBodyModel:
                               tuple(float(c) for c in 6.0 * np.sqrt(e)), v)
 
     def comfort_index_ore(self, speed_mps: float, a_v_m_rad: float,
-                          omega_c_rad_m: float = 0.8246,
-                          omega_r_rad_m: float = 0.0206) -> ComfortProfile:
+                          omega_c_rad_m: float = OMEGA_C_RAD_M,
+                          omega_r_rad_m: float = OMEGA_R_RAD_M) -> ComfortProfile:
         """:meth:`comfort_index` on the ORE B176 spectrum of level ``a_v_m_rad`` (m rad)."""
         return self.comfort_index(
             speed_mps, lambda om: ore_psd(om, a_v_m_rad, omega_c_rad_m, omega_r_rad_m))

@@ -16,9 +16,10 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from .errors import ParameterError
+from .track_spectrum import OMEGA_C_RAD_M, OMEGA_R_RAD_M, ORE_MID_A_V_M_RAD
 
 Value = float | int | bool | str | tuple[float, ...]
 
@@ -176,12 +177,14 @@ PARAMETERS: dict[str, ParameterSpec] = {
         _spec("structure.damping_model", "str", "complex", "Structural damping model: "
               "complex modulus or equivalent viscous (Kelvin-Voigt)",
               choices=("complex", "viscous")),
-        _spec("track.a_v_m_rad", "float", 6.0e-7, "ORE track level A_v used by studies "
+        _spec("track.a_v_m_rad", "float", ORE_MID_A_V_M_RAD, "ORE track level A_v used by studies "
               "(not by the live estimate)", unit="m rad", minimum=0.0, maximum=1.0e-3,
               exclusive_minimum=True),
-        _spec("track.omega_c_rad_m", "float", 0.8246, "ORE corner spatial frequency Omega_c",
+        _spec("track.omega_c_rad_m", "float", OMEGA_C_RAD_M,
+              "ORE corner spatial frequency Omega_c",
               unit="rad/m", minimum=0.0, maximum=100.0, exclusive_minimum=True),
-        _spec("track.omega_r_rad_m", "float", 0.0206, "ORE corner spatial frequency Omega_r",
+        _spec("track.omega_r_rad_m", "float", OMEGA_R_RAD_M,
+              "ORE corner spatial frequency Omega_r",
               unit="rad/m", minimum=0.0, maximum=100.0, exclusive_minimum=True),
         _spec("comfort.positions_m", "float_array", DEFAULT_POSITIONS_M, "Positions along "
               "the car (from the front support) where c_I is predicted", unit="m",
@@ -209,6 +212,12 @@ PARAMETERS: dict[str, ParameterSpec] = {
 }
 
 
+def _default(name: str) -> Any:
+    """The default of parameter ``name``, as the table states it (the group dataclasses take
+    their field defaults from here, so that each default is written once)."""
+    return PARAMETERS[name].default
+
+
 def _fields(group: str) -> dict[str, ParameterSpec]:
     return {s.field_name: s for s in PARAMETERS.values() if s.group == group}
 
@@ -228,8 +237,8 @@ class CarParams(_Group):
     """Car-body geometry and mass."""
 
     _group = "car"
-    length_m: float = 13.0
-    mass_kg: float = 13370.0
+    length_m: float = _default("car.length_m")
+    mass_kg: float = _default("car.mass_kg")
 
     @property
     def mass_per_length_kg_m(self) -> float:
@@ -246,8 +255,8 @@ class SuspensionParams(_Group):
     """Secondary suspension, one spring and damper at each end."""
 
     _group = "suspension"
-    bounce_frequency_hz: float = 1.3
-    damping_ratio: float = 0.05
+    bounce_frequency_hz: float = _default("suspension.bounce_frequency_hz")
+    damping_ratio: float = _default("suspension.damping_ratio")
 
     def stiffness_n_m(self, mass_kg: float) -> float:
         """k = m (2 pi f_b)^2 / 2 per support."""
@@ -263,12 +272,12 @@ class StructureParams(_Group):
     """Car-body structure: bending stiffness and structural damping."""
 
     _group = "structure"
-    rigid: bool = False
-    first_bending_frequency_hz: float = 8.0
-    storage_modulus_pa: float = 70.0e9
-    loss_factor: float = 0.01
-    flexible_modes: int = 6
-    damping_model: str = "complex"
+    rigid: bool = _default("structure.rigid")
+    first_bending_frequency_hz: float = _default("structure.first_bending_frequency_hz")
+    storage_modulus_pa: float = _default("structure.storage_modulus_pa")
+    loss_factor: float = _default("structure.loss_factor")
+    flexible_modes: int = _default("structure.flexible_modes")
+    damping_model: str = _default("structure.damping_model")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -289,9 +298,9 @@ class TrackParams(_Group):
     """ORE B176 vertical irregularity spectrum."""
 
     _group = "track"
-    a_v_m_rad: float = 6.0e-7
-    omega_c_rad_m: float = 0.8246
-    omega_r_rad_m: float = 0.0206
+    a_v_m_rad: float = _default("track.a_v_m_rad")
+    omega_c_rad_m: float = _default("track.omega_c_rad_m")
+    omega_r_rad_m: float = _default("track.omega_r_rad_m")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -307,8 +316,8 @@ class ComfortParams(_Group):
     """Where and how the comfort index is evaluated."""
 
     _group = "comfort"
-    positions_m: tuple[float, ...] = DEFAULT_POSITIONS_M
-    f_max_hz: float = 30.0
+    positions_m: tuple[float, ...] = _default("comfort.positions_m")
+    f_max_hz: float = _default("comfort.f_max_hz")
 
 
 @dataclass(frozen=True)
@@ -316,11 +325,11 @@ class EstimationParams(_Group):
     """Streaming Welch estimation and A_v fit."""
 
     _group = "estimation"
-    segment_s: float = 4.0
-    overlap: float = 0.5
-    window_s: float = 60.0
-    band_hz: tuple[float, ...] = (1.0, 30.0)
-    min_speed_mps: float = 5.0
+    segment_s: float = _default("estimation.segment_s")
+    overlap: float = _default("estimation.overlap")
+    window_s: float = _default("estimation.window_s")
+    band_hz: tuple[float, ...] = _default("estimation.band_hz")
+    min_speed_mps: float = _default("estimation.min_speed_mps")
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -345,8 +354,8 @@ class SpeedParams(_Group):
     """Where the train speed comes from."""
 
     _group = "speed"
-    source: str = "topic"
-    fixed_mps: float = 83.333
+    source: str = _default("speed.source")
+    fixed_mps: float = _default("speed.fixed_mps")
 
 
 _GROUPS: dict[str, type[_Group]] = {
@@ -371,7 +380,7 @@ class Settings:
     comfort: ComfortParams = field(default_factory=ComfortParams)
     estimation: EstimationParams = field(default_factory=EstimationParams)
     speed: SpeedParams = field(default_factory=SpeedParams)
-    publish_period_s: float = 1.0
+    publish_period_s: float = _default("publish_period_s")
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -397,9 +406,8 @@ class Settings:
 
     def get(self, name: str) -> Value:
         spec = _lookup(name)
-        if not spec.group:
-            return getattr(self, spec.field_name)
-        return getattr(getattr(self, spec.group), spec.field_name)
+        owner = getattr(self, spec.group) if spec.group else self
+        return cast(Value, getattr(owner, spec.field_name))
 
     def replace(self, values: Mapping[str, Any]) -> Settings:
         """A copy with the given parameters (by contract name) changed, validated as a whole.

@@ -214,13 +214,20 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
             raise ParameterError("speed_profile", pt.size, "needs matching time/speed arrays")
         v = np.interp(t, pt, pv)
         accel = np.gradient(v, t)
-        speed_fn = lambda tt: np.interp(tt, pt, pv)  # noqa: E731
+
+        def speed_fn(tt: NDArray[np.float64]) -> NDArray[np.float64]:
+            at: NDArray[np.float64] = np.interp(tt, pt, pv)
+            return at
     else:
         if speed_mps is None or not (math.isfinite(speed_mps) and speed_mps > 0):
             raise ParameterError("speed_mps", speed_mps, "must be > 0 m/s")
-        v = np.full(n, float(speed_mps))
+        constant = float(speed_mps)
+        v = np.full(n, constant)
         accel = np.zeros(n)
-        speed_fn = lambda tt: np.full(np.shape(tt), float(speed_mps))  # noqa: E731
+
+        def speed_fn(tt: NDArray[np.float64]) -> NDArray[np.float64]:
+            full: NDArray[np.float64] = np.full(np.shape(tt), float(constant))
+            return full
     if np.max(v) <= 0:
         raise ParameterError("speed_mps", float(np.max(v)), "the train never moves")
     # rear axle position; trapezoidal integration of v
@@ -254,7 +261,7 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
     spd_ns = start_ns + np.round(np.arange(ns) * (1e9 / speed_rate_hz)).astype(np.int64)
     return SynthRecording(
         imu_stamps_s=imu_ns[keep] / 1e9, front_mps2=out[0][keep], rear_mps2=out[1][keep],
-        speed_stamps_s=spd_ns / 1e9, speed_mps=np.asarray(speed_fn(ts), dtype=float),
+        speed_stamps_s=spd_ns / 1e9, speed_mps=np.asarray(speed_fn(ts), dtype=np.float64),
         imu_stamps_ns=imu_ns[keep], speed_stamps_ns=spd_ns,
         a_v_m_rad=float(a_v_m_rad), rate_hz=float(rate_hz), car_length_m=float(car_length_m),
         seed=int(seed), imu_speed_mps=v[keep], front_z_m=zs[0][keep], rear_z_m=zs[1][keep])

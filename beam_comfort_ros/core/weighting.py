@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -56,7 +57,8 @@ def _check_freq(freq_hz: ArrayLike) -> NDArray[np.float64]:
     return f
 
 
-def weighting_response(freq_hz: ArrayLike, coeffs: WeightingCoefficients) -> NDArray:
+def weighting_response(freq_hz: ArrayLike,
+                       coeffs: WeightingCoefficients) -> NDArray[np.complex128]:
     """Complex response of a weighting with the given coefficients.
 
     Parameters
@@ -71,24 +73,25 @@ def weighting_response(freq_hz: ArrayLike, coeffs: WeightingCoefficients) -> NDA
     ndarray of complex, the shape of ``freq_hz``.
     """
     f = _check_freq(freq_hz)
-    s = 2j * np.pi * f
+    s = cast(NDArray[np.complex128], 2j * np.pi * f)
     w1, w2, w3, w4 = (2.0 * np.pi * v for v in (coeffs.f1_hz, coeffs.f2_hz, coeffs.f3_hz,
                                                  coeffs.f4_hz))
     h = s**2 / (s**2 + w1 * s / coeffs.q1 + w1**2)
     h = h * w2**2 / (s**2 + w2 * s / coeffs.q2 + w2**2)
     h = h * (1.0 + s / w3) / (1.0 + s / (coeffs.q4 * w4) + s**2 / w4**2)
-    if coeffs.f5_hz is not None and coeffs.f6_hz is not None:
+    if (coeffs.f5_hz is not None and coeffs.f6_hz is not None and coeffs.q5 is not None
+            and coeffs.q6 is not None):
         w5, w6 = 2.0 * np.pi * coeffs.f5_hz, 2.0 * np.pi * coeffs.f6_hz
         h = h * (s**2 + w5 * s / coeffs.q5 + w5**2) / (s**2 + w6 * s / coeffs.q6 + w6**2)
     return coeffs.gain * h
 
 
-def wb(freq_hz: ArrayLike) -> NDArray:
+def wb(freq_hz: ArrayLike) -> NDArray[np.complex128]:
     """EN 12299 / ISO 8041 vertical weighting W_b (complex), at ``freq_hz`` (Hz)."""
     return weighting_response(freq_hz, WB)
 
 
-def wd(freq_hz: ArrayLike) -> NDArray:
+def wd(freq_hz: ArrayLike) -> NDArray[np.complex128]:
     """EN 12299 / ISO 8041 horizontal weighting W_d (complex), at ``freq_hz`` (Hz)."""
     return weighting_response(freq_hz, WD)
 
