@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import stamps
 from .errors import DataError, ParameterError
 from .track_spectrum import OMEGA_C_RAD_M, OMEGA_R_RAD_M, ore_psd
 
@@ -260,8 +261,9 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
     imu_ns = start_ns + np.round(np.arange(n) * (1e9 / rate_hz)).astype(np.int64)
     spd_ns = start_ns + np.round(np.arange(ns) * (1e9 / speed_rate_hz)).astype(np.int64)
     return SynthRecording(
-        imu_stamps_s=imu_ns[keep] / 1e9, front_mps2=out[0][keep], rear_mps2=out[1][keep],
-        speed_stamps_s=spd_ns / 1e9, speed_mps=np.asarray(speed_fn(ts), dtype=np.float64),
+        imu_stamps_s=stamps.seconds(imu_ns[keep]), front_mps2=out[0][keep],
+        rear_mps2=out[1][keep], speed_stamps_s=stamps.seconds(spd_ns),
+        speed_mps=np.asarray(speed_fn(ts), dtype=np.float64),
         imu_stamps_ns=imu_ns[keep], speed_stamps_ns=spd_ns,
         a_v_m_rad=float(a_v_m_rad), rate_hz=float(rate_hz), car_length_m=float(car_length_m),
         seed=int(seed), imu_speed_mps=v[keep], front_z_m=zs[0][keep], rear_z_m=zs[1][keep])
