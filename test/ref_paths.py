@@ -1,17 +1,13 @@
-"""Where the tests find the real rosbag2 reference bags.
+"""Where the tests find the reference bags written by rosbag2 itself.
 
-The repository is checked out beside ``shared/`` (``../shared/ref-bags``); the environment
-variable ``BEAM_COMFORT_REF_BAGS`` overrides that location.
+They are part of the repository, in ``test/data/`` (origin and licence in its README):
+``REF_BAGS`` holds the MCAP bags, ``REF_BAGS_SQLITE3`` the sqlite3 ones.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-REF_BAGS = Path(os.environ.get("BEAM_COMFORT_REF_BAGS", ROOT.parent / "shared" / "ref-bags"))
-
-if not (REF_BAGS / "talker").is_dir():
-    raise RuntimeError(f"reference bags not found at {REF_BAGS} (expected ../shared/ref-bags "
-                       "beside the repository, or BEAM_COMFORT_REF_BAGS)")
+DATA = Path(__file__).resolve().parent / "data"
+REF_BAGS = DATA / "ref-bags"
+REF_BAGS_SQLITE3 = DATA / "ref-bags-sqlite3"

@@ -171,6 +171,90 @@ def test_metadata_yaml_fields(tmp_path: Path) -> None:
     assert qos[0]["history"] == "unknown" and qos[0]["durability"] == "volatile"
 
 
+#: How metadata version 9 (ours) differs in type from the older versions of the reference bags:
+#: ``offered_qos_profiles`` became a YAML list of mappings instead of a string holding YAML,
+#: and the QoS enums strings (``best_effort``) instead of integers.
+_V9_TYPE_CHANGES = {
+    "topics_with_message_count[].topic_metadata.offered_qos_profiles": (str, list),
+    **{f"topics_with_message_count[].topic_metadata.offered_qos_profiles[].{key}": (int, str)
+       for key in ("history", "reliability", "durability", "liveliness")},
+}
+#: Keys that must carry the same value as in a bag rosbag2 wrote to MCAP.
+_SAME_VALUE = {"storage_identifier", "compression_format", "compression_mode",
+               "serialization_format"}
+
+
+def _compare_structure(ref: object, ours: object, path: str, diffs: list[str],
+                       extra: set[str]) -> None:
+    """Compare ``ours`` with ``ref`` key by key: same keys, same types (``_V9_TYPE_CHANGES``
+    aside), the values of ``_SAME_VALUE`` equal; keys only in ``ours`` go to ``extra``."""
+    changed = _V9_TYPE_CHANGES.get(path)
+    if changed is not None and (type(ref), type(ours)) == changed:
+        if isinstance(ref, str):  # the older string form holds the same YAML
+            ref = yaml.safe_load(ref)
+        else:
+            return
+    if type(ref) is not type(ours):
+        diffs.append(f"{path}: {type(ours).__name__} where rosbag2 has {type(ref).__name__}")
+    elif isinstance(ref, dict):
+        assert isinstance(ours, dict)
+        for key, value in ref.items():
+            where = f"{path}.{key}" if path else key
+            if key not in ours:
+                diffs.append(f"{where}: missing")
+                continue
+            if key in _SAME_VALUE and ours[key] != value:
+                diffs.append(f"{where}: {ours[key]!r} where rosbag2 has {value!r}")
+            _compare_structure(value, ours[key], where, diffs, extra)
+        extra.update(f"{path}.{key}" if path else key for key in ours if key not in ref)
+    elif isinstance(ref, list):
+        assert isinstance(ours, list)
+        if ref and not ours:
+            diffs.append(f"{path}: empty where rosbag2 has {len(ref)} elements")
+        for r in ref:  # every element has the layout of every reference element
+            for o in ours:
+                _compare_structure(r, o, f"{path}[]", diffs, extra)
+
+
+def test_metadata_yaml_matches_rosbag2_key_by_key(tmp_path: Path) -> None:
+    """Our metadata.yaml against ones rosbag2 wrote: the talker bag's file (version 4) and the
+    serialized metadata of only_topics.mcap (version 8). Every key rosbag2 writes is there
+    with the same type and nesting; what version 9 adds or changes is named, nothing else."""
+    _write_example(tmp_path / "run")
+    text = (tmp_path / "run" / "metadata.yaml").read_text()
+    ours = yaml.safe_load(text)
+    assert text == yaml.safe_dump(ours, sort_keys=False, default_flow_style=False,
+                                  width=2**31 - 1)  # written by safe_dump, keys in order
+    talker = yaml.safe_load((REF_BAGS / "talker" / "metadata.yaml").read_text())
+    assert list(ours) == list(talker) == ["rosbag2_bagfile_information"]
+    ours = ours["rosbag2_bagfile_information"]
+    diffs: list[str] = []
+    extra: set[str] = set()
+    _compare_structure(talker["rosbag2_bagfile_information"], ours, "", diffs, extra)
+    assert diffs == []
+    assert extra == {"files", "custom_data", "ros_distro",  # added by rosbag2 after version 4
+                     "topics_with_message_count[].topic_metadata.type_description_hash"}
+
+    with open(REF_BAGS / "only_topics.mcap", "rb") as fh:
+        ref_meta = [m for m in make_reader(fh).iter_metadata() if m.name == "rosbag2"]
+    v8 = yaml.safe_load(ref_meta[-1].metadata["serialized_metadata"])
+    assert v8["version"] == 8
+    diffs, extra = [], set()
+    _compare_structure(v8, ours, "", diffs, extra)
+    assert diffs == [] and extra == set()
+    # the comparison does see a wrong type, a missing key and a changed value
+    info = yaml.safe_load(text)["rosbag2_bagfile_information"]
+    info["message_count"] = str(info["message_count"])
+    del info["files"][0]["duration"]
+    info["topics_with_message_count"][0]["topic_metadata"]["serialization_format"] = "ros1"
+    diffs, extra = [], set()
+    _compare_structure(v8, info, "", diffs, extra)
+    assert sorted(set(diffs)) == [  # (each reference topic entry reports the one changed)
+        "files[].duration: missing", "message_count: str where rosbag2 has int",
+        "topics_with_message_count[].topic_metadata.serialization_format: 'ros1' where "
+        "rosbag2 has 'cdr'"]
+
+
 def test_writer_refuses_to_clobber(tmp_path: Path) -> None:
     _write_example(tmp_path / "run", n=10)
     with pytest.raises(BagError, match="already exists"):

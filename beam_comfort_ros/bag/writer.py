@@ -15,8 +15,6 @@ once), so a writer that is killed leaves a file whose complete chunks can be rea
 
 from __future__ import annotations
 
-import json
-import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -344,7 +342,7 @@ class BagWriter:
             self._fh.close()
             if not self.bare_mcap:
                 (self.path / "metadata.yaml").write_text(
-                    dump_yaml({"rosbag2_bagfile_information": meta}) + "\n", encoding="utf-8")
+                    dump_yaml({"rosbag2_bagfile_information": meta}), encoding="utf-8")
         except OSError as exc:
             raise BagError(f"{self.path}: cannot finish the bag: {exc}") from None
         self._written = WrittenBag(path=self.path, mcap_path=self.mcap_path,
@@ -354,66 +352,16 @@ class BagWriter:
         return self._written
 
 
-# --- YAML in the layout yaml-cpp (rosbag2) emits -----------------------------------------------
-
-_PLAIN = re.compile(r"^[A-Za-z_/][A-Za-z0-9_./\-]*$")
-_RESERVED = {"true", "false", "null", "yes", "no", "on", "off", "y", "n", "~"}
-
-
-def _scalar(value: Any) -> str:
-    if value is None:
-        return "~"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)
-    text = str(value)
-    if _PLAIN.match(text) and text.lower() not in _RESERVED:
-        return text
-    return json.dumps(text)
-
-
-def _emit(value: Any, indent: int, lines: list[str], prefix: str) -> None:
-    """Append ``value`` to ``lines``; ``prefix`` is the text before it on its first line."""
-    pad = " " * indent
-    if isinstance(value, dict) and value:
-        first = True
-        for key, item in value.items():
-            head = (prefix if first else pad) + f"{key}:"
-            first = False
-            if isinstance(item, dict) and item:
-                lines.append(head)
-                _emit(item, indent + 2, lines, " " * (indent + 2))
-            elif isinstance(item, list) and item:
-                lines.append(head)
-                _emit(item, indent + 2, lines, " " * (indent + 2))
-            else:
-                lines.append(f"{head} {_scalar_or_empty(item)}")
-    elif isinstance(value, list) and value:
-        first = True
-        for item in value:
-            head = (prefix if first else pad) + "- "
-            first = False
-            if isinstance(item, dict | list) and item:
-                _emit(item, indent + 2, lines, head)
-            else:
-                lines.append(head + _scalar_or_empty(item))
-    else:
-        lines.append(prefix + _scalar_or_empty(value))
-
-
-def _scalar_or_empty(value: Any) -> str:
-    if isinstance(value, dict):
-        return "{}"
-    if isinstance(value, list):
-        return "[]"
-    return _scalar(value)
-
+# --- metadata YAML ----------------------------------------------------------------------------
 
 def dump_yaml(doc: dict[str, Any]) -> str:
-    """Block YAML laid out like yaml-cpp's emitter (no final newline)."""
-    lines: list[str] = []
-    _emit(doc, 0, lines, "")
-    return "\n".join(lines)
+    """``doc`` as block YAML with PyYAML's ``safe_dump``, keys in the order given.
+
+    The layout differs from yaml-cpp's (rosbag2's emitter: sequences are not indented under
+    their key, ``null`` instead of ``~``), the document is the same to any YAML reader. Lines
+    are not folded, so that long strings stay on one line.
+    """
+    import yaml  # here, not at import: writing a bag's metadata is the only use
+
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=False, allow_unicode=True,
+                          width=2**31 - 1)
