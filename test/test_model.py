@@ -75,7 +75,8 @@ def test_comfort_index_equals_brute_force_integral():
     h = m.transfer_function(f, V300)
     om = 2 * np.pi * f
     s_ww = np.abs(h * wb(f)) ** 2 * om**4 * ore_psd(om / V300, 6e-7) / V300
-    c_ref = 6 * np.sqrt(np.trapezoid(s_ww, om, axis=1))
+    # trapezoidal rule written out (np.trapezoid is numpy >= 2.0 only, np.trapz deprecated there)
+    c_ref = 6 * np.sqrt(np.sum(0.5 * (s_ww[:, 1:] + s_ww[:, :-1]) * np.diff(om), axis=1))
     c = np.array(m.comfort_index_ore(V300, 6e-7).comfort_index)
     np.testing.assert_allclose(c, c_ref, rtol=1e-3)
 

@@ -18,17 +18,16 @@ from beam_comfort_ros.core.params import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-VENV_BIN = ROOT / ".venv" / "bin"
-IGNORE = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "out",
+VENV_BIN = Path(sys.executable).parent  # the environment running the tests (make test/compat)
+IGNORE = shutil.ignore_patterns(".venv*", ".git", "build", "install", "log", "out",
                                 ".pytest_cache", "__pycache__", "*.egg-info", ".ruff_cache")
 
 
 def test_colcon_build_installs_executables_and_share_files(tmp_path):
     shutil.copytree(ROOT, tmp_path / "src" / "beam_comfort_ros", ignore=IGNORE)
     env = dict(os.environ)
-    env["PATH"] = f"{VENV_BIN}{os.pathsep}{Path(sys.executable).parent}{os.pathsep}" \
-                  + env.get("PATH", "")
-    env.setdefault("AMENT_PREFIX_PATH", str(ROOT / ".venv"))
+    env["PATH"] = f"{VENV_BIN}{os.pathsep}" + env.get("PATH", "")
+    env.setdefault("AMENT_PREFIX_PATH", str(VENV_BIN.parent))
     env.pop("COLCON_PREFIX_PATH", None)
     proc = subprocess.run(
         [str(VENV_BIN / "colcon"), "--log-base", str(tmp_path / "log"), "build",
