@@ -244,3 +244,74 @@ def test_docs_list_every_parameter(doc: str) -> None:
             assert f"| {spec.default:g} |" in rows[name], name
         if spec.read_only:
             assert "| yes |" in rows[name], name
+
+
+def test_start_values_through_every_public_route(ros_context) -> None:
+    """-p, the node's parameter_overrides and rclpy's automatic declaration all reach the
+    settings; integers given for doubles are widened (no private rclpy attribute is read)."""
+    from beam_comfort_ros.ros import params as ros_params
+
+    assert "_parameter_overrides" not in Path(ros_params.__file__).read_text()
+    node = make_node(ros_context, parameter_overrides=[
+        Parameter("car.length_m", value=15), Parameter("comfort.positions_m", value=[0, 15]),
+        Parameter("use_sim_time", value=False)])
+    try:
+        assert node.settings.car.length_m == 15.0
+        assert node.settings.comfort.positions_m == (0.0, 15.0)
+        assert node.get_parameter("car.length_m").type_ == Parameter.Type.DOUBLE
+        assert node.describe_parameter("car.length_m").type == ParameterType.PARAMETER_DOUBLE
+    finally:
+        node.destroy_node()
+    node = make_node(ros_context, automatically_declare_parameters_from_overrides=True,
+                     cli_args=["--ros-args", "-p", "car.length_m:=16", "-p", "other:=1"])
+    try:
+        assert node.settings == Settings().replace({"car.length_m": 16.0})
+        assert node.describe_parameter("car.length_m").read_only is False
+        assert node.describe_parameter("estimation.segment_s").read_only is True
+        assert node.get_parameter("other").value == 1
+    finally:
+        node.destroy_node()
+
+
+def test_params_files_found_in_ros_arguments() -> None:
+    from beam_comfort_ros.ros.params import node_arguments, params_files
+
+    args = ["prog", "--params-file", "own.yaml", "--ros-args", "-p", "a:=1", "--params-file",
+            "a.yaml", "--", "--params-file", "not-ros.yaml", "--ros-args", "--params-file",
+            "b.yaml"]
+    assert params_files(args) == ["a.yaml", "b.yaml"]
+    assert params_files([*args, "--params-file"]) == ["a.yaml", "b.yaml"]  # no value
+    kwargs = {"cli_args": ["--ros-args", "--params-file", "c.yaml"]}
+    assert params_files(node_arguments(args, kwargs)) == ["a.yaml", "b.yaml", "c.yaml"]
+    assert params_files(node_arguments(args, {**kwargs, "use_global_arguments": False})) \
+        == ["c.yaml"]
+
+
+# (top-level key of the params file, node namespace): the key applies to the node or not
+NODE_KEYS = [("/**", ""), ("beam_comfort", ""), ("/beam_comfort", ""), ("/**/beam_comfort", ""),
+             ("/ns/beam_comfort", "/ns"), ("/ns/*", "/ns"), ("/**", "/ns"),
+             ("/**/beam_comfort", "/ns"), ("other_node", ""), ("/ns/beam_comfort", ""),
+             ("/beam_comfort", "/ns"), ("/ns/*", ""), ("/*", "/ns"), ("/beam_comfort_2", "")]
+
+
+@pytest.mark.parametrize(("key", "namespace"), NODE_KEYS)
+def test_params_file_for_other_nodes_is_reported(ros_context, tmp_path: Path, capfd,
+                                                 key: str, namespace: str) -> None:
+    """rclpy takes a file's values or not; the node warns exactly when it does not, naming the
+    file and the node names it holds."""
+    path = tmp_path / "params.yaml"
+    path.write_text(f"{key}:\n  ros__parameters:\n    car:\n      length_m: 20.0\n"
+                    "helper:\n  ros__parameters:\n    rate: 1\n")
+    kwargs = {"namespace": namespace} if namespace else {}
+    capfd.readouterr()
+    node = make_node(ros_context, cli_args=["--ros-args", "--params-file", str(path)], **kwargs)
+    try:
+        applied = node.settings.car.length_m == 20.0
+        fqn = node.get_fully_qualified_name()
+    finally:
+        node.destroy_node()
+    err = capfd.readouterr().err
+    warned = f"params file {path} holds parameters for {key}, helper, none for this node " \
+             f"({fqn})" in err
+    assert applied != warned, (applied, err)
+    assert applied == ((key, namespace) in NODE_KEYS[:8])

@@ -149,7 +149,7 @@ def encode_twist_stamped(stamp_ns: int, frame_id: str, linear_x_mps: float, *,
 
 
 def _encode_batch(stamps_ns: np.ndarray, frame_id: str, template_tail: np.ndarray,
-                  columns: dict[int, np.ndarray]) -> list[bytes]:
+                  columns: dict[int, np.ndarray | float]) -> list[bytes]:
     """Serialize ``n`` messages of one type that differ only in stamp and some float64s."""
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64).ravel()
     n = stamps_ns.size
@@ -399,11 +399,13 @@ def gather_bytes(arr: np.ndarray, offsets: np.ndarray, columns: np.ndarray) -> n
         return np.zeros((offsets.size, 0), dtype=np.uint8)
     first = int(columns.min())
     width = int(columns.max()) - first + 1
-    windows = np.lib.stride_tricks.as_strided(arr, shape=(arr.size - width + 1, width),
-                                              strides=(arr.strides[0], arr.strides[0]),
-                                              writeable=False)
-    rows = windows[offsets + first]
-    return rows if width == columns.size else rows[:, columns - first]
+    windows: np.ndarray = np.lib.stride_tricks.as_strided(
+        arr, shape=(arr.size - width + 1, width), strides=(arr.strides[0], arr.strides[0]),
+        writeable=False)
+    rows: np.ndarray = windows[offsets + first]
+    if width != columns.size:
+        rows = rows[:, columns - first]
+    return rows
 
 
 def _field_runs(fields: np.ndarray) -> list[tuple[int, int, int]]:
@@ -471,7 +473,7 @@ def _decode_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray, lengths: np.
             reject(members[~good])
             head, members, strlen, off = head[good], members[good], strlen[good], off[good]
         frames: list[str] = [""] * members.size if with_frames else []
-        string_lengths = np.unique(strlen) if with_frames else ()
+        string_lengths = np.unique(strlen) if with_frames else strlen[:0]
         for s in string_lengths:
             s = int(s)
             sel = np.flatnonzero(strlen == s) if string_lengths.size > 1 \

@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, cast
 
 from ..core.errors import BagError
 from . import schemas
@@ -158,7 +158,9 @@ class BagWriter:
             raise BagError(f"{self.mcap_path}: cannot create file: {exc}") from None
         kind = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}[compression]
-        self._mcap = Writer(_UnbufferedStream(self._fh), chunk_size=int(chunk_size),
+        # mcap's Writer only calls write, tell and flush on its output
+        self._mcap = Writer(cast(IO[bytes], _UnbufferedStream(self._fh)),
+                            chunk_size=int(chunk_size),
                             compression=kind)
         self._mcap.start(profile="ros2", library=_library())
         self._schemas: dict[str, int] = {}

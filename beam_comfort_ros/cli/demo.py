@@ -18,9 +18,12 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from ..core.params import Settings
+
+if TYPE_CHECKING:
+    from ..ros.conversions import EstimateReading, ProfileReading
 
 DEMO_SPEED_MPS = 300.0 / 3.6
 
@@ -118,8 +121,8 @@ class _Outputs:
 
         from ..ros.qos import output_qos
 
-        self.profile = None
-        self.estimate = None
+        self.profile: ProfileReading | None = None
+        self.estimate: EstimateReading | None = None
         self.count = 0
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id,

@@ -22,6 +22,8 @@ import numpy as np
 from ..core.params import Settings
 
 FOUR_POSITIONS_M = (0.0, 3.25, 4.875, 6.5)
+#: The fixed parameters of the rigid-car sweeps.
+_RIGID: dict[str, Any] = {"structure.rigid": True}
 HEATMAP_POSITIONS_M = tuple(float(x) for x in np.round(np.arange(0.0, 13.0001, 0.25), 6))
 KMH = 1.0 / 3.6
 PAPER_SPEED_MPS = 300.0 * KMH
@@ -168,13 +170,13 @@ def fig5() -> FigureData:
     return _sweep_lines(5, "Rigid car: c_I versus bounce frequency",
                         "suspension.bounce_frequency_hz",
                         np.round(np.arange(0.5, 2.0001, 0.025), 6),
-                        "bounce frequency f_b [Hz]", **{"structure.rigid": True})
+                        "bounce frequency f_b [Hz]", **_RIGID)
 
 
 def fig6() -> FigureData:
     return _sweep_lines(6, "Rigid car: c_I versus bounce damping ratio",
                         "suspension.damping_ratio", np.round(np.arange(0.01, 0.10001, 0.0025), 6),
-                        "bounce damping ratio ξ_b [-]", **{"structure.rigid": True})
+                        "bounce damping ratio ξ_b [-]", **_RIGID)
 
 
 def fig7() -> FigureData:

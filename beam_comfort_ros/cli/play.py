@@ -16,8 +16,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from typing import TYPE_CHECKING
 
 from ..ros.session import absolute_topic
+
+if TYPE_CHECKING:
+    from rclpy.publisher import Publisher
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -135,12 +139,12 @@ class Player:
         except KeyboardInterrupt:
             return EXIT_INTERRUPTED
 
-    def _publishers(self, node) -> dict[str, object]:
+    def _publishers(self, node) -> dict[str, Publisher]:
         from ..bag.reader import message_class
         from ..bag.schemas import SENSOR_DATA_QOS
         from ..ros.qos import playback_qos
 
-        publishers: dict[str, object] = {}
+        publishers: dict[str, Publisher] = {}
         for name, info in self.topics.items():
             cls = message_class(info.msgtype)
             if cls is None:
@@ -163,7 +167,7 @@ class Player:
                 return
             time.sleep(0.02)
 
-    def _play_once(self, publishers: dict[str, object], clock_pub) -> None:
+    def _play_once(self, publishers: dict[str, Publisher], clock_pub) -> None:
         from builtin_interfaces.msg import Time
         from rosgraph_msgs.msg import Clock
 
@@ -197,7 +201,8 @@ class Player:
                 target = t0 + (msg.log_time_ns - first_ns) / 1e9 / rate
                 while True:
                     now = time.monotonic()
-                    if clock_pub is not None and now >= next_clock:
+                    if clock_pub is not None and clock_period is not None \
+                            and now >= next_clock:
                         head_ns = first_ns + int((now - t0) * rate * 1e9)
                         publish_clock(min(head_ns, msg.log_time_ns))
                         next_clock = now + clock_period

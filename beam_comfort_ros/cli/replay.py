@@ -481,12 +481,14 @@ def write_plots(out: Path, outputs: list[Any]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.cm import ScalarMappable
 
     t0 = outputs[0].stamp_s
     t = np.array([o.stamp_s - t0 for o in outputs])
     x = np.asarray(outputs[-1].positions_m, dtype=float)
     ci = np.array([np.asarray(o.comfort_index, dtype=float) for o in outputs])
     fig, ax = plt.subplots(figsize=(8, 4.5))
+    mesh: ScalarMappable
     if len(t) > 1 and len(x) > 1:
         mesh = ax.pcolormesh(t, x, ci.T, shading="nearest", cmap="viridis")
     else:

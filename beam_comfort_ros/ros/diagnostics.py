@@ -151,11 +151,11 @@ def inputs_status(prefix: str, channels: Sequence[ChannelActivity],
     values: list[tuple[str, str]] = []
     for c in channels:
         rate = f"{c.rate_hz:.1f} Hz" if c.rate_hz else "n/a"
-        silent = "never received" if c.silent_s is None else f"{c.silent_s:.1f} s ago"
+        last = "never received" if c.silent_s is None else f"{c.silent_s:.1f} s ago"
         values.append((f"{c.channel} topic", c.topic))
         values.append((f"{c.channel} messages", str(c.received)))
         values.append((f"{c.channel} rate", rate))
-        values.append((f"{c.channel} last message", silent))
+        values.append((f"{c.channel} last message", last))
         values.append((f"{c.channel} drops (total)", _fmt_counts(c.drops_total) or "none"))
     never = [c.channel for c in boxes if c.silent_s is None]
     silent = [c.channel for c in boxes if c.silent_s is not None and c.silent_s > timeout_s]

@@ -45,7 +45,7 @@ from ..core.errors import BeamComfortError, ParameterError
 from ..core.params import Settings
 from ..core.pipeline import GRACE_S, ComfortPipeline
 from . import diagnostics as diag
-from .params import ParameterBinding, declare_all
+from .params import ParameterBinding, declare_all, node_arguments
 from .qos import output_qos, sensor_qos
 
 NODE_NAME = "beam_comfort"
@@ -190,6 +190,9 @@ class ComfortNode(Node):
         Wall-clock silence after which an input is reported silent.
     warm_up : bool
         Run :func:`warm_up_pipeline` before subscribing (only with the default pipeline).
+    global_args : sequence of str, optional
+        The command line given to ``rclpy.init`` (``sys.argv`` by default), searched with the
+        node's ``cli_args`` for params files written for other nodes (reported in the log).
     **node_kwargs
         Passed to :class:`rclpy.node.Node` (``namespace``, ``cli_args``,
         ``parameter_overrides``, ...).
@@ -199,9 +202,9 @@ class ComfortNode(Node):
                  worker_period_s: float = 0.1, diagnostics_period_s: float = 1.0,
                  pipeline_factory: Callable[[Settings], object] | None = None,
                  input_timeout_s: float = INPUT_TIMEOUT_S, warm_up: bool = True,
-                 **node_kwargs) -> None:
+                 global_args: Sequence[str] | None = None, **node_kwargs) -> None:
         super().__init__(NODE_NAME, context=context, **node_kwargs)
-        settings = declare_all(self)
+        settings = declare_all(self, args=node_arguments(global_args, node_kwargs))
         if pipeline_factory is None:
             pipeline_factory = ComfortPipeline
             if warm_up:
@@ -596,7 +599,7 @@ def main(args: Sequence[str] | None = None) -> int:
     code = 0
     try:
         rclpy.init(args=argv)
-        node = ComfortNode()
+        node = ComfortNode(global_args=argv)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()

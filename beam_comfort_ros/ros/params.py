@@ -12,12 +12,19 @@ change, with the :class:`~beam_comfort_ros.core.errors.ParameterError` text as t
 when it is invalid. The post-set callback hands the accepted settings to the node.
 Parameters the package does not own
 (``use_sim_time``, ``qos_overrides.*``, ...) are never rejected here.
+
+Start values (``--params-file``, ``-p``, ``parameter_overrides``) are read with rclpy's public
+API only (:func:`start_values`); a params file written for other nodes is reported in the
+node's log (:func:`foreign_params_files`) instead of being ignored without a word.
 """
 
 from __future__ import annotations
 
+import re
+import sys
 import threading
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from rcl_interfaces.msg import (
@@ -107,60 +114,141 @@ def _ros_value(spec: ParameterSpec, value: Any) -> Any:
     return value
 
 
-def _widen_overrides(node: Node) -> None:
-    """Let integer overrides of double parameters through (``length_m: 13`` in a YAML file).
+def _widened(spec: ParameterSpec, value: Any) -> Any:
+    """An integer start value of a double parameter as a double (``length_m: 13`` in a YAML
+    file or ``-p car.length_m:=13``: a user means 13.0); anything else as it is."""
+    if spec.kind == "float" and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if (spec.kind == "float_array" and isinstance(value, list | tuple) and value
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in value)):
+        return [float(v) for v in value]
+    return value
 
-    rclpy rejects a params-file value ``13`` for a double parameter as a type mismatch; a user
-    means 13.0. Only the package's own parameters are touched.
+
+def start_values(node: Node) -> dict[str, Any]:
+    """The start values given to ``node`` for the package's parameters, by contract name.
+
+    These are rclpy's parameter overrides (``--params-file``, ``-p``, the ``parameter_overrides``
+    argument of the node), read through the public API: each parameter is declared with
+    ``dynamic_typing`` and no value, so that rclpy gives it its override whatever the type (or
+    leaves it unset when there is none), read, and undeclared again. Integers given for double
+    parameters are widened (see :func:`_widened`). Parameters already declared on the node
+    (``automatically_declare_parameters_from_overrides``) are read and undeclared too.
     """
-    overrides = getattr(node, "_parameter_overrides", None)
-    if not isinstance(overrides, dict):
-        return
-    for name, param in list(overrides.items()):
-        spec = PARAMETERS.get(name)
-        if spec is None:
-            continue
-        if spec.kind == "float" and param.type_ == Parameter.Type.INTEGER:
-            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(param.value))
-        elif spec.kind == "float_array" and param.type_ == Parameter.Type.INTEGER_ARRAY:
-            overrides[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY,
-                                        [float(v) for v in param.value])
+    given: dict[str, Any] = {}
+    for name in PARAMETERS:
+        if node.has_parameter(name):
+            param = node.get_parameter(name)
+        else:
+            param = node.declare_parameter(name, None, ParameterDescriptor(dynamic_typing=True))
+        node.undeclare_parameter(name)
+        if param.type_ != Parameter.Type.NOT_SET:
+            given[name] = param.value
+    return {name: _widened(PARAMETERS[name], value) for name, value in given.items()}
 
 
-def declare_all(node: Node, defaults: Settings | None = None) -> Settings:
+def declare_all(node: Node, defaults: Settings | None = None,
+                args: Sequence[str] | None = None) -> Settings:
     """Declare every parameter of the table on ``node`` and return the validated settings.
 
-    The settings are ``defaults`` with the node's overrides (``--params-file``, ``-p``) of
-    the package's parameters applied through :meth:`Settings.replace`, exactly as the offline
+    The settings are ``defaults`` with the node's start values (:func:`start_values`) of the
+    package's parameters applied through :meth:`Settings.replace`, exactly as the offline
     tools read a params file (so, for example, comfort positions left at their default follow
     ``car.length_m``); every parameter is then declared with its value in those settings.
     Must be called before :class:`ParameterBinding` registers its callbacks.
 
+    ``args`` are the command-line arguments rclpy was given for the node (the global ones and
+    the node's ``cli_args``); each ``--params-file`` among them that holds parameters for other
+    nodes only is reported as a warning in the node's log (:func:`foreign_params_files`).
+
     Raises
     ------
     ParameterError
-        When the overrides do not make valid settings (a bad value or a cross-parameter
+        When the start values do not make valid settings (a bad value or a cross-parameter
         check).
     """
     defaults = defaults if defaults is not None else Settings()
-    _widen_overrides(node)
-    overrides = getattr(node, "_parameter_overrides", None)
-    if isinstance(overrides, dict):
-        given = {name: p.value for name, p in overrides.items() if name in PARAMETERS}
-        settings = defaults.replace(given)
-        node.declare_parameters(
-            "",
-            [(spec.name, _ros_value(spec, settings.get(spec.name)), descriptor_for(spec))
-             for spec in PARAMETERS.values()],
-            ignore_override=True,
-        )
-        return settings
+    if args:
+        for warning in foreign_params_files(node.get_fully_qualified_name(),
+                                            params_files(args)):
+            node.get_logger().warning(warning)
+    settings = defaults.replace(start_values(node))
     node.declare_parameters(
         "",
-        [(spec.name, _ros_value(spec, defaults.get(spec.name)), descriptor_for(spec))
+        [(spec.name, _ros_value(spec, settings.get(spec.name)), descriptor_for(spec))
          for spec in PARAMETERS.values()],
+        ignore_override=True,
     )
-    return Settings.from_flat(current_values(node))
+    return settings
+
+
+def node_arguments(global_args: Sequence[str] | None,
+                   node_kwargs: Mapping[str, Any]) -> list[str]:
+    """The command-line arguments rclpy applies to a node made with ``node_kwargs``.
+
+    The global ones, ``global_args`` (``sys.argv`` when None, as ``rclpy.init`` takes them),
+    unless ``use_global_arguments=False``; then the node's own ``cli_args``.
+    """
+    out: list[str] = []
+    if node_kwargs.get("use_global_arguments", True):
+        out += list(sys.argv if global_args is None else global_args)
+    return out + list(node_kwargs.get("cli_args") or [])
+
+
+def params_files(args: Sequence[str]) -> list[str]:
+    """The ``--params-file`` paths among the ROS arguments of a command line.
+
+    ROS arguments are those between ``--ros-args`` and the next ``--`` (or the end).
+    """
+    files: list[str] = []
+    in_ros = False
+    items = list(args)
+    for i, item in enumerate(items):
+        if item == "--ros-args":
+            in_ros = True
+        elif item == "--":
+            in_ros = False
+        elif in_ros and item == "--params-file" and i + 1 < len(items):
+            files.append(items[i + 1])
+    return files
+
+
+def _node_pattern(key: str) -> re.Pattern[str]:
+    """The node names a top-level key of a params file applies to, as rcl matches them: a
+    name without a leading ``/`` gets one, ``/*`` stands for one name and ``/**`` for any
+    number of them (``/**`` alone: every node)."""
+    key = key if key.startswith("/") else "/" + key
+    parts = re.split(r"(/\*\*|/\*)", key)
+    regex = "".join("(/[^/]+)*" if part == "/**" else "/[^/]+" if part == "/*"
+                    else re.escape(part) for part in parts)
+    return re.compile(regex)
+
+
+def foreign_params_files(node_name: str, files: Iterable[str | Path]) -> list[str]:
+    """Warnings for the params files among ``files`` that hold no parameters for the node.
+
+    ``node_name`` is the node's fully qualified name (``/beam_comfort``, ``/ns/beam_comfort``).
+    A file whose top-level keys (node names, wildcards) none match it is named in a warning
+    with the node names it holds: rclpy takes nothing from such a file, without a word.
+    Unreadable files are left to rclpy, which refuses them when the node starts.
+    """
+    import yaml
+
+    warnings: list[str] = []
+    for path in files:
+        try:
+            doc = yaml.safe_load(Path(path).read_text())
+        except (OSError, UnicodeDecodeError, yaml.YAMLError):
+            continue
+        if not isinstance(doc, dict) or not doc:
+            continue
+        keys = [str(key) for key in doc]
+        if any(_node_pattern(key).fullmatch(node_name) for key in keys):
+            continue
+        warnings.append(f"params file {path} holds parameters for {', '.join(keys)}, none for "
+                        f"this node ({node_name}): its values are not used (write them under "
+                        f"'{node_name}:' or '/**:')")
+    return warnings
 
 
 def current_values(node: Node) -> dict[str, Any]:
