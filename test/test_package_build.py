@@ -20,7 +20,8 @@ from beam_comfort_ros.core.params import (
 ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent  # the environment running the tests (make test/compat)
 IGNORE = shutil.ignore_patterns(".venv*", ".git", "build", "install", "log", "out",
-                                ".pytest_cache", "__pycache__", "*.egg-info", ".ruff_cache")
+                                ".pytest_cache", "__pycache__", "*.egg-info", ".ruff_cache",
+                                ".mypy_cache")
 
 
 def test_colcon_build_installs_executables_and_share_files(tmp_path):
