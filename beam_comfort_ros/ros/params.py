@@ -134,6 +134,8 @@ def start_values(node: Node) -> dict[str, Any]:
     leaves it unset when there is none), read, and undeclared again. Integers given for double
     parameters are widened (see :func:`_widened`). Parameters already declared on the node
     (``automatically_declare_parameters_from_overrides``) are read and undeclared too.
+    rclpy publishes no event for an undeclared parameter, so ``/parameter_events`` shows each
+    parameter of the package as new twice at start-up, the second time with its final value.
     """
     given: dict[str, Any] = {}
     for name in PARAMETERS:
