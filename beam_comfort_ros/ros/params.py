@@ -253,11 +253,6 @@ def foreign_params_files(node_name: str, files: Iterable[str | Path]) -> list[st
     return warnings
 
 
-def current_values(node: Node) -> dict[str, Any]:
-    """The node's values of the package's parameters, by contract name."""
-    return {p.name: p.value for p in node.get_parameters(list(PARAMETERS))}
-
-
 def settings_with(settings: Settings, parameters: Iterable[Parameter]) -> Settings:
     """``settings`` with the package's parameters among ``parameters`` changed.
 
