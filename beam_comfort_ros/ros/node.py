@@ -55,7 +55,7 @@ from ..core.stamps import NS_PER_S, seconds
 from ..core.streams import IMU_TYPE, TWIST_STAMPED_TYPE, Role, StreamSpec
 from . import diagnostics as diag
 from .conversions import seconds_from_stamp
-from .params import ParameterBinding, declare_all
+from .params import ParameterBinding, declare_all, node_arguments
 from .qos import output_qos, sensor_qos
 
 NODE_NAME = "beam_comfort"
@@ -197,6 +197,9 @@ class ComfortNode(Node):
     clock : callable
         Monotonic wall clock in seconds (silence, receive times, the diagnostics period);
         ``time.monotonic`` by default, a simulated one in tests.
+    global_args : sequence of str, optional
+        The command line given to ``rclpy.init`` (``sys.argv`` by default), searched with the
+        node's ``cli_args`` for params files written for other nodes (reported in the log).
     **node_kwargs
         Passed to :class:`rclpy.node.Node` (``namespace``, ``cli_args``,
         ``parameter_overrides``, ...).
@@ -206,10 +209,11 @@ class ComfortNode(Node):
                  worker_period_s: float = 0.1, diagnostics_period_s: float = 1.0,
                  pipeline_factory: Callable[[Settings], ComfortPipeline] | None = None,
                  input_timeout_s: float = INPUT_TIMEOUT_S, warm_up: bool = True,
-                 clock: Callable[[], float] = time.monotonic, **node_kwargs: Any) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 global_args: Sequence[str] | None = None, **node_kwargs: Any) -> None:
         super().__init__(NODE_NAME, context=context, **node_kwargs)
         self._monotonic = clock
-        settings = declare_all(self)
+        settings = declare_all(self, args=node_arguments(global_args, node_kwargs))
         if pipeline_factory is None:
             pipeline_factory = ComfortPipeline
             if warm_up:
@@ -581,7 +585,7 @@ def main(args: Sequence[str] | None = None) -> int:
     code = 0
     try:
         rclpy.init(args=argv)
-        node = ComfortNode()
+        node = ComfortNode(global_args=argv)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
