@@ -34,6 +34,7 @@ import numpy as np
 from ..core.errors import BagError
 from . import schemas
 from .schemas import QosProfile
+from .storage import ResolvedBag, resolve_bag
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -165,55 +166,18 @@ class BagReader:
         ``metadata.yaml`` and without ``.mcap`` files.
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, resolved: ResolvedBag | None = None) -> None:
         self.path = Path(path)
-        self.problems: list[str] = []
-        self.metadata: dict[str, Any] | None = None
-        files = self._resolve()
-        self._files = [self._open_file(f) for f in files]
+        resolved = resolve_bag(self.path) if resolved is None else resolved
+        if resolved.storage != "mcap":
+            raise BagError(f"{self.path}: storage {resolved.storage!r} is not MCAP (open it "
+                           "with beam_comfort_ros.bag.storage.open_bag)")
+        self.problems: list[str] = list(resolved.problems)
+        self.metadata: dict[str, Any] | None = resolved.metadata
+        self._files = [self._open_file(f) for f in resolved.files]
         self._build_topics()
 
     # -- opening ------------------------------------------------------------------------
-    def _resolve(self) -> list[Path]:
-        path = self.path
-        if not path.exists():
-            raise BagError(f"{path}: no such file or directory")
-        if path.is_file():
-            return [path]
-        meta_path = path / "metadata.yaml"
-        if meta_path.is_file():
-            import yaml
-
-            try:
-                doc = schemas.safe_load_yaml(meta_path.read_text(encoding="utf-8"))
-                info = doc["rosbag2_bagfile_information"]
-                relative = [str(p) for p in info["relative_file_paths"]]
-            except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
-                raise BagError(f"{meta_path}: not a rosbag2 metadata file ({exc})") from None
-            storage = str(info.get("storage_identifier", "mcap"))
-            if storage != "mcap":
-                raise BagError(f"{path}: storage {storage!r} is not supported, only mcap "
-                               "(convert the bag with 'ros2 bag convert')")
-            self.metadata = info
-            files = []
-            for rel in relative:
-                candidate = path / rel
-                if candidate.is_file():
-                    files.append(candidate)
-                elif (path / Path(rel).name).is_file():
-                    files.append(path / Path(rel).name)
-                else:
-                    self.problems.append(f"{candidate}: listed in metadata.yaml but missing")
-            if not files:
-                raise BagError(f"{path}: none of the files listed in metadata.yaml exists")
-            return files
-        mcaps = sorted(p for p in path.iterdir() if p.suffix == ".mcap" and p.is_file())
-        if not mcaps:
-            raise BagError(f"{path}: directory without metadata.yaml and without .mcap files")
-        self.problems.append(f"{path}: no metadata.yaml; reading "
-                             + ", ".join(p.name for p in mcaps))
-        return mcaps
-
     def _open_file(self, path: Path) -> _FileState:
         try:
             with open(path, "rb") as fh:

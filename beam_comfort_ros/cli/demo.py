@@ -157,10 +157,10 @@ class _Outputs:
 
 def _input_counts(bag: Path) -> str:
     """``"front N, rear M, speed K"``: the input messages a recording holds."""
-    from ..bag.reader import BagReader
+    from ..bag.storage import open_bag
     from .replay import DEFAULT_FRONT_TOPIC, DEFAULT_REAR_TOPIC, DEFAULT_SPEED_TOPIC
 
-    topics = BagReader(bag).topics
+    topics = open_bag(bag).topics
     counts = {name: topics[t].message_count if t in topics else 0 for name, t in (
         ("front", DEFAULT_FRONT_TOPIC), ("rear", DEFAULT_REAR_TOPIC),
         ("speed", DEFAULT_SPEED_TOPIC))}

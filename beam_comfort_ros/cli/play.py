@@ -23,7 +23,7 @@ from ..ros.session import absolute_topic
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("play", help="publish a recording on DDS (like ros2 bag play)",
                        description=__doc__.split("\n\n")[0])
-    p.add_argument("bag", metavar="BAG", help="rosbag2 directory or .mcap file")
+    p.add_argument("bag", metavar="BAG", help="rosbag2 directory, .mcap or .db3 file")
     p.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
     p.add_argument("--loop", action="store_true", help="start again at the end")
     p.add_argument("--clock", action="store_true", help="publish /clock with the bag time")
@@ -84,11 +84,11 @@ class Player:
     """Publishes one bag; see the module docstring."""
 
     def __init__(self, args: argparse.Namespace, remaps: dict[str, str]) -> None:
-        from ..bag.reader import BagReader
+        from ..bag.storage import open_bag
 
         self.args = args
         self.remaps = remaps
-        self.reader = BagReader(args.bag)
+        self.reader = open_bag(args.bag)
         wanted = {absolute_topic(t) for t in args.topics} if args.topics else None
         self.topics = {name: info for name, info in self.reader.topics.items()
                        if wanted is None or absolute_topic(name) in wanted}

@@ -51,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Replay a rosbag2/MCAP recording through the comfort pipeline without "
         "DDS, as fast as the machine allows. Writes DIR/summary.json, DIR/comfort/ (a bag of "
         "the output topics) and plots.")
-    p.add_argument("bag", metavar="BAG", help="bag directory or .mcap file")
+    p.add_argument("bag", metavar="BAG", help="bag directory, .mcap or .db3 file")
     p.add_argument("--params", metavar="FILE", help="ROS 2 params file (config/comfort.yaml)")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    dest="assignments", help="override one parameter (repeatable)")
@@ -256,7 +256,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
         written.
     """
     from ..bag import cdr
-    from ..bag.reader import BagReader
+    from ..bag.storage import open_bag
     from .prefetch import ForkedProducer, can_fork
 
     jobs = default_jobs() if jobs is None else jobs
@@ -268,7 +268,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
                              [front_topic, rear_topic, speed_topic],
                              "the three input topics must differ")
     t_start = time.perf_counter()
-    reader = BagReader(bag)
+    reader = open_bag(bag)
     inputs = {
         front_topic: _Input(front_topic, cdr.IMU_TYPE, "front"),
         rear_topic: _Input(rear_topic, cdr.IMU_TYPE, "rear"),

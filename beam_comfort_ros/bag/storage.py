@@ -1,0 +1,156 @@
+"""Storage plugins: which reader reads a bag, and what every reader offers.
+
+rosbag2 stores a bag's messages in one of two formats, named by ``storage_identifier`` in
+``metadata.yaml``: ``mcap`` (the default since Iron, :class:`~.reader.BagReader`) and
+``sqlite3`` (the default before Iron, :class:`~.sqlite3.Sqlite3Reader`). Both implement
+:class:`StorageReader`; :func:`open_bag` picks the one a path needs:
+
+* a bag directory with ``metadata.yaml``: its ``storage_identifier`` (absent = ``mcap``);
+* a bag directory without ``metadata.yaml``: its ``.mcap`` files, else its ``.db3`` files;
+* a single file: ``.db3`` or a file starting with SQLite's magic bytes is ``sqlite3``,
+  anything else is read as MCAP (which checks its own magic bytes).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+from ..core.errors import BagError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .reader import MessageBatch, RawMessage, TopicInfo
+
+SQLITE_MAGIC = b"SQLite format 3\x00"
+#: storage identifiers this package reads, with the suffix of their files
+STORAGE_SUFFIXES = {"mcap": ".mcap", "sqlite3": ".db3"}
+
+
+class StorageReader(Protocol):
+    """What replay, play and campaign need of a bag reader, whatever the storage."""
+
+    path: Path
+    #: what could not be read, in words (grows while the messages are read)
+    problems: list[str]
+    #: ``rosbag2_bagfile_information`` of ``metadata.yaml`` (None without one)
+    metadata: dict[str, Any] | None
+    topics: dict[str, TopicInfo]
+    start_time_ns: int | None
+    end_time_ns: int | None
+
+    @property
+    def message_count(self) -> int: ...
+
+    @property
+    def duration_ns(self) -> int: ...
+
+    @property
+    def files(self) -> list[Path]: ...
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]: ...
+
+    def message_batches(self, topics: Iterable[str] | None = None
+                        ) -> Iterator[MessageBatch]: ...
+
+
+@dataclass(frozen=True)
+class ResolvedBag:
+    """Where a bag's files are and in which storage."""
+
+    storage: str
+    files: tuple[Path, ...]
+    metadata: dict[str, Any] | None = None
+    problems: tuple[str, ...] = field(default=())
+
+
+def _file_storage(path: Path) -> str:
+    if path.suffix == ".db3":
+        return "sqlite3"
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(SQLITE_MAGIC))
+    except OSError as exc:
+        raise BagError(f"{path}: cannot read: {exc}") from None
+    return "sqlite3" if head == SQLITE_MAGIC else "mcap"
+
+
+def resolve_bag(path: str | Path) -> ResolvedBag:
+    """The storage and files of the bag at ``path`` (see the module docstring).
+
+    Raises
+    ------
+    BagError
+        No such path, an unreadable ``metadata.yaml``, a storage this package does not read,
+        no listed file present, or a directory with no bag files.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such file or directory")
+    if path.is_file():
+        return ResolvedBag(_file_storage(path), (path,))
+    meta_path = path / "metadata.yaml"
+    if meta_path.is_file():
+        import yaml
+
+        from . import schemas
+
+        try:
+            doc = schemas.safe_load_yaml(meta_path.read_text(encoding="utf-8"))
+            info = doc["rosbag2_bagfile_information"]
+            relative = [str(p) for p in info["relative_file_paths"]]
+        except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as exc:
+            raise BagError(f"{meta_path}: not a rosbag2 metadata file ({exc})") from None
+        storage = str(info.get("storage_identifier") or "mcap")
+        if storage not in STORAGE_SUFFIXES:
+            raise BagError(f"{path}: storage {storage!r} is not supported, only "
+                           f"{' and '.join(STORAGE_SUFFIXES)} (convert the bag with "
+                           "'ros2 bag convert')")
+        files, problems = [], []
+        for rel in relative:
+            candidate = path / rel
+            if candidate.is_file():
+                files.append(candidate)
+            elif (path / Path(rel).name).is_file():
+                files.append(path / Path(rel).name)
+            else:
+                problems.append(f"{candidate}: listed in metadata.yaml but missing")
+        if not files:
+            raise BagError(f"{path}: none of the files listed in metadata.yaml exists")
+        return ResolvedBag(storage, tuple(files), dict(info), tuple(problems))
+    for storage, suffix in STORAGE_SUFFIXES.items():
+        found = sorted(p for p in path.iterdir() if p.suffix == suffix and p.is_file())
+        if found:
+            note = f"{path}: no metadata.yaml; reading " + ", ".join(p.name for p in found)
+            return ResolvedBag(storage, tuple(found), None, (note,))
+    raise BagError(f"{path}: directory without metadata.yaml and without .mcap or .db3 "
+                   "files")
+
+
+def open_bag(path: str | Path) -> StorageReader:
+    """A reader for the bag at ``path``, MCAP or sqlite3 (see the module docstring).
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be opened (the message names the path and the problem).
+    """
+    resolved = resolve_bag(path)
+    if resolved.storage == "sqlite3":
+        from .sqlite3_reader import Sqlite3Reader
+
+        return Sqlite3Reader(path, resolved)
+    from .reader import BagReader
+
+    return BagReader(path, resolved)
+
+
+def is_bag(path: str | Path) -> bool:
+    """Whether ``path`` looks like a bag: a directory with ``metadata.yaml``, an ``.mcap`` or
+    ``.db3`` file (not one inside a bag directory)."""
+    path = Path(path)
+    if path.is_dir():
+        return (path / "metadata.yaml").is_file()
+    return path.is_file() and path.suffix in STORAGE_SUFFIXES.values() and not (
+        path.parent / "metadata.yaml").is_file()
