@@ -8,6 +8,11 @@ tolerant of damaged files and reports, in :attr:`BagReader.problems`, what it co
   up to the cut: "truncated at byte N; read M messages";
 * a chunk that cannot be decompressed or fails its CRC is skipped: "chunk at byte N ...
   skipped (K messages lost)";
+* a chunk that declares or decompresses to more than :data:`MAX_CHUNK_BYTES` is skipped
+  without being decompressed further, and reading goes on with the next chunk: memory and
+  time stay those of the bag's real messages whatever a file declares;
+* a chunk whose records stop making sense (an invalid opcode, a record past the chunk's
+  end) is read up to there, and it is reported (with how many messages came before);
 * QoS strings with integer (metadata version <= 8) or string (version 9) enums.
 
 Errors that prevent reading at all (no such path, not an MCAP file, a directory with neither
@@ -43,6 +48,15 @@ _OP_MESSAGE_INDEX, _OP_METADATA, _OP_DATA_END = 7, 0x0C, 0x0F
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
 _CHUNK_HEAD = struct.Struct("<QQQII")
+
+#: A chunk that declares, or decompresses to, more than this many bytes is not read (its
+#: messages are reported lost; reading goes on with the next chunk). rosbag2 writes chunks of
+#: 768 KiB (MCAP storage default) and a few MiB at most when configured; a chunk this large is
+#: a damaged or hostile file, and decompressing it would cost its size in memory and time.
+MAX_CHUNK_BYTES = 256 * 1024 * 1024
+#: MCAP opcodes a chunk may hold (0x80-0xFF are user records, skipped); any other opcode, 0
+#: included, ends the walk of a chunk's records: what follows is not records
+_CHUNK_OPCODES = frozenset(range(0x01, 0x10)) | frozenset(range(0x80, 0x100))
 
 
 @dataclass(frozen=True)
@@ -305,6 +319,11 @@ class BagReader:
         with open(state.path, "rb") as fh:
             if state.chunk_offsets is not None and not scanning:
                 for offset, length, index_offsets, index_length in state.chunk_offsets:
+                    if length > MAX_CHUNK_BYTES:
+                        self._refused(state, offset, fh, index_offsets, index_length,
+                                      f"the record is {length} bytes, more than the "
+                                      f"{MAX_CHUNK_BYTES} byte cap")
+                        continue
                     fh.seek(offset)
                     record = fh.read(length)
                     block = self._chunk_block(state, record, offset, fh, index_offsets,
@@ -340,6 +359,14 @@ class BagReader:
                         f"{state.path}: truncated at byte {state.size} (a record of "
                         f"{length} bytes starts at byte {pos}); read {{M}} messages")
                 break
+            if length > MAX_CHUNK_BYTES:
+                yield from flush()
+                self._note(f"{state.path}: record at byte {pos} (opcode {op:#04x}) is "
+                           f"{length} bytes, more than the {MAX_CHUNK_BYTES} byte cap; "
+                           "skipped (its messages lost)")
+                fh.seek(length, 1)
+                pos += 9 + length
+                continue
             body = fh.read(length)
             if op == _OP_CHUNK:
                 yield from flush()
@@ -374,10 +401,15 @@ class BagReader:
 
     @staticmethod
     def _chunk_payload(record: bytes) -> bytes:
-        """Decompressed records of a chunk record (opcode, length, body); raises ValueError."""
+        """Decompressed records of a chunk record (opcode, length, body); raises ValueError,
+        or :class:`_ChunkTooLarge` past :data:`MAX_CHUNK_BYTES` (never decompressing more
+        than the smaller of the declared size and the cap, plus one byte)."""
         if len(record) < 9 + _CHUNK_HEAD.size or record[0] != _OP_CHUNK:
             raise ValueError("not a chunk record")
         _start, _end, size, crc, clen = _CHUNK_HEAD.unpack_from(record, 9)
+        if size > MAX_CHUNK_BYTES:
+            raise _ChunkTooLarge(f"declares {size} bytes uncompressed, more than the "
+                                 f"{MAX_CHUNK_BYTES} byte cap")
         p = 9 + _CHUNK_HEAD.size
         compression = record[p:p + clen].decode("utf-8", "replace")
         p += clen
@@ -386,29 +418,25 @@ class BagReader:
         data = record[p:p + dlen]
         if len(data) != dlen:
             raise ValueError("chunk data shorter than its length field")
-        if compression == "zstd":
-            import zstandard
-
-            try:
-                out = zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
-            except zstandard.ZstdError as exc:
-                raise ValueError(f"zstd: {exc}") from None
-        elif compression == "lz4":
-            import lz4.frame
-
-            try:
-                out = lz4.frame.decompress(data)
-            except RuntimeError as exc:
-                raise ValueError(f"lz4: {exc}") from None
-        elif compression == "":
-            out = bytes(data)
-        else:
-            raise ValueError(f"unknown compression {compression!r}")
+        out = _decompress(compression, data, size)
+        if len(out) > size:
+            raise ValueError(f"decompresses to more than its declared {size} bytes")
         if len(out) != size:
             raise ValueError(f"decompressed to {len(out)} bytes, expected {size}")
         if crc and zlib.crc32(out) != crc:
             raise ValueError("CRC mismatch")
         return out
+
+    def _note(self, problem: str) -> None:
+        if problem not in self.problems:
+            self.problems.append(problem)
+
+    def _refused(self, state: _FileState, offset: int, fh: Any, index_offsets: dict[int, int],
+                 index_length: int, why: str) -> None:
+        index = _read_message_index(fh, index_offsets, index_length)
+        lost = None if index is None else int(index[1].size)
+        what = f"{lost} messages lost" if lost is not None else "its messages lost"
+        self._note(f"{state.path}: chunk at byte {offset} {why}; skipped ({what})")
 
     def _chunk_block(self, state: _FileState, record: bytes, offset: int, fh: Any,
                      index_offsets: dict[int, int], index_length: int, scanning: bool
@@ -416,14 +444,12 @@ class BagReader:
         """The messages of one chunk record, or None (reported) if it cannot be read."""
         try:
             buf = self._chunk_payload(record)
+        except _ChunkTooLarge as exc:
+            self._refused(state, offset, fh, index_offsets, index_length, str(exc))
+            return None
         except (ValueError, struct.error) as exc:
-            index = _read_message_index(fh, index_offsets, index_length)
-            lost = None if index is None else int(index[1].size)
-            what = f"{lost} messages lost" if lost is not None else "its messages lost"
-            problem = (f"{state.path}: chunk at byte {offset} unreadable ({exc}); "
-                       f"skipped ({what})")
-            if problem not in self.problems:
-                self.problems.append(problem)
+            self._refused(state, offset, fh, index_offsets, index_length,
+                          f"unreadable ({exc})")
             return None
         checked = None
         if not scanning:
@@ -431,21 +457,44 @@ class BagReader:
             if index is not None:
                 checked = _check_positions(buf, *index)
         if checked is None:
-            return _block_at(buf, self._record_positions(state, buf, scanning))
+            return _block_at(buf, self._record_positions(state, buf, offset, scanning))
         return _block_at(buf, *checked)
 
-    def _record_positions(self, state: _FileState, buf: bytes, scanning: bool) -> np.ndarray:
-        """Offsets of the message records in a decompressed chunk (walking its records)."""
+    def _record_positions(self, state: _FileState, buf: bytes, offset: int,
+                          scanning: bool) -> np.ndarray:
+        """Offsets of the message records in a decompressed chunk (walking its records).
+
+        The walk stops at a record that cannot be one (an opcode MCAP does not define, a
+        length past the chunk's end): the rest of the chunk is not records, and it is
+        reported with what was found before it."""
         pos, n = 0, len(buf)
         unpack_rec = _REC.unpack_from
         out: list[int] = []
+        others = 0
         while pos + 9 <= n:
             op, length = unpack_rec(buf, pos)
-            if op == _OP_MESSAGE and length >= 22 and pos + 9 + length <= n:
+            if op not in _CHUNK_OPCODES or pos + 9 + length > n:
+                what = (f"an invalid opcode {op:#04x}" if op not in _CHUNK_OPCODES else
+                        f"a record of {length} bytes past its end")
+                self._note(f"{state.path}: chunk at byte {offset}: {what} at byte {pos} of "
+                           f"its {n} decompressed bytes; {len(out)} messages read before it, "
+                           "the rest of the chunk is skipped")
+                break
+            if op == _OP_MESSAGE and length >= 22:
                 out.append(pos)
-            elif op in (_OP_SCHEMA, _OP_CHANNEL) and scanning:
-                self._inner_record(state, op, buf[pos + 9:pos + 9 + length])
+            elif op in (_OP_SCHEMA, _OP_CHANNEL):
+                if scanning:
+                    self._inner_record(state, op, buf[pos + 9:pos + 9 + length])
+            else:
+                others += 1
             pos += 9 + length
+        else:
+            if pos != n:
+                self._note(f"{state.path}: chunk at byte {offset}: {n - pos} bytes after its "
+                           "last record are not a record; skipped")
+        if not out and n and others:
+            self._note(f"{state.path}: chunk at byte {offset}: its {n} decompressed bytes "
+                       f"hold no message ({others} other records)")
         return np.array(out, dtype=np.int64)
 
     # -- public iteration ---------------------------------------------------------------
@@ -504,6 +553,38 @@ class BagReader:
                                        block.publish_times_ns[sel], block.buffer,
                                        block.data_offsets[sel], block.data_lengths[sel],
                                        number)
+
+
+class _ChunkTooLarge(ValueError):
+    """A chunk past :data:`MAX_CHUNK_BYTES`."""
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    """Decompress a chunk's data, never producing more than ``size + 1`` bytes (``size`` is
+    at most :data:`MAX_CHUNK_BYTES`), so that a chunk that decompresses past its declared
+    size costs no more than that; raises ValueError."""
+    if compression == "zstd":
+        import zstandard
+
+        try:
+            if zstandard.frame_content_size(data) == size:
+                # the frame says its size: one call into a buffer of that size (bounded)
+                return zstandard.ZstdDecompressor().decompress(data)
+            with zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True
+                                                            ) as reader:
+                return reader.read(size + 1)
+        except zstandard.ZstdError as exc:
+            raise ValueError(f"zstd: {exc}") from None
+    if compression == "lz4":
+        import lz4.frame
+
+        try:
+            return lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+        except RuntimeError as exc:
+            raise ValueError(f"lz4: {exc}") from None
+    if compression == "":
+        return bytes(data)
+    raise ValueError(f"unknown compression {compression!r}")
 
 
 def _read_message_index(fh: Any, index_offsets: dict[int, int], index_length: int
