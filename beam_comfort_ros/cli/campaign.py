@@ -1,0 +1,609 @@
+"""``beam-comfort campaign INPUT... --out DIR``: many recordings x many car variants, on Dask.
+
+Every bag found in the INPUTs (bag directories, ``.mcap`` and ``.db3`` files, or folders
+searched for them) is replayed once for every combination of the ``--grid NAME=v1,v2,...``
+values, with ``--params``/``--set`` for the rest. Each run is :func:`.replay.replay`, the
+function ``beam-comfort replay`` calls, so a run's figures equal a single replay's. The runs go
+to a Dask distributed cluster: by default a local one on this machine (one single-threaded
+worker process per core, everything bound to 127.0.0.1, no dashboard), or an existing one with
+``--scheduler tcp://HOST:PORT`` (``docs/campaign.md``).
+
+Written to ``DIR``:
+
+``runs/<bag>/<variant>/``
+    the run's replay outputs (``summary.json``, ``comfort/``, plots) and ``run.json``, its row
+    of the table, written last: a run whose ``run.json`` says ``ok`` is done, and a second
+    call with the same ``--out`` skips it (``--force`` redoes every run).
+``campaign.csv``, ``campaign.parquet``
+    one row per run: ``bag, variant, status`` (``ok``/``failed``), ``error``, one column per
+    grid parameter (its contract name), ``a_v_m_rad, speed_mps, comfort_index_max,
+    sigma_d1_mm, distance_m, outputs``. Figures come from the run's ``summary.json`` ``final``
+    (``comfort_index_max`` = the largest c_I along the car; ``sigma_d1_mm`` and
+    ``distance_m`` are empty where the replay does not report them); ``outputs`` is the number
+    of outputs of the run. Floats are written with Python's ``repr``, so they read back to the
+    same double.
+``campaign.png``
+    the distribution of ``comfort_index_max`` per variant (box and points).
+
+A bag that cannot be replayed fails alone: its rows say why, the others are done; the exit
+code is 1 when any run failed, 0 when every run is ok, 2 for a usage error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..core.errors import BagError, BeamComfortError, ParameterError
+
+RESULT_COLUMNS = ("a_v_m_rad", "speed_mps", "comfort_index_max", "sigma_d1_mm", "distance_m",
+                  "outputs")
+RUN_FILE = "run.json"
+#: name of the variant when there is no ``--grid``
+BASE_VARIANT = "base"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "campaign", help="replay many recordings x car variants on a Dask cluster",
+        description="Replay every bag of the INPUTs once for every combination of the --grid "
+        "values, on a local Dask cluster or an existing one (--scheduler). Writes "
+        "DIR/campaign.csv, DIR/campaign.parquet, DIR/campaign.png and each run's files under "
+        "DIR/runs/. Exit 1 when any run failed.")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="bag directory, .mcap or .db3 file, or folder searched for bags")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--grid", metavar="NAME=V1,V2,...", action="append", default=[],
+                   help="values of one parameter to run every bag with (repeatable: every "
+                   "combination)")
+    p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
+                   dest="assignments", help="override one parameter for every run "
+                   "(repeatable)")
+    p.add_argument("--params", metavar="FILE", help="ROS 2 params file (config/comfort.yaml)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on this Dask scheduler (tcp://HOST:PORT) instead of a local "
+                   "cluster")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--force", action="store_true", help="redo runs already done")
+    p.add_argument("--no-plots", action="store_true", help="skip each run's PNG plots")
+    p.set_defaults(func=run)
+
+
+# -- what to run ----------------------------------------------------------------------------
+def split_values(text: str) -> list[str]:
+    """``v1,v2,...`` split at the commas outside brackets (``[0,6.5],[0,13]`` is two)."""
+    out, depth, current = [], 0, []
+    for ch in text:
+        if ch in "[(":
+            depth += 1
+        elif ch in "])":
+            depth -= 1
+        if ch == "," and depth == 0:
+            out.append("".join(current).strip())
+            current = []
+        else:
+            current.append(ch)
+    out.append("".join(current).strip())
+    return out
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One combination of grid values: its name and its ``NAME=VALUE`` assignments."""
+
+    name: str
+    assignments: tuple[str, ...]
+    #: grid parameter -> its value as the settings hold it
+    values: tuple[tuple[str, Any], ...]
+
+
+def variants(grid: Sequence[str], base: Any) -> tuple[list[str], list[Variant]]:
+    """The grid's parameter names and its variants (every combination, in the order given),
+    checked against ``base`` settings (ParameterError names the offending value)."""
+    from ..core.params import parse_assignment
+
+    axes: list[tuple[str, list[str]]] = []
+    for item in grid:
+        name, text = parse_assignment(item)
+        if any(name == n for n, _ in axes):
+            raise ParameterError("--grid", item, f"{name} is given twice")
+        values = split_values(text)
+        if not all(values):
+            raise ParameterError("--grid", item, "expected NAME=V1,V2,... with no empty value")
+        if len(set(values)) != len(values):
+            raise ParameterError("--grid", item, "a value is given twice")
+        axes.append((name, values))
+    names = [n for n, _ in axes]
+    if not axes:
+        return names, [Variant(BASE_VARIANT, (), ())]
+    out = []
+    for combo in itertools.product(*(values for _, values in axes)):
+        assignments = tuple(f"{n}={v}" for n, v in zip(names, combo, strict=True))
+        settings = base.replace(dict(zip(names, combo, strict=True)))
+        flat = settings.to_flat()
+        out.append(Variant(",".join(assignments), assignments,
+                           tuple((n, flat[n]) for n in names)))
+    return names, out
+
+
+def _is_bag(path: Path) -> bool:
+    from ..bag.storage import is_bag
+
+    return is_bag(path)
+
+
+def find_bags(inputs: Sequence[str], exclude: Path | None = None) -> list[Path]:
+    """The bags of the INPUTs, each once, in the order given (folders: sorted walk; a bag
+    directory is not searched inside; ``exclude`` and what is under it are left out)."""
+    found: list[Path] = []
+    excluded = exclude.resolve() if exclude is not None else None
+
+    def skip(p: Path) -> bool:
+        return excluded is not None and (p == excluded or excluded in p.parents)
+
+    for text in inputs:
+        path = Path(text)
+        if not path.exists():
+            raise BagError(f"{path}: no such file or directory")
+        if path.is_file() or (path / "metadata.yaml").is_file():
+            found.append(path.resolve())
+            continue
+        before = len(found)
+        for root, dirs, files in os.walk(path):
+            here = Path(root).resolve()
+            if skip(here):
+                dirs[:] = []
+                continue
+            if (here / "metadata.yaml").is_file():
+                found.append(here)
+                dirs[:] = []
+                continue
+            dirs.sort()
+            found.extend(here / f for f in sorted(files) if _is_bag(here / f))
+        if len(found) == before:
+            raise BagError(f"{path}: no bag found (no folder with metadata.yaml, no .mcap or "
+                           ".db3 file)")
+    unique: dict[Path, None] = dict.fromkeys(found)
+    return list(unique)
+
+
+def bag_labels(bags: Sequence[Path]) -> dict[Path, str]:
+    """A short unique name per bag for ``runs/<bag>/``: its name without suffix, or, where
+    two share it, its path with ``__`` between the parts below their common folder."""
+    def stem(p: Path) -> str:
+        return p.stem if p.suffix in (".mcap", ".db3") else p.name
+
+    names = [stem(p) for p in bags]
+    if len(set(names)) == len(names):
+        return dict(zip(bags, names, strict=True))
+    common = Path(os.path.commonpath([str(p.parent) for p in bags]))
+    labels = {}
+    for p in bags:
+        rel = p.relative_to(common)
+        labels[p] = "__".join((*rel.parts[:-1], stem(p)))
+    return labels
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run: a bag with a variant's settings, and where its files go."""
+
+    bag: str
+    bag_label: str
+    variant: str
+    assignments: tuple[str, ...]
+    out_dir: str
+    plots: bool
+
+    @property
+    def key(self) -> str:
+        return f"{self.bag_label}/{self.variant}"
+
+
+# -- one run (on a worker) ------------------------------------------------------------------
+def _number(value: Any) -> float | None:
+    if value is None or isinstance(value, bool):
+        return None
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    return number if math.isfinite(number) else None
+
+
+def row_from_summary(summary: Mapping[str, Any], outputs: int) -> dict[str, Any]:
+    """The result columns of a run from its ``summary.json`` (None where it has no value)."""
+    final = summary.get("final") or {}
+    ci = [_number(v) for v in final.get("comfort_index") or []]
+    ci = [v for v in ci if v is not None]
+    return {"a_v_m_rad": _number(final.get("a_v_m_rad")),
+            "speed_mps": _number(final.get("speed_mps")),
+            "comfort_index_max": max(ci) if ci else None,
+            "sigma_d1_mm": _number(final.get("sigma_d1_mm")),
+            "distance_m": _number(final.get("distance_m")),
+            "outputs": int(outputs)}
+
+
+def run_one(spec: RunSpec, params: str | None, assignments: Sequence[str]) -> dict[str, Any]:
+    """Replay one bag with one variant (what a worker runs); returns the run's row and writes
+    it to ``run.json`` in the run's folder. Never raises for a bad bag: the row says why."""
+    from .replay import load_settings, replay
+
+    t0 = time.perf_counter()
+    out = Path(spec.out_dir)
+    row: dict[str, Any] = {"bag": spec.bag, "variant": spec.variant}
+    try:
+        settings = load_settings(params, [*assignments, *spec.assignments])
+        result = replay(spec.bag, out, settings, plots=spec.plots, jobs=1)
+        row.update(status="ok", error="")
+        row.update(row_from_summary(result.summary, result.outputs))
+        if result.outputs == 0:
+            row.update(status="failed", error=f"{spec.bag}: no output could be computed "
+                       "(see summary.json notes)")
+    except BeamComfortError as exc:
+        row.update(status="failed", error=str(exc))
+    except Exception as exc:  # noqa: BLE001 - any crash of one run is that run's failure
+        row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
+    for column in RESULT_COLUMNS:
+        row.setdefault(column, None)
+    row["wall_s"] = time.perf_counter() - t0
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = out / f".{RUN_FILE}.{os.getpid()}"
+        tmp.write_text(json.dumps({"row": row, "assignments": list(assignments),
+                                   "params": params, "variant": list(spec.assignments)},
+                                  indent=1, allow_nan=False) + "\n")
+        tmp.replace(out / RUN_FILE)
+    except OSError as exc:
+        row.update(status="failed", error=f"{out}: cannot write: {exc}")
+    return row
+
+
+def done_row(spec: RunSpec, params: str | None, assignments: Sequence[str]
+             ) -> dict[str, Any] | None:
+    """The row of a run already done with the same inputs (``run.json`` says ok), else None."""
+    try:
+        doc = json.loads((Path(spec.out_dir) / RUN_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict):
+        return None
+    row = doc.get("row")
+    if not isinstance(row, dict) or row.get("status") != "ok" or row.get("bag") != spec.bag:
+        return None
+    if doc.get("assignments") != list(assignments) or doc.get("params") != params or \
+            doc.get("variant") != list(spec.assignments):
+        return None
+    return row
+
+
+# -- the cluster ----------------------------------------------------------------------------
+class Cluster:
+    """A Dask client on ``scheduler`` or on a local cluster made for the campaign: one
+    single-threaded worker process per core (or ``workers``), scheduler, workers and nannies
+    listening on 127.0.0.1 only, no dashboard."""
+
+    def __init__(self, scheduler: str | None, workers: int | None) -> None:
+        import logging
+
+        from distributed import Client, LocalCluster
+
+        self.cluster = None
+        try:
+            if scheduler:
+                self.client = Client(scheduler, timeout=30)
+            else:
+                n = workers if workers else (os.cpu_count() or 1)
+                # the scheduler's HTTP server (health, metrics) runs even without the
+                # dashboard: on a free port of 127.0.0.1 too
+                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                            host="127.0.0.1",
+                                            dashboard_address="127.0.0.1:0",
+                                            silence_logs=logging.ERROR)
+                self.client = Client(self.cluster)
+        except OSError as exc:
+            self.close()
+            raise BagError(f"cannot connect to the Dask scheduler {scheduler}: {exc}") from None
+        except Exception:
+            self.close()
+            raise
+
+    @property
+    def description(self) -> str:
+        workers = self.client.scheduler_info(n_workers=-1).get("workers", {})
+        where = "local cluster" if self.cluster is not None else \
+            f"scheduler {self.client.scheduler.address}"
+        return f"{where}, {len(workers)} workers"
+
+    def close(self) -> None:
+        client = getattr(self, "client", None)
+        if client is not None:
+            client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+# -- progress -------------------------------------------------------------------------------
+class RunProgress:
+    """Runs done / total with the elapsed time and an ETA: a bar redrawn in place on a TTY, a
+    line per finished run otherwise."""
+
+    def __init__(self, total: int, stream: Any = None) -> None:
+        self.total = total
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.done = 0
+        self.failed = 0
+        self._start = time.monotonic()
+
+    def _eta(self) -> str:
+        elapsed = time.monotonic() - self._start
+        if self.done == 0:
+            return "ETA -"
+        return f"ETA {elapsed / self.done * (self.total - self.done):.0f} s"
+
+    def update(self, row: Mapping[str, Any], worker: str = "") -> None:
+        self.done += 1
+        self.failed += row.get("status") != "ok"
+        elapsed = time.monotonic() - self._start
+        if self.tty:
+            width = 30
+            frac = self.done / max(self.total, 1)
+            bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
+            self.stream.write(f"\rcampaign [{bar}] {self.done}/{self.total} runs, "
+                              f"{self.failed} failed, {elapsed:.0f} s, {self._eta()}\x1b[K")
+        else:
+            where = f" on {worker}" if worker else ""
+            why = f": {row.get('error')}" if row.get("status") != "ok" else ""
+            self.stream.write(f"run {self.done}/{self.total} {row.get('status')} "
+                              f"{row.get('bag')} {row.get('variant')}{where} "
+                              f"({elapsed:.1f} s, {self._eta()}){why}\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+# -- outputs --------------------------------------------------------------------------------
+def table_columns(grid_names: Sequence[str]) -> list[str]:
+    return ["bag", "variant", "status", "error", *grid_names, *RESULT_COLUMNS]
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, list | tuple):
+        return json.dumps(list(value))
+    return str(value)
+
+
+def write_tables(out: Path, rows: Sequence[Mapping[str, Any]], grid_names: Sequence[str]
+                 ) -> None:
+    """``campaign.csv`` and ``campaign.parquet``."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    columns = table_columns(grid_names)
+    with open(out / "campaign.csv", "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(columns)
+        for row in rows:
+            writer.writerow([_cell(row.get(c)) for c in columns])
+    types = {"bag": pa.string(), "variant": pa.string(), "status": pa.string(),
+             "error": pa.string(), "outputs": pa.int64()}
+    fields = []
+    for c in columns:
+        if c in types:
+            fields.append(pa.field(c, types[c]))
+        elif c in RESULT_COLUMNS:
+            fields.append(pa.field(c, pa.float64()))
+        else:  # a grid parameter: its values' own type
+            sample = next((r.get(c) for r in rows if r.get(c) is not None), None)
+            if isinstance(sample, bool):
+                fields.append(pa.field(c, pa.bool_()))
+            elif isinstance(sample, int | float):
+                fields.append(pa.field(c, pa.float64()))
+            elif isinstance(sample, list | tuple):
+                fields.append(pa.field(c, pa.list_(pa.float64())))
+            else:
+                fields.append(pa.field(c, pa.string()))
+    schema = pa.schema(fields)
+    data = {}
+    for f in schema:
+        values = [row.get(f.name) for row in rows]
+        if pa.types.is_string(f.type):
+            values = [None if v is None else str(v) for v in values]
+        elif pa.types.is_float64(f.type):
+            values = [None if v is None else float(v) for v in values]
+        data[f.name] = values
+    pq.write_table(pa.Table.from_pydict(data, schema=schema), out / "campaign.parquet")
+
+
+def write_plot(out: Path, rows: Sequence[Mapping[str, Any]], variant_names: Sequence[str]
+               ) -> None:
+    """``campaign.png``: ``comfort_index_max`` per variant, box plot with the runs as points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    data = [[float(r["comfort_index_max"]) for r in rows
+             if r.get("variant") == v and r.get("status") == "ok"
+             and r.get("comfort_index_max") is not None] for v in variant_names]
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(variant_names) + 2), 4.5))
+    positions = np.arange(1, len(variant_names) + 1)
+    kept = [(p, d) for p, d in zip(positions, data, strict=True) if d]
+    if kept:
+        ax.boxplot([d for _, d in kept], positions=[p for p, _ in kept], widths=0.5,
+                   showfliers=False)
+    rng = np.random.default_rng(0)
+    for p, d in kept:
+        ax.plot(p + rng.uniform(-0.12, 0.12, len(d)), d, "o", ms=4, alpha=0.6, color="C0")
+    ax.set_xticks(positions)
+    ax.set_xticklabels([v.replace(",", "\n") for v in variant_names], fontsize=8)
+    ax.set_xlim(0.4, len(variant_names) + 0.6)
+    ax.set_ylabel("max comfort index c_I along the car")
+    n_bags = len({r.get("bag") for r in rows})
+    ax.set_title(f"Comfort index per variant ({n_bags} recordings)")
+    fig.tight_layout()
+    fig.savefig(out / "campaign.png", dpi=110)
+    plt.close(fig)
+
+
+# -- the command ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CampaignResult:
+    rows: list[dict[str, Any]]
+    skipped: int
+    ran: int
+    wall_s: float
+
+    @property
+    def failed(self) -> int:
+        return sum(r.get("status") != "ok" for r in self.rows)
+
+
+def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] = (),
+             assignments: Sequence[str] = (), params: str | None = None,
+             scheduler: str | None = None, workers: int | None = None, force: bool = False,
+             plots: bool = True, progress: RunProgress | None = None,
+             stream: Any = None) -> CampaignResult:
+    """Run the campaign and write its outputs (see the module docstring).
+
+    Raises
+    ------
+    ParameterError
+        For a bad ``--grid``/``--set``/``--workers`` value (before anything runs).
+    BagError
+        An INPUT that does not exist or holds no bag, an output folder that cannot be
+        written, a scheduler that cannot be reached.
+    """
+    from .replay import load_settings
+
+    t0 = time.perf_counter()
+    if workers is not None and (isinstance(workers, bool) or workers < 1):
+        raise ParameterError("--workers", workers, "must be a positive number of processes")
+    if workers is not None and scheduler:
+        raise ParameterError("--workers", workers, "applies to the local cluster only; the "
+                             "cluster of --scheduler has its own workers")
+    if scheduler is not None and "://" not in scheduler:
+        raise ParameterError("--scheduler", scheduler, "expected an address like "
+                             "tcp://HOST:PORT")
+    base = load_settings(params, list(assignments))
+    grid_names, variant_list = variants(grid, base)
+    out = Path(out_dir).resolve()
+    bags = find_bags(inputs, exclude=out)
+    labels = bag_labels(bags)
+    params_path = str(Path(params).resolve()) if params else None
+    specs = [RunSpec(str(bag), labels[bag], v.name, v.assignments,
+                     str(out / "runs" / labels[bag] / v.name), plots)
+             for bag in bags for v in variant_list]
+    grid_values = {v.name: dict(v.values) for v in variant_list}
+    try:
+        (out / "runs").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BagError(f"{out}: cannot create output directory: {exc}") from None
+
+    rows: dict[str, dict[str, Any]] = {}
+    todo = []
+    for spec in specs:
+        row = None if force else done_row(spec, params_path, list(assignments))
+        if row is not None:
+            rows[spec.key] = row
+        else:
+            todo.append(spec)
+    stream = stream if stream is not None else sys.stderr
+    print(f"campaign: {len(bags)} bags x {len(variant_list)} variants = {len(specs)} runs; "
+          f"{len(rows)} already done, {len(todo)} to run", file=stream, flush=True)
+    if todo:
+        progress = progress if progress is not None else RunProgress(len(todo), stream)
+        cluster = Cluster(scheduler, workers)
+        try:
+            print(f"campaign: on {cluster.description}", file=stream, flush=True)
+            rows.update(_run_all(cluster.client, todo, params_path, list(assignments),
+                                 progress))
+        finally:
+            progress.close()
+            cluster.close()
+    ordered = []
+    for spec in specs:
+        row = dict(rows[spec.key])
+        row.update(grid_values[spec.variant])
+        ordered.append(row)
+    write_tables(out, ordered, grid_names)
+    write_plot(out, ordered, [v.name for v in variant_list])
+    return CampaignResult(ordered, skipped=len(specs) - len(todo), ran=len(todo),
+                          wall_s=time.perf_counter() - t0)
+
+
+def _run_all(client: Any, todo: Sequence[RunSpec], params: str | None,
+             assignments: list[str], progress: RunProgress) -> dict[str, dict[str, Any]]:
+    """Submit every run and collect the rows as they finish. A run whose worker dies is
+    redone elsewhere by the scheduler; one that kills every worker it is given (Dask's
+    ``allowed-failures``) fails with that reason."""
+    from distributed import as_completed
+
+    futures = {}
+    for spec in todo:
+        future = client.submit(run_one, spec, params, assignments, pure=False,
+                               key=f"campaign-run-{spec.key}-{time.time_ns()}")
+        futures[future] = spec
+    rows: dict[str, dict[str, Any]] = {}
+    for future in as_completed(futures):
+        spec = futures[future]
+        worker = ""
+        try:
+            row = future.result()
+            who = client.who_has([future]).get(future.key) or ()
+            worker = next(iter(who), "")
+        except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run's own failure
+            row = {"bag": spec.bag, "variant": spec.variant, "status": "failed",
+                   "error": f"{type(exc).__name__}: {exc}"}
+            for column in RESULT_COLUMNS:
+                row.setdefault(column, None)
+        rows[spec.key] = row
+        progress.update(row, worker)
+        future.release()
+    return rows
+
+
+def run(args: argparse.Namespace) -> int:
+    result = campaign(args.inputs, args.out, grid=args.grid, assignments=args.assignments,
+                      params=args.params, scheduler=args.scheduler, workers=args.workers,
+                      force=args.force, plots=not args.no_plots)
+    ok = len(result.rows) - result.failed
+    print(f"campaign: {ok} ok, {result.failed} failed, {result.skipped} skipped (done before) "
+          f"of {len(result.rows)} runs in {result.wall_s:.1f} s -> {args.out}/campaign.csv",
+          file=sys.stderr)
+    for row in result.rows:
+        if row.get("status") != "ok":
+            print(f"beam-comfort campaign: failed: {row.get('bag')} {row.get('variant')}: "
+                  f"{row.get('error')}", file=sys.stderr)
+    return 1 if result.failed else 0
+
+
+def read_table(path: str | Path) -> list[dict[str, str]]:
+    """The rows of a ``campaign.csv`` as dictionaries of strings."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def rows_by_run(rows: Iterable[Mapping[str, Any]]) -> dict[tuple[str, str], Mapping[str, Any]]:
+    """Rows keyed by ``(bag, variant)``."""
+    return {(str(r["bag"]), str(r["variant"])): r for r in rows}

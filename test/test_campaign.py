@@ -1,0 +1,351 @@
+"""``beam-comfort campaign``: bags x grid variants on Dask, local cluster and a real
+``dask scheduler`` with ``dask worker`` processes (one of them killed mid-campaign).
+
+Everything listens on 127.0.0.1 (checked: every listening socket of the processes, psutil):
+the local cluster is made with ``host="127.0.0.1"`` and its HTTP server on a free port of
+127.0.0.1; the test cluster's processes get ``--host 127.0.0.1 --no-dashboard
+--dashboard-address 127.0.0.1:0`` (Dask has no configuration key for the listening host, the
+flags are what sets it).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pyarrow.parquet as pq
+import pytest
+from sqlite3_bags import convert_to_sqlite3
+
+from beam_comfort_ros.cli.campaign import (
+    bag_labels,
+    find_bags,
+    read_table,
+    rows_by_run,
+    split_values,
+    variants,
+)
+from beam_comfort_ros.cli.main import main
+from beam_comfort_ros.cli.replay import load_settings, replay
+from beam_comfort_ros.cli.synth import write_bag
+from beam_comfort_ros.core.errors import ParameterError
+from beam_comfort_ros.core.params import Settings
+from beam_comfort_ros.core.synth import synthesize
+
+SETS = ["estimation.window_s=12", "estimation.segment_s=2"]
+GRID = "car.length_m=20,24"
+DASK = str(Path(sys.executable).with_name("dask"))
+FIGURES = ("a_v_m_rad", "speed_mps", "comfort_index_max")
+#: the HTTP server of a scheduler or worker (health, metrics) starts even with --no-dashboard,
+#: on :8787 (all interfaces) by default: give it a free port of 127.0.0.1
+LOCAL_ANY = "127.0.0.1:0"
+
+
+def _set_args() -> list[str]:
+    return [a for s in SETS for a in ("--set", s)]
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory) -> Path:
+    """Three recordings (two MCAP, one sqlite3) in nested folders, and a broken file."""
+    root = tmp_path_factory.mktemp("bags")
+    (root / "train_a").mkdir()
+    (root / "train_b").mkdir()
+    for i, where in ((1, "train_a"), (2, "train_b")):
+        rec = synthesize(seconds=20.0, rate_hz=200.0, seed=i, a_v_m_rad=5e-7 * i)
+        write_bag(rec, root / where / f"run{i}")
+    convert_to_sqlite3(root / "train_a" / "run1", root / "train_b" / "old_run")
+    (root / "train_b" / "broken.mcap").write_bytes(b"this is not an MCAP file")
+    return root
+
+
+def _single(bag: str, variant: str, tmp: Path) -> dict:
+    """The figures of one ``beam-comfort replay`` of the same bag with the same settings."""
+    extra = [] if variant == "base" else variant.split(",")
+    settings = load_settings(None, [*SETS, *extra])
+    result = replay(bag, tmp / f"{abs(hash((bag, variant)))}", settings, plots=False, jobs=1)
+    final = result.summary["final"]
+    return {"a_v_m_rad": final["a_v_m_rad"], "speed_mps": final["speed_mps"],
+            "comfort_index_max": max(final["comfort_index"]), "outputs": result.outputs}
+
+
+def _check_equal_to_single_replays(rows: list[dict], tmp: Path) -> None:
+    for row in rows:
+        if row["status"] != "ok":
+            continue
+        want = _single(row["bag"], row["variant"], tmp)
+        for name in FIGURES:
+            assert float(row[name]) == want[name], (row, name)  # bit for bit (repr in csv)
+        assert int(row["outputs"]) == want["outputs"]
+
+
+def test_grid_values_and_bag_discovery(bags: Path, tmp_path: Path) -> None:
+    assert split_values("20,24") == ["20", "24"]
+    assert split_values("[0,6.5],[0, 13]") == ["[0,6.5]", "[0, 13]"]
+    names, vs = variants([GRID, "speed.fixed_mps=50,70"], Settings())
+    assert names == ["car.length_m", "speed.fixed_mps"]
+    assert [v.name for v in vs] == [
+        "car.length_m=20,speed.fixed_mps=50", "car.length_m=20,speed.fixed_mps=70",
+        "car.length_m=24,speed.fixed_mps=50", "car.length_m=24,speed.fixed_mps=70"]
+    assert dict(vs[-1].values) == {"car.length_m": 24.0, "speed.fixed_mps": 70.0}
+    for bad, words in (("car.length_m=20,,24", "no empty value"),
+                       ("car.length_m=20,20", "given twice"),
+                       ("car.lenght_m=20", "car.lenght_m"),
+                       ("car.length_m=-3", "car.length_m")):
+        with pytest.raises(ParameterError, match=words):
+            variants([bad], Settings())
+    found = find_bags([str(bags)])
+    assert [p.relative_to(bags).as_posix() for p in found] == [
+        "train_a/run1", "train_b/broken.mcap", "train_b/old_run", "train_b/run2"]
+    labels = bag_labels(found)
+    assert sorted(labels.values()) == ["broken", "old_run", "run1", "run2"]
+    twins = bag_labels([bags / "a" / "x", bags / "b" / "x.mcap"])
+    assert sorted(twins.values()) == ["a__x", "b__x"]
+    # the output folder is not searched (its runs hold comfort/ bags)
+    out = bags / "train_a" / "campaign_out"
+    (out / "runs" / "r").mkdir(parents=True)
+    (out / "runs" / "r" / "metadata.yaml").write_text("x")
+    try:
+        assert find_bags([str(bags)], exclude=out) == found
+    finally:
+        import shutil
+
+        shutil.rmtree(out)
+
+
+def test_usage_errors(bags: Path, tmp_path: Path, capsys) -> None:
+    out = str(tmp_path / "o")
+    assert main(["campaign", str(bags), "--out", out, "--grid", "car.length_m=1,x"]) == 2
+    assert "car.length_m" in capsys.readouterr().err
+    assert main(["campaign", str(tmp_path / "nothing"), "--out", out]) == 1
+    assert "no such file or directory" in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["campaign", str(empty), "--out", out]) == 1
+    assert "no bag found" in capsys.readouterr().err
+    assert main(["campaign", str(bags), "--out", out, "--workers", "0"]) == 2
+    assert main(["campaign", str(bags), "--out", out, "--scheduler", "tcp://127.0.0.1:9",
+                 "--workers", "2"]) == 2
+    assert main(["campaign", str(bags), "--out", out, "--scheduler", "127.0.0.1:9"]) == 2
+
+
+def test_local_cluster_campaign_resume_and_force(bags: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "campaign"
+    args = ["campaign", str(bags), "--out", str(out), "--grid", GRID, *_set_args(),
+            "--workers", "2", "--no-plots"]
+    assert main(args) == 1  # the broken bag's runs failed, the others are done
+    err = capsys.readouterr().err
+    assert "4 bags x 2 variants = 8 runs; 0 already done, 8 to run" in err
+    assert "on local cluster, 2 workers" in err
+    rows = read_table(out / "campaign.csv")
+    assert list(rows[0]) == ["bag", "variant", "status", "error", "car.length_m", "a_v_m_rad",
+                             "speed_mps", "comfort_index_max", "sigma_d1_mm", "distance_m",
+                             "outputs"]
+    assert len(rows) == 8 and len(rows_by_run(rows)) == 8
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert [Path(r["bag"]).name for r in failed] == ["broken.mcap"] * 2
+    assert all("not an MCAP file" in r["error"] for r in failed)
+    assert all(r["a_v_m_rad"] == "" for r in failed)
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert len(ok) == 6 and all(r["error"] == "" and int(r["outputs"]) > 0 for r in ok)
+    assert {r["car.length_m"] for r in rows} == {"20.0", "24.0"}
+    # sigma_d1_mm and distance_m: empty while the replay does not report them
+    assert all(r["sigma_d1_mm"] == "" and r["distance_m"] == "" for r in rows)
+    _check_equal_to_single_replays(rows, tmp_path)
+    # the sqlite3 twin gives the MCAP bag's figures
+    by = {(Path(r["bag"]).name, r["variant"]): r for r in rows}
+    for v in ("car.length_m=20", "car.length_m=24"):
+        for name in FIGURES:
+            assert by[("old_run", v)][name] == by[("run1", v)][name]
+    table = pq.read_table(out / "campaign.parquet").to_pylist()
+    assert [t["bag"] for t in table] == [r["bag"] for r in rows]
+    for t, r in zip(table, rows, strict=True):
+        for name in FIGURES:
+            assert (t[name] is None and r[name] == "") or t[name] == float(r[name])
+        assert t["sigma_d1_mm"] is None or math.isnan(t["sigma_d1_mm"])
+    assert (out / "campaign.png").stat().st_size > 1000
+    run_dir = out / "runs" / "run2" / "car.length_m=24"
+    assert json.loads((run_dir / "summary.json").read_text())["timeline"]
+    assert (run_dir / "comfort" / "metadata.yaml").is_file()
+
+    # a second call skips what is done (the failed runs are tried again)
+    stamp = (run_dir / "summary.json").stat().st_mtime_ns
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "8 runs; 6 already done, 2 to run" in err
+    assert (run_dir / "summary.json").stat().st_mtime_ns == stamp
+    assert read_table(out / "campaign.csv") == rows
+    # --force redoes every run, with the same figures
+    assert main([*args, "--force"]) == 1
+    assert "8 runs; 0 already done, 8 to run" in capsys.readouterr().err
+    assert (run_dir / "summary.json").stat().st_mtime_ns != stamp
+    again = read_table(out / "campaign.csv")
+    assert [{k: v for k, v in r.items()} for r in again] == rows
+    # another --set is another campaign: nothing is taken from the runs done before
+    assert main(["campaign", str(bags / "train_a"), "--out", str(out), "--grid", GRID,
+                 "--set", "estimation.window_s=10", "--set", "estimation.segment_s=2",
+                 "--workers", "1", "--no-plots"]) == 0
+    assert "2 runs; 0 already done, 2 to run" in capsys.readouterr().err
+
+
+# -- a real Dask cluster --------------------------------------------------------------------
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _listening(pid: int) -> list[str]:
+    out = []
+    for proc in [psutil.Process(pid), *psutil.Process(pid).children(recursive=True)]:
+        for c in proc.net_connections(kind="inet"):
+            if c.status == psutil.CONN_LISTEN:
+                out.append(c.laddr.ip)
+    return out
+
+
+class DaskCluster:
+    """``dask scheduler`` and N ``dask worker`` processes on 127.0.0.1."""
+
+    def __init__(self, n_workers: int, tmp: Path) -> None:
+        self.address = f"tcp://127.0.0.1:{_free_port()}"
+        env = dict(os.environ)
+        self.logs = tmp
+        self.procs: list[subprocess.Popen] = []
+        self.scheduler = self._start("scheduler", [DASK, "scheduler", "--host", "127.0.0.1",
+                                                    "--port", self.address.rsplit(":", 1)[1],
+                                                    "--no-dashboard", "--no-jupyter",
+                                                    "--dashboard-address", LOCAL_ANY], env)
+        self.workers = [self._start(f"worker{i}", [
+            DASK, "worker", self.address, "--host", "127.0.0.1", "--no-dashboard",
+            "--dashboard-address", LOCAL_ANY, "--nthreads", "1", "--nworkers", "1",
+            "--no-nanny", "--name", f"w{i}"], env)
+            for i in range(n_workers)]
+        from distributed import Client
+
+        deadline = time.monotonic() + 60
+        with Client(self.address, timeout=60) as client:
+            while len(client.scheduler_info(n_workers=-1)["workers"]) < n_workers:
+                assert time.monotonic() < deadline, self.log_text()
+                time.sleep(0.2)
+            self.worker_addresses = {info["name"]: addr for addr, info in
+                                     client.scheduler_info(n_workers=-1)["workers"].items()}
+
+    def _start(self, name: str, cmd: list[str], env: dict) -> subprocess.Popen:
+        log = open(self.logs / f"{name}.log", "w")  # noqa: SIM115 - closed with the process
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
+        self.procs.append(proc)
+        return proc
+
+    def log_text(self) -> str:
+        return "\n".join(p.read_text() for p in sorted(self.logs.glob("*.log")))
+
+    def stop(self) -> None:
+        for proc in reversed(self.procs):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in self.procs:
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.fixture
+def dask_cluster(tmp_path: Path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    cluster = DaskCluster(2, logs)
+    try:
+        yield cluster
+    finally:
+        cluster.stop()
+
+
+def test_local_cluster_listens_on_loopback_only() -> None:
+    from beam_comfort_ros.cli.campaign import Cluster
+
+    cluster = Cluster(None, 1)
+    try:
+        addresses = _listening(os.getpid())
+        assert len(addresses) >= 3 and set(addresses) == {"127.0.0.1"}, addresses
+        assert "local cluster, 1 workers" in cluster.description
+    finally:
+        cluster.close()
+
+
+def test_campaign_through_a_scheduler(bags: Path, dask_cluster: DaskCluster, tmp_path: Path,
+                                      capsys) -> None:
+    for proc in dask_cluster.procs:
+        addresses = _listening(proc.pid)
+        assert addresses and set(addresses) == {"127.0.0.1"}, addresses
+    out = tmp_path / "campaign"
+    code = main(["campaign", str(bags / "train_a"), str(bags / "train_b" / "run2"),
+                 str(bags / "train_b" / "old_run"), "--out", str(out), "--grid", GRID,
+                 *_set_args(), "--scheduler", dask_cluster.address, "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert f"on scheduler {dask_cluster.address}, 2 workers" in err
+    rows = read_table(out / "campaign.csv")
+    assert len(rows) == 6 and all(r["status"] == "ok" for r in rows)
+    assert len(rows_by_run(rows)) == 6
+    _check_equal_to_single_replays(rows, tmp_path)
+    # both workers took runs
+    used = {line.split(" on ")[1].split(" ")[0] for line in err.splitlines()
+            if line.startswith("run ")}
+    assert used == set(dask_cluster.worker_addresses.values())
+
+
+def test_worker_killed_mid_campaign_loses_and_doubles_nothing(tmp_path: Path,
+                                                              dask_cluster: DaskCluster
+                                                              ) -> None:
+    root = tmp_path / "many"
+    root.mkdir()
+    for i in range(6):
+        rec = synthesize(seconds=40.0, rate_hz=500.0, seed=10 + i, a_v_m_rad=6e-7)
+        write_bag(rec, root / f"r{i}.mcap", bare_mcap=True)
+    out = tmp_path / "campaign"
+    proc = subprocess.Popen(
+        [str(Path(sys.executable).with_name("beam-comfort")), "campaign", str(root), "--out",
+         str(out), "--grid", GRID, *_set_args(), "--scheduler", dask_cluster.address,
+         "--no-plots"], stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    victim_name = "w1"
+    victim = dask_cluster.workers[1]
+    victim_address = dask_cluster.worker_addresses[victim_name]
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            # once the victim has finished a run, it is working on its next one: kill it
+            if line.startswith("run ") and f" on {victim_address} " in line:
+                victim.send_signal(signal.SIGKILL)
+                victim.wait(20)
+                break
+        _, rest = proc.communicate(timeout=300)
+        lines.extend(rest.splitlines(keepends=True))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = "".join(lines)
+    assert victim.returncode == -signal.SIGKILL, text
+    assert proc.returncode == 0, text
+    runs = [ln for ln in lines if ln.startswith("run ")]
+    assert len(runs) == 12, text
+    rows = read_table(out / "campaign.csv")
+    assert len(rows) == 12 and len(rows_by_run(rows)) == 12
+    assert all(r["status"] == "ok" for r in rows), rows
+    killed_at = next(i for i, ln in enumerate(runs) if f" on {victim_address} " in ln)
+    assert killed_at < 11  # runs were left when the worker died
+    assert all(f" on {victim_address} " not in ln for ln in runs[killed_at + 1:])
+    _check_equal_to_single_replays(rows, tmp_path)
