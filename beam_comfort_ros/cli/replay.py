@@ -65,7 +65,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="1: one process; 2: read and decode in a second process (default: 2 "
-                   "on a multi-core machine; same outputs)")
+                   "on a multi-core machine for a bag of 120000 messages or more; same "
+                   "outputs)")
     p.set_defaults(func=run)
 
 
@@ -229,11 +230,20 @@ def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[D
         yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch), samples)
 
 
-def default_jobs() -> int:
+#: below this many messages replay runs in one process by default: forking the reading
+#: process costs more than it saves on a short bag (measured: docs/performance.md, "Fast
+#: start"; about one minute of 2 x 1 kHz journal boxes)
+FORK_MIN_MESSAGES = 120_000
+
+
+def default_jobs(messages: int | None = None) -> int:
     """Processes replay uses by default: 2 (reading and decoding apart) on a multi-core
-    machine, else 1."""
+    machine for a bag of at least :data:`FORK_MIN_MESSAGES` messages (or of unknown size),
+    else 1."""
     import os
 
+    if messages is not None and messages < FORK_MIN_MESSAGES:
+        return 1
     return 2 if (os.cpu_count() or 1) > 1 else 1
 
 
@@ -246,7 +256,8 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
     ``on_progress(done_messages, total_messages, outputs)`` is called after every group of
     chunks (:data:`GROUP_MESSAGES`). ``jobs=2`` reads and decodes the recording in a second
     (forked) process while this one runs the pipeline; ``jobs=1`` does everything here. The
-    outputs are the same; the default is :func:`default_jobs`, and one process is used where
+    outputs are the same; the default is :func:`default_jobs` (one process for a bag of fewer
+    than :data:`FORK_MIN_MESSAGES` messages), and one process is used where
     forking is not safe (:func:`~beam_comfort_ros.cli.prefetch.can_fork`).
 
     Raises
@@ -259,6 +270,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
     from ..bag.storage import open_bag
     from .prefetch import ForkedProducer, can_fork
 
+    auto_jobs = jobs is None
     jobs = default_jobs() if jobs is None else jobs
     if isinstance(jobs, bool) or jobs not in (1, 2):
         raise ParameterError("--jobs", jobs, "must be 1 (one process) or 2 (reading and "
@@ -269,6 +281,8 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
                              "the three input topics must differ")
     t_start = time.perf_counter()
     reader = open_bag(bag)
+    if auto_jobs:
+        jobs = default_jobs(reader.message_count)
     inputs = {
         front_topic: _Input(front_topic, cdr.IMU_TYPE, "front"),
         rear_topic: _Input(rear_topic, cdr.IMU_TYPE, "rear"),

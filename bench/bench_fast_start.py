@@ -1,0 +1,179 @@
+"""Start-up benchmark of ``beam-comfort replay`` on short recordings: the whole process as a
+user times it, against the ``deserialize_message`` loop of the same messages (same run).
+
+For synthetic 2 x 1 kHz recordings of several lengths (``beam-comfort synth``; 10 s to 3 min
+by default, and a 10-min one to check that long bags do not lose) it measures, alternating
+the jobs, ``--repeat`` times each:
+
+* ``anchor``: ``for msg in BagReader(bag).messages(inputs): deserialize_message(...)`` in a
+  process of its own, the loop alone timed (as in ``bench/bench_replay.py``);
+* ``replay``: ``beam-comfort replay BAG --out DIR --no-plots`` as a subprocess, from start to
+  exit (interpreter, imports, reading, pipeline, outputs), with its default number of
+  processes, and with ``--jobs 1`` and ``--jobs 2`` (what the fork threshold is chosen from).
+
+It also runs one replay under ``python -X importtime`` and lists what the replay imports:
+total import time, the largest modules, and whether rclpy, SciPy or matplotlib are among
+them. Results go to ``docs/bench_fast_start.md``.
+
+The child processes run with bytecode caching on (``PYTHONDONTWRITEBYTECODE`` removed from
+their environment, one warm-up run first), as for any pip-installed package; this machine's
+default environment sets it, which makes every start compile the package's own modules again.
+
+Usage: ``python bench/bench_fast_start.py [--seconds 10,30,60,180] [--long-seconds 600]
+[--repeat 3]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+
+from bench_replay import _JOB as _ANCHOR_JOB  # noqa: E402 - the same anchor job
+
+EXE = str(Path(sys.executable).with_name("beam-comfort"))
+HEAVY = ("rclpy", "scipy", "matplotlib")
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env.setdefault("AMENT_PREFIX_PATH", str(Path(sys.executable).parent.parent))
+    env.setdefault("MPLBACKEND", "Agg")
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
+def make_bag(path: Path, seconds: float) -> None:
+    subprocess.run([EXE, "synth", str(path), "--seconds", str(seconds), "--rate-hz", "1000",
+                    "--overwrite"], check=True, env=_env(), stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+
+
+def anchor(bag: Path, out: Path) -> dict[str, float]:
+    proc = subprocess.run([sys.executable, "-c", _ANCHOR_JOB, "anchor", str(bag), str(out)],
+                          capture_output=True, text=True, env=_env(), check=True)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def whole_replay(bag: Path, out: Path, jobs: str | None) -> float:
+    cmd = [EXE, "replay", str(bag), "--out", str(out), "--no-plots"]
+    if jobs:
+        cmd += ["--jobs", jobs]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=_env(), check=False)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"{cmd} failed:\n{proc.stderr}")
+    return wall
+
+
+def import_profile(bag: Path, out: Path) -> dict[str, object]:
+    """``-X importtime`` of one one-process replay: totals and the largest modules."""
+    proc = subprocess.run([sys.executable, "-X", "importtime", "-m", "beam_comfort_ros.cli.main",
+                           "replay", str(bag), "--out", str(out), "--no-plots", "--jobs", "1"],
+                          capture_output=True, text=True, env=_env(), check=True)
+    rows = []
+    for line in proc.stderr.splitlines():
+        if not line.startswith("import time:") or "self [us]" in line:
+            continue
+        _, self_us, cum_us, name = (part.strip() for part in
+                                    line.replace("import time:", "|").split("|"))
+        depth = (len(line.split("|")[2]) - len(line.split("|")[2].lstrip()) - 1) // 2
+        rows.append((name, int(self_us), int(cum_us), depth))
+    top = [r for r in rows if r[3] == 0]
+    total_us = sum(r[1] for r in rows)
+    names = {r[0] for r in rows}
+    return {"modules": len(rows), "total_ms": total_us / 1000,
+            "heavy": {h: any(n == h or n.startswith(h + ".") for n in names) for h in HEAVY},
+            "top": sorted(((r[0], r[2] / 1000) for r in top), key=lambda x: -x[1])[:12]}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seconds", default="10,30,60,180")
+    parser.add_argument("--long-seconds", type=float, default=600.0)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--doc", default=str(ROOT / "docs" / "bench_fast_start.md"))
+    args = parser.parse_args()
+    lengths = [float(s) for s in args.seconds.split(",")] + (
+        [args.long_seconds] if args.long_seconds else [])
+    results = []
+    with tempfile.TemporaryDirectory(prefix="bench_fast_start_") as tmp:
+        root = Path(tmp)
+        profile = None
+        for seconds in lengths:
+            bag = root / f"synth_{seconds:g}s"
+            make_bag(bag, seconds)
+            whole_replay(bag, root / "warm", None)  # bytecode caches written
+            if profile is None:
+                profile = import_profile(bag, root / "imports")
+            runs: dict[str, list[float]] = {"anchor": [], "default": [], "1": [], "2": []}
+            messages = 0
+            for _ in range(args.repeat):
+                a = anchor(bag, root / "a")
+                runs["anchor"].append(a["wall_s"])
+                messages = int(a["messages"])
+                for jobs in ("default", "1", "2"):
+                    runs[jobs].append(whole_replay(bag, root / f"o{jobs}",
+                                                   None if jobs == "default" else jobs))
+            row = {"seconds": seconds, "messages": messages, "runs": runs}
+            results.append(row)
+            best = {k: min(v) for k, v in runs.items()}
+            print(f"{seconds:g} s ({messages} messages): anchor {best['anchor']:.3f} s, "
+                  f"replay {best['default']:.3f} s (x{best['anchor'] / best['default']:.1f}), "
+                  f"--jobs 1 {best['1']:.3f} s, --jobs 2 {best['2']:.3f} s", flush=True)
+    assert profile is not None
+    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    lines = [
+        "# Fast start: whole `beam-comfort replay` process against the deserialize loop",
+        "",
+        f"Produced by `bench/bench_fast_start.py` ({stamp}; 2 x 1 kHz synthetic recordings; "
+        f"best of {args.repeat} runs per job, the jobs taking turns; machine shared, 2 cores). "
+        "*replay* is the subprocess `beam-comfort replay BAG --out DIR --no-plots` from start "
+        "to exit; *anchor* is the `deserialize_message` loop over the same messages, the loop "
+        "alone. *x anchor* = anchor / replay (goal: >= 20 on the 3-min bag).",
+        "",
+        "| bag | messages | anchor s | replay s (default) | x anchor | median x anchor | "
+        "--jobs 1 s | --jobs 2 s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        runs = r["runs"]
+        best = {k: min(v) for k, v in runs.items()}
+        med = statistics.median(runs["anchor"]) / statistics.median(runs["default"])
+        lines.append(f"| {r['seconds']:g} s | {r['messages']:,} | {best['anchor']:.3f} | "
+                     f"{best['default']:.3f} | {best['anchor'] / best['default']:.1f} | "
+                     f"{med:.1f} | {best['1']:.3f} | {best['2']:.3f} |")
+    heavy = ", ".join(f"{k}: {'imported' if v else 'not imported'}"
+                      for k, v in profile["heavy"].items())  # type: ignore[union-attr]
+    lines += [
+        "",
+        f"Imports of a one-process replay (`python -X importtime`): {profile['modules']} "
+        f"modules, {profile['total_ms']:.0f} ms in total; {heavy}. Largest top-level imports "
+        "(cumulative ms): " + ", ".join(f"`{n}` {ms:.1f}" for n, ms in profile["top"])
+        + ".",  # type: ignore[union-attr]
+        "",
+        "Runs (s): " + "; ".join(
+            f"{r['seconds']:g} s: " + ", ".join(
+                f"{k} " + "/".join(f"{x:.3f}" for x in v) for k, v in r["runs"].items())
+            for r in results),
+        "",
+    ]
+    text = "\n".join(lines)
+    Path(args.doc).write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
