@@ -158,3 +158,26 @@ def test_bare_db3_without_metadata_replays(twins, tmp_path: Path, capsys) -> Non
                  *SETS]) == 0
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["inputs"]["/journal_box/front/imu"]["used"] == 6000
+
+
+def test_play_reads_a_sqlite3_bag(twins) -> None:
+    """What ``beam-comfort play`` takes from a bag (topics, QoS, times, messages in time
+    order) before it publishes them; publishing itself is the same code for both storages."""
+    import argparse
+
+    from beam_comfort_ros.cli.play import Player, _offered_profiles
+
+    mcap, db3 = twins
+    players = [Player(argparse.Namespace(bag=str(b), topics=None), {}) for b in (mcap, db3)]
+    a, b = players
+    assert sorted(a.topics) == sorted(b.topics) == sorted(
+        ["/journal_box/front/imu", "/journal_box/rear/imu", "/speed"])
+    for name in a.topics:
+        assert a.topics[name].msgtype == b.topics[name].msgtype
+        assert _offered_profiles(a.topics[name]) == _offered_profiles(b.topics[name])
+    assert a._start_time_ns() == b._start_time_ns() and a._end_time_ns() == b._end_time_ns()
+    key = [(m.topic, m.log_time_ns, m.data) for m in a.reader.messages(list(a.topics))]
+    got = [(m.topic, m.log_time_ns, m.data) for m in b.reader.messages(list(b.topics))]
+    assert sorted(key) == sorted(got)
+    times = [t for _, t, _ in got]
+    assert times == sorted(times)

@@ -258,6 +258,7 @@ def run_one(spec: RunSpec, params: str | None, assignments: Sequence[str]) -> di
     for column in RESULT_COLUMNS:
         row.setdefault(column, None)
     row["wall_s"] = time.perf_counter() - t0
+    row["worker"] = _worker_address()
     try:
         out.mkdir(parents=True, exist_ok=True)
         tmp = out / f".{RUN_FILE}.{os.getpid()}"
@@ -268,6 +269,16 @@ def run_one(spec: RunSpec, params: str | None, assignments: Sequence[str]) -> di
     except OSError as exc:
         row.update(status="failed", error=f"{out}: cannot write: {exc}")
     return row
+
+
+def _worker_address() -> str:
+    """The address of the Dask worker running this (empty outside a worker)."""
+    try:
+        from distributed import get_worker
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return ""
 
 
 def done_row(spec: RunSpec, params: str | None, assignments: Sequence[str]
@@ -289,6 +300,31 @@ def done_row(spec: RunSpec, params: str | None, assignments: Sequence[str]
 
 
 # -- the cluster ----------------------------------------------------------------------------
+#: modules the local cluster's worker processes have imported before their first run
+WORKER_PRELOAD = ("distributed", "numpy", "yaml", "zstandard", "mcap.reader", "mcap.writer",
+                  "beam_comfort_ros.cli.replay", "beam_comfort_ros.core.pipeline",
+                  "beam_comfort_ros.core.model", "beam_comfort_ros.bag.reader",
+                  "beam_comfort_ros.bag.writer", "beam_comfort_ros.bag.cdr",
+                  "beam_comfort_ros.ros.conversions")
+
+
+def _forkserver_workers() -> None:
+    """Start the local cluster's workers from a fork server that has imported Dask, numpy and
+    the replay modules once (:data:`WORKER_PRELOAD`), instead of spawning interpreters that
+    each import them again (Dask's default): on a 2-core machine that start-up is most of a
+    short campaign's overhead. The fork server is a fresh single-threaded process, so forking
+    from it is safe."""
+    import multiprocessing
+
+    import dask
+
+    dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
+    from distributed.utils import get_mp_context
+
+    get_mp_context()  # Dask's own preload list, replaced by ours (which includes it)
+    multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_PRELOAD))
+
+
 class Cluster:
     """A Dask client on ``scheduler`` or on a local cluster made for the campaign: one
     single-threaded worker process per core (or ``workers``), scheduler, workers and nannies
@@ -305,6 +341,7 @@ class Cluster:
                 self.client = Client(scheduler, timeout=30)
             else:
                 n = workers if workers else (os.cpu_count() or 1)
+                _forkserver_workers()
                 # the scheduler's HTTP server (health, metrics) runs even without the
                 # dashboard: on a free port of 127.0.0.1 too
                 self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -533,9 +570,11 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
           f"{len(rows)} already done, {len(todo)} to run", file=stream, flush=True)
     if todo:
         progress = progress if progress is not None else RunProgress(len(todo), stream)
+        t_cluster = time.perf_counter()
         cluster = Cluster(scheduler, workers)
         try:
-            print(f"campaign: on {cluster.description}", file=stream, flush=True)
+            print(f"campaign: on {cluster.description} (ready in "
+                  f"{time.perf_counter() - t_cluster:.1f} s)", file=stream, flush=True)
             rows.update(_run_all(cluster.client, todo, params_path, list(assignments),
                                  progress))
         finally:
@@ -570,8 +609,7 @@ def _run_all(client: Any, todo: Sequence[RunSpec], params: str | None,
         worker = ""
         try:
             row = future.result()
-            who = client.who_has([future]).get(future.key) or ()
-            worker = next(iter(who), "")
+            worker = str(row.pop("worker", ""))
         except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run's own failure
             row = {"bag": spec.bag, "variant": spec.variant, "status": "failed",
                    "error": f"{type(exc).__name__}: {exc}"}
