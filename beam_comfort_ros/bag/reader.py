@@ -579,7 +579,9 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
         import lz4.frame
 
         try:
-            return lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+            out: bytes = lz4.frame.LZ4FrameDecompressor().decompress(data,
+                                                                     max_length=size + 1)
+            return out
         except RuntimeError as exc:
             raise ValueError(f"lz4: {exc}") from None
     if compression == "":

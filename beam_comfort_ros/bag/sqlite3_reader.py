@@ -205,9 +205,9 @@ class Sqlite3Reader:
                 entry["count"] += state.counts.get(tid, 0)
         self.topics: dict[str, TopicInfo] = {}
         for name, entry in merged.items():
-            topic: _Topic = entry["topic"]
+            first: _Topic = entry["topic"]
             meta = meta_topics.get(name, {})
-            qos_raw: Any = topic.qos_text or meta.get("offered_qos_profiles", "")
+            qos_raw: Any = first.qos_text or meta.get("offered_qos_profiles", "")
             try:
                 qos = tuple(schemas.parse_qos_profiles(qos_raw))
             except BagError as exc:
@@ -215,13 +215,13 @@ class Sqlite3Reader:
                 qos = ()
             qos_text = qos_raw if isinstance(qos_raw, str) else schemas.qos_profiles_yaml(
                 list(qos))
-            if topic.serialization_format not in ("cdr", ""):
+            if first.serialization_format not in ("cdr", ""):
                 self.problems.append(f"topic {name}: serialization format "
-                                     f"{topic.serialization_format!r}, not cdr")
-            if not topic.msgtype:
+                                     f"{first.serialization_format!r}, not cdr")
+            if not first.msgtype:
                 self.problems.append(f"topic {name}: no type, message type unknown")
-            type_hash = topic.type_hash or str(meta.get("type_description_hash") or "")
-            self.topics[name] = TopicInfo(name=name, msgtype=topic.msgtype,
+            type_hash = first.type_hash or str(meta.get("type_description_hash") or "")
+            self.topics[name] = TopicInfo(name=name, msgtype=first.msgtype,
                                           message_count=entry["count"],
                                           offered_qos_profiles=qos, type_hash=type_hash,
                                           offered_qos_text=qos_text)

@@ -83,7 +83,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 # -- what to run ----------------------------------------------------------------------------
 def split_values(text: str) -> list[str]:
     """``v1,v2,...`` split at the commas outside brackets (``[0,6.5],[0,13]`` is two)."""
-    out, depth, current = [], 0, []
+    out: list[str] = []
+    current: list[str] = []
+    depth = 0
     for ch in text:
         if ch in "[(":
             depth += 1
@@ -225,8 +227,7 @@ def _number(value: Any) -> float | None:
 def row_from_summary(summary: Mapping[str, Any], outputs: int) -> dict[str, Any]:
     """The result columns of a run from its ``summary.json`` (None where it has no value)."""
     final = summary.get("final") or {}
-    ci = [_number(v) for v in final.get("comfort_index") or []]
-    ci = [v for v in ci if v is not None]
+    ci = [c for c in (_number(v) for v in final.get("comfort_index") or []) if c is not None]
     return {"a_v_m_rad": _number(final.get("a_v_m_rad")),
             "speed_mps": _number(final.get("speed_mps")),
             "comfort_index_max": max(ci) if ci else None,
@@ -432,8 +433,8 @@ def _cell(value: Any) -> str:
 def write_tables(out: Path, rows: Sequence[Mapping[str, Any]], grid_names: Sequence[str]
                  ) -> None:
     """``campaign.csv`` and ``campaign.parquet``."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    import pyarrow as pa  # type: ignore[import-untyped]
+    import pyarrow.parquet as pq  # type: ignore[import-untyped]
 
     columns = table_columns(grid_names)
     with open(out / "campaign.csv", "w", newline="", encoding="utf-8") as fh:
