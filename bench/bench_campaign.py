@@ -1,8 +1,8 @@
 """Benchmark of ``beam-comfort campaign`` against the same replays one after another.
 
-16 short synthetic recordings (``beam-comfort synth``, 2 x 1 kHz, ``--seconds`` each) x 2
-variants (``--grid car.length_m=20,24``), all without plots, timed as a user times them
-(subprocess start to exit), in the same run:
+16 short synthetic recordings (``beam-comfort synth``, 2 x 1 kHz; 1 and 3 min by default,
+one campaign each) x 2 variants (``--grid car.length_m=20,24``), all without plots, timed as
+a user times them (subprocess start to exit), in the same run:
 
 * ``sequential``: the 32 ``beam-comfort replay BAG --set car.length_m=V --out DIR
   --no-plots`` calls one after another;
@@ -14,7 +14,7 @@ variants (``--grid car.length_m=20,24``), all without plots, timed as a user tim
 Goals: local <= 0.6 x sequential; scheduler within 10 % of local. The campaign tables are
 checked against each other (same figures). Results go to ``docs/bench_campaign.md``.
 
-Usage: ``python bench/bench_campaign.py [--bags 16] [--seconds 60]``
+Usage: ``python bench/bench_campaign.py [--bags 16] [--seconds 60,180]``
 """
 
 from __future__ import annotations
@@ -116,86 +116,98 @@ def _figures(path: Path) -> dict[tuple[str, str], tuple[str, ...]]:
                 for r in csv.DictReader(fh)}
 
 
+def measure(root: Path, n_bags: int, seconds: float) -> dict[str, float]:
+    """The three ways for ``n_bags`` recordings of ``seconds`` s x 2 variants."""
+    bags = root / "bags"
+    bags.mkdir()
+    for i in range(n_bags):
+        subprocess.run([EXE, "synth", str(bags / f"run{i:02d}"), "--seconds", str(seconds),
+                        "--rate-hz", "1000", "--seed", str(i)],
+                       check=True, env=_env(), stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
+    paths = sorted(bags.iterdir())
+    _timed([EXE, "replay", str(paths[0]), "--out", str(root / "warm"), "--no-plots"])
+    grid = ["--grid", "car.length_m=" + ",".join(VALUES)]
+
+    t0 = time.perf_counter()
+    for bag in paths:
+        for v in VALUES:
+            _timed([EXE, "replay", str(bag), "--set", f"car.length_m={v}", "--out",
+                    str(root / "seq" / bag.name / v), "--no-plots"])
+    sequential = time.perf_counter() - t0
+    print(f"{seconds:g} s bags: {2 * len(paths)} replay calls one after another in "
+          f"{sequential:.2f} s", flush=True)
+
+    local, err = _run([EXE, "campaign", str(bags), *grid, "--out", str(root / "local"),
+                       "--no-plots"])
+    local_ready = _ready_s(err)
+    print(f"{seconds:g} s bags: local cluster {local:.2f} s (cluster ready in "
+          f"{local_ready:.1f} s)", flush=True)
+
+    logs = root / "logs"
+    logs.mkdir()
+    t0 = time.perf_counter()
+    address, procs = start_cluster(2, logs)
+    cluster_start = time.perf_counter() - t0
+    try:
+        remote = _timed([EXE, "campaign", str(bags), *grid, "--out", str(root / "remote"),
+                         "--scheduler", address, "--no-plots"])
+    finally:
+        stop_cluster(procs)
+    print(f"{seconds:g} s bags: scheduler with two workers {remote:.2f} s (its cluster "
+          f"started in {cluster_start:.2f} s, not included)", flush=True)
+    a = _figures(root / "local" / "campaign.csv")
+    b = _figures(root / "remote" / "campaign.csv")
+    assert a == b and len(a) == 2 * len(paths), "the two campaigns differ"
+    assert all(v[0] == "ok" for v in a.values())
+    return {"seconds": seconds, "runs": 2 * len(paths), "sequential": sequential,
+            "local": local, "local_ready": local_ready, "remote": remote,
+            "cluster_start": cluster_start}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--bags", type=int, default=16)
-    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--seconds", default="60,180",
+                        help="length of the recordings, s; several: one campaign each")
     parser.add_argument("--doc", default=str(ROOT / "docs" / "bench_campaign.md"))
     args = parser.parse_args()
-    with tempfile.TemporaryDirectory(prefix="bench_campaign_") as tmp:
-        root = Path(tmp)
-        bags = root / "bags"
-        bags.mkdir()
-        for i in range(args.bags):
-            subprocess.run([EXE, "synth", str(bags / f"run{i:02d}"), "--seconds",
-                            str(args.seconds), "--rate-hz", "1000", "--seed", str(i)],
-                           check=True, env=_env(), stdout=subprocess.DEVNULL,
-                           stderr=subprocess.DEVNULL)
-        paths = sorted(bags.iterdir())
-        _timed([EXE, "replay", str(paths[0]), "--out", str(root / "warm"), "--no-plots"])
-        grid = ["--grid", "car.length_m=" + ",".join(VALUES)]
+    results = []
+    for seconds in (float(x) for x in args.seconds.split(",")):
+        with tempfile.TemporaryDirectory(prefix="bench_campaign_") as tmp:
+            results.append(measure(Path(tmp), args.bags, seconds))
 
-        t0 = time.perf_counter()
-        for bag in paths:
-            for v in VALUES:
-                _timed([EXE, "replay", str(bag), "--set", f"car.length_m={v}", "--out",
-                        str(root / "seq" / bag.name / v), "--no-plots"])
-        sequential = time.perf_counter() - t0
-        print(f"sequential: {2 * len(paths)} replay calls in {sequential:.2f} s", flush=True)
-
-        local, err = _run([EXE, "campaign", str(bags), *grid, "--out", str(root / "local"),
-                           "--no-plots"])
-        local_ready = _ready_s(err)
-        print(f"local cluster: {local:.2f} s (cluster ready in {local_ready:.1f} s)",
-              flush=True)
-
-        logs = root / "logs"
-        logs.mkdir()
-        t0 = time.perf_counter()
-        address, procs = start_cluster(2, logs)
-        cluster_start = time.perf_counter() - t0
-        try:
-            remote = _timed([EXE, "campaign", str(bags), *grid, "--out",
-                             str(root / "remote"), "--scheduler", address, "--no-plots"])
-        finally:
-            stop_cluster(procs)
-        print(f"scheduler with two workers: {remote:.2f} s (cluster start {cluster_start:.2f} "
-              "s, not included)", flush=True)
-        a, b = _figures(root / "local" / "campaign.csv"), _figures(root / "remote" /
-                                                                   "campaign.csv")
-        assert a == b and len(a) == 2 * len(paths), "the two campaigns differ"
-        assert all(v[0] == "ok" for v in a.values())
-
-    ratio = local / sequential
-    spread = remote / local - 1
-    runs_local = local - local_ready  # the same campaign once its cluster is up
-    spread_runs = remote / runs_local - 1
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     lines = [
         "# Campaign benchmark",
         "",
-        f"Produced by `bench/bench_campaign.py` ({stamp}; {len(paths)} synthetic recordings of "
-        f"{args.seconds:g} s, 2 x 1 kHz, x 2 variants `car.length_m=20,24` = {2 * len(paths)} "
-        "runs, no plots; each figure is one run of the whole command as a user times it; "
-        f"machine shared, {os.cpu_count()} cores).",
+        f"Produced by `bench/bench_campaign.py` ({stamp}; {args.bags} synthetic recordings "
+        "(2 x 1 kHz) x 2 variants `car.length_m=20,24`, no plots; each figure is one run of "
+        "the whole command as a user times it; the two campaign tables are checked to hold "
+        f"the same figures; machine shared, {os.cpu_count()} cores).",
         "",
-        "| how | wall s | x sequential | goal |",
-        "|---|---|---|---|",
-        f"| {2 * len(paths)} `beam-comfort replay` calls one after another | {sequential:.2f} | "
-        "1.00 | |",
-        f"| `beam-comfort campaign` on its local cluster ({os.cpu_count()} worker processes, "
-        f"start-up included) | {local:.2f} | {ratio:.2f} | <= 0.6: "
-        f"{'met' if ratio <= 0.6 else 'not met'} |",
-        f"| `beam-comfort campaign --scheduler` on 2 `dask worker` processes (cluster already "
-        f"running; it took {cluster_start:.1f} s to start) | {remote:.2f} | "
-        f"{remote / sequential:.2f} | within 10 % of local: {spread:+.0%}, "
-        f"{'met' if abs(spread) <= 0.10 else 'not met'} |",
+        "| recordings | runs | the same `replay` calls one after another, s | `campaign`, local "
+        "cluster (start-up included), s | x sequential (goal <= 0.6) | `campaign "
+        "--scheduler`, 2 workers, s | vs local (goal within 10 %) | vs local without its "
+        "start-up |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        ratio = r["local"] / r["sequential"]
+        spread = r["remote"] / r["local"] - 1
+        runs_local = r["local"] - r["local_ready"]
+        lines.append(
+            f"| {args.bags} x {r['seconds']:g} s | {r['runs']} | {r['sequential']:.2f} | "
+            f"{r['local']:.2f} (ready in {r['local_ready']:.1f}) | {ratio:.2f}: "
+            f"{'met' if ratio <= 0.6 else 'not met'} | {r['remote']:.2f} | {spread:+.0%}: "
+            f"{'met' if abs(spread) <= 0.10 else 'not met'} | "
+            f"{r['remote'] / runs_local - 1:+.0%} |")
+    lines += [
         "",
-        f"The local campaign's cluster was ready {local_ready:.1f} s after its start; without "
-        f"that start-up it took {runs_local:.2f} s, and the `--scheduler` campaign "
-        f"{spread_runs:+.0%} of that (the scheduler's own cluster was up before).",
-        "",
-        "The two campaign tables hold the same figures for every run (checked).",
+        "The `--scheduler` cluster (a `dask scheduler` and two `dask worker --nthreads 1 "
+        "--no-nanny` on 127.0.0.1) is started before its campaign is timed (its start-up, "
+        + ", ".join(f"{r['cluster_start']:.1f} s" for r in results)
+        + ", is not included); the local campaign's figure includes making its cluster.",
         "",
     ]
     text = "\n".join(lines)
