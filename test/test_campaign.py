@@ -137,6 +137,19 @@ def test_usage_errors(bags: Path, tmp_path: Path, capsys) -> None:
     assert main(["campaign", str(bags), "--out", out, "--scheduler", "127.0.0.1:9"]) == 2
 
 
+def test_unreachable_scheduler_is_a_one_line_error(bags: Path, tmp_path: Path, capsys,
+                                                   monkeypatch) -> None:
+    import beam_comfort_ros.cli.campaign as module
+
+    monkeypatch.setattr(module, "CONNECT_TIMEOUT_S", 1.0)
+    address = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
+    assert main(["campaign", str(bags / "train_a"), "--out", str(tmp_path / "o"),
+                 "--scheduler", address]) == 1
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith(f"beam-comfort campaign: error: cannot connect to the Dask "
+                          f"scheduler {address}")
+
+
 def test_local_cluster_campaign_resume_and_force(bags: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "campaign"
     args = ["campaign", str(bags), "--out", str(out), "--grid", GRID, *_set_args(),

@@ -49,6 +49,8 @@ from ..core.errors import BagError, BeamComfortError, ParameterError
 RESULT_COLUMNS = ("a_v_m_rad", "speed_mps", "comfort_index_max", "sigma_d1_mm", "distance_m",
                   "outputs")
 RUN_FILE = "run.json"
+#: how long to try to reach the scheduler of ``--scheduler``, s
+CONNECT_TIMEOUT_S = 20.0
 #: name of the variant when there is no ``--grid``
 BASE_VARIANT = "base"
 
@@ -339,7 +341,7 @@ class Cluster:
         self.cluster = None
         try:
             if scheduler:
-                self.client = Client(scheduler, timeout=30)
+                self.client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
             else:
                 n = workers if workers else (os.cpu_count() or 1)
                 _forkserver_workers()
