@@ -53,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Replay a rosbag2/MCAP recording through the comfort pipeline without "
         "DDS, as fast as the machine allows. Writes DIR/summary.json, DIR/comfort/ (a bag of "
         "the output topics) and plots.")
-    p.add_argument("bag", metavar="BAG", help="bag directory or .mcap file")
+    p.add_argument("bag", metavar="BAG", help="bag directory, .mcap or .db3 file")
     p.add_argument("--params", metavar="FILE", help="ROS 2 params file (config/comfort.yaml)")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    dest="assignments", help="override one parameter (repeatable)")
@@ -67,7 +67,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="1: one process; 2: read and decode in a second process (default: 2 "
-                   "on a multi-core machine; same outputs)")
+                   "on a multi-core machine for a bag of 120000 messages or more; same "
+                   "outputs)")
     p.set_defaults(func=run)
 
 
@@ -208,11 +209,20 @@ def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[D
         yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch), samples)
 
 
-def default_jobs() -> int:
+#: below this many messages replay runs in one process by default: forking the reading
+#: process costs more than it saves on a short bag (measured: docs/performance.md, "Fast
+#: start"; about one minute of 2 x 1 kHz journal boxes)
+FORK_MIN_MESSAGES = 120_000
+
+
+def default_jobs(messages: int | None = None) -> int:
     """Processes replay uses by default: 2 (reading and decoding apart) on a multi-core
-    machine, else 1."""
+    machine for a bag of at least :data:`FORK_MIN_MESSAGES` messages (or of unknown size),
+    else 1."""
     import os
 
+    if messages is not None and messages < FORK_MIN_MESSAGES:
+        return 1
     return 2 if (os.cpu_count() or 1) > 1 else 1
 
 
@@ -228,7 +238,8 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
     ``on_progress(done_messages, total_messages, outputs)`` is called after every group of
     chunks (:data:`GROUP_MESSAGES`). ``jobs=2`` reads and decodes the recording in a second
     (forked) process while this one runs the pipeline; ``jobs=1`` does everything here. The
-    outputs are the same; the default is :func:`default_jobs`, and one process is used where
+    outputs are the same; the default is :func:`default_jobs` (one process for a bag of fewer
+    than :data:`FORK_MIN_MESSAGES` messages), and one process is used where
     forking is not safe (:func:`~beam_comfort_ros.cli.prefetch.can_fork`).
     ``pipeline_factory(settings)`` makes the pipeline (tests give one that records).
 
@@ -238,9 +249,10 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
         If the bag cannot be read, lacks the journal-box topics, or ``out_dir`` cannot be
         written.
     """
-    from ..bag.reader import BagReader
+    from ..bag.storage import open_bag
     from .prefetch import ForkedProducer, can_fork
 
+    auto_jobs = jobs is None
     jobs = default_jobs() if jobs is None else jobs
     if isinstance(jobs, bool) or jobs not in (1, 2):
         raise ParameterError("--jobs", jobs, "must be 1 (one process) or 2 (reading and "
@@ -250,7 +262,9 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
                              [front_topic, rear_topic, speed_topic],
                              "the three input topics must differ")
     t_start = time.perf_counter()
-    reader = BagReader(bag)
+    reader = open_bag(bag)
+    if auto_jobs:
+        jobs = default_jobs(reader.message_count)
     chosen = {"front": front_topic, "rear": rear_topic, "speed": speed_topic}
     inputs = {}
     for spec in registry.streams():
