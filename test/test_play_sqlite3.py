@@ -8,11 +8,12 @@ import time
 from pathlib import Path
 
 from conftest import BEAM_COMFORT, ros_env
+from ref_paths import REF_BAGS_SQLITE3
 
 from beam_comfort_ros.bag.reader import BagReader
 from beam_comfort_ros.bag.storage import open_bag
 
-TALKER = Path(__file__).resolve().parent / "data" / "sqlite3" / "talker"
+TALKER = REF_BAGS_SQLITE3 / "talker"
 
 
 def test_play_a_sqlite3_bag(tmp_path: Path, children, domain_id: int) -> None:

@@ -1,4 +1,4 @@
-"""rosbag2 sqlite3 storage: the real rosbag2 bags of test/data/sqlite3/, and a journal-box
+"""rosbag2 sqlite3 storage: the real rosbag2 bags of test/data/ref-bags-sqlite3/, and a journal-box
 bag in sqlite3 storage that replays exactly as its MCAP twin."""
 
 from __future__ import annotations
@@ -9,6 +9,7 @@ import sqlite3
 from pathlib import Path
 
 import pytest
+from ref_paths import REF_BAGS_SQLITE3
 from sqlite3_bags import convert_to_sqlite3
 
 from beam_comfort_ros.bag.reader import BagReader, iter_typed
@@ -19,7 +20,7 @@ from beam_comfort_ros.cli.synth import write_bag
 from beam_comfort_ros.core.errors import BagError
 from beam_comfort_ros.core.synth import synthesize
 
-DATA = Path(__file__).resolve().parent / "data" / "sqlite3"
+DATA = REF_BAGS_SQLITE3
 SETS = ["--set", "estimation.window_s=12", "--set", "estimation.segment_s=2"]
 
 
