@@ -209,7 +209,9 @@ def estimate_values(estimate: TrackEstimate) -> dict[str, float]:
 def track_estimate_fields(output: ComfortOutput | TrackEstimate,
                           frame_id: str = ESTIMATE_FRAME_ID) -> JointStateFields:
     """The ``track/estimate`` JointState (see :func:`track_estimate_msg`)."""
-    estimate = getattr(output, "estimate", output)
+    from ..core.pipeline import ComfortOutput
+
+    estimate = output.estimate if isinstance(output, ComfortOutput) else output
     values = estimate_values(estimate)
     sec, nanosec = split_seconds(output.stamp_s)
     return JointStateFields(sec, nanosec, frame_id, ESTIMATE_NAMES,
