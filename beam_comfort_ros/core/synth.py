@@ -25,7 +25,7 @@ module only makes arrays.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +34,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import DataError, ParameterError
 from .track_spectrum import OMEGA_C_RAD_M, OMEGA_R_RAD_M, ore_psd
+
+SpatialPsd = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
 G_MPS2 = 9.80665
 #: default first stamp of synthetic recordings (2023-11-14T22:13:20Z), s
@@ -66,8 +68,10 @@ def track_realisation(length_m: float, a_v_m_rad: float, omega_max_rad_m: float,
                       rng: np.random.Generator, *, omega_c_rad_m: float = OMEGA_C_RAD_M,
                       omega_r_rad_m: float = OMEGA_R_RAD_M,
                       feature_wavelength_m: float | None = None,
-                      feature_amplitude_m: float = 0.0) -> TrackRealisation:
-    """One ORE track realisation of at least ``length_m`` (see the module docstring)."""
+                      feature_amplitude_m: float = 0.0,
+                      spatial_psd: SpatialPsd | None = None) -> TrackRealisation:
+    """One track realisation of at least ``length_m`` (see the module docstring): ORE of
+    level ``a_v_m_rad``, or ``spatial_psd`` (Omega in rad/m -> m^2/(rad/m)) when given."""
     if not length_m > 0:
         raise ParameterError("seconds", length_m, "the run must cover a positive distance")
     if not omega_max_rad_m > 0:
@@ -79,7 +83,10 @@ def track_realisation(length_m: float, a_v_m_rad: float, omega_max_rad_m: float,
     om = k * dom
     sig2 = np.zeros(om.size)
     inband = (k > 0) & (om <= omega_max_rad_m)
-    sig2[inband] = ore_psd(om[inband], a_v_m_rad, omega_c_rad_m, omega_r_rad_m) * dom
+    if spatial_psd is None:
+        sig2[inband] = ore_psd(om[inband], a_v_m_rad, omega_c_rad_m, omega_r_rad_m) * dom
+    else:
+        sig2[inband] = _checked_psd(spatial_psd, om[inband]) * dom
     sd = np.sqrt(sig2)
     a = rng.standard_normal(om.size) * sd
     b = rng.standard_normal(om.size) * sd
@@ -100,6 +107,14 @@ def track_realisation(length_m: float, a_v_m_rad: float, omega_max_rad_m: float,
         dz = dz + feature_amplitude_m * kf * np.cos(kf * s + phase)
         d2z = d2z - feature_amplitude_m * kf ** 2 * np.sin(kf * s + phase)
     return TrackRealisation(dx_m=dx, z_m=z, dz=dz, d2z_per_m=d2z)
+
+
+def _checked_psd(spatial_psd: SpatialPsd, om: NDArray[np.float64]) -> NDArray[np.float64]:
+    s = np.asarray(spatial_psd(om), dtype=float)
+    if s.shape != om.shape or not np.all(np.isfinite(s)) or np.any(s < 0):
+        raise ParameterError("spectrum", getattr(spatial_psd, "name", spatial_psd),
+                             "must give one finite value >= 0 per spatial frequency")
+    return s
 
 
 @dataclass(frozen=True, eq=False)
@@ -165,7 +180,8 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
                dropouts: Sequence[tuple[float, float]] = (), speed_rate_hz: float = 10.0,
                start_stamp_s: float = DEFAULT_START_STAMP_S,
                omega_c_rad_m: float = OMEGA_C_RAD_M,
-               omega_r_rad_m: float = OMEGA_R_RAD_M) -> SynthRecording:
+               omega_r_rad_m: float = OMEGA_R_RAD_M,
+               spatial_psd: SpatialPsd | None = None) -> SynthRecording:
     """A synthetic recording: front/rear journal-box specific force and the speed.
 
     Parameters
@@ -194,6 +210,9 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
         Rate of the speed samples, Hz.
     start_stamp_s : float
         Stamp of the first sample, s.
+    spatial_psd : callable or None
+        Track spectrum ``Omega (rad/m) -> S (m^2/(rad/m))`` instead of ORE (e.g. a
+        :class:`~.spectra.PiecewisePowerLaw`); ``a_v_m_rad`` is then only recorded.
     """
     for name, value, lo in (("a_v_m_rad", a_v_m_rad, 0.0), ("seconds", seconds, 0.0),
                             ("rate_hz", rate_hz, 0.0), ("speed_rate_hz", speed_rate_hz, 0.0),
@@ -230,7 +249,8 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
     track = track_realisation(s[-1] + car_length_m + 10.0, a_v_m_rad, omega_max, rng,
                               omega_c_rad_m=omega_c_rad_m, omega_r_rad_m=omega_r_rad_m,
                               feature_wavelength_m=feature_wavelength_m,
-                              feature_amplitude_m=feature_amplitude_m)
+                              feature_amplitude_m=feature_amplitude_m,
+                              spatial_psd=spatial_psd)
     v2 = v * v
     out = []
     zs = []

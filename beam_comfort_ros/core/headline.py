@@ -1,0 +1,160 @@
+"""The headline track spectrum and the 95 % interval of what is computed from it.
+
+Spectrum
+    Inside the measured Omega range (the smallest to the largest Omega of the window's
+    in-band pairs) the headline spectrum is the best-fitting form of :mod:`.shape_fit`
+    (Whittle fit on the measured cells; BIC picks ORE, ORE with free corners, or the piecewise
+    power law); outside it, where nothing was measured, the ORE fit with the configured corners
+    (the A_v of the estimator). On an ORE track the best form is ORE and the headline equals the
+    ORE fit; on a track the ORE shape cannot follow, the power law follows the measured
+    spectrum (see ``docs/estimation.md`` for why a fit and not raw band averages).
+
+Interval of a linear functional
+    c_I^2 / 36 and sigma^2 are linear in the spectrum: ``E = sum_j w_j S(Omega_j)``. Inside
+    the measured range, ``dE/dtheta = sum_j w_j S_j d log S_j / d theta`` and
+    ``var = g^T cov(theta) g`` (``cov`` from the phi-scaled Fisher information of the fit,
+    i.e. from the spectrum's effective degrees of freedom); outside, the ORE part
+    ``E_out`` has relative variance ``2 / nu_A`` (the A_v dof). The two parts come from the
+    same data: their standard deviations are added (full correlation, the wide side). With
+    ``nu_E = 2 E^2 / var`` the interval is ``[E nu_E / chi2_{nu_E, 0.975}, E nu_E /
+    chi2_{nu_E, 0.025}]`` (the chi-square approximation of a positive quadratic estimate, as
+    for A_v). Model-form error and the choice of the form are not in it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .chi2 import chi2_quantile
+from .errors import ParameterError
+from .shape_fit import ShapeFits
+from .track_spectrum import ore_psd
+
+
+@dataclass(frozen=True, eq=False)
+class HeadlineSpectrum:
+    """Best shape fit inside the measured Omega range, the ORE fit outside.
+
+    Attributes
+    ----------
+    shapes : ShapeFits
+        The fitted forms of the window.
+    a_v_m_rad : float
+        ORE level used outside the measured range, m rad.
+    a_v_dof : float
+        Its effective degrees of freedom.
+    omega_c_rad_m, omega_r_rad_m : float
+        ORE corners, rad/m.
+    """
+
+    shapes: ShapeFits
+    a_v_m_rad: float
+    a_v_dof: float
+    omega_c_rad_m: float
+    omega_r_rad_m: float
+
+    @property
+    def omega_range_rad_m(self) -> tuple[float, float]:
+        """Measured Omega range, rad/m."""
+        return self.shapes.cells.omega_range_rad_m
+
+    @property
+    def form(self) -> str:
+        return self.shapes.best
+
+    def _inside(self, om: NDArray[np.float64]) -> NDArray[np.bool_]:
+        lo, hi = self.omega_range_rad_m
+        return (om >= lo) & (om <= hi)
+
+    def __call__(self, omega_rad_m: ArrayLike) -> NDArray[np.float64]:
+        """S_z(Omega), m^2/(rad/m)."""
+        om = np.asarray(omega_rad_m, dtype=float)
+        out = ore_psd(om, self.a_v_m_rad, self.omega_c_rad_m, self.omega_r_rad_m)
+        inside = self._inside(om)
+        if np.any(inside):
+            out = np.array(out, dtype=float)
+            out[inside] = self.shapes.best_fit.psd(om[inside])
+        return out
+
+    def linear_functional(self, omega_rad_m: ArrayLike, weights: ArrayLike,
+                          level: float = 0.95) -> tuple[NDArray[np.float64],
+                                                        NDArray[np.float64],
+                                                        NDArray[np.float64]]:
+        """``E = weights @ S(omega)`` and its interval (see the module docstring).
+
+        Parameters
+        ----------
+        omega_rad_m : array, shape (n,)
+            Spatial frequencies, rad/m (>= 0).
+        weights : array, shape (n,) or (m, n)
+            Non-negative weights (one row per functional).
+
+        Returns
+        -------
+        (value, lo, hi) : arrays of shape (m,) (or scalars' shape () for 1-D weights)
+        """
+        om = np.asarray(omega_rad_m, dtype=float)
+        w = np.asarray(weights, dtype=float)
+        if w.shape[-1] != om.shape[0] or om.ndim != 1:
+            raise ParameterError("weights", w.shape, f"need last axis {om.shape}")
+        if not (0 < level < 1):
+            raise ParameterError("level", level, "must lie in (0, 1)")
+        w2 = np.atleast_2d(w)
+        s = self(om)
+        inside = self._inside(om)
+        e = w2 @ s
+        fit = self.shapes.best_fit
+        var_in = np.zeros(e.shape)
+        if np.any(inside):
+            jac = fit.log_psd(om[inside])[1]
+            g = (w2[:, inside] * s[inside]) @ jac
+            var_in = np.einsum("ij,jk,ik->i", g, fit.cov, g)
+        e_out = w2[:, ~inside] @ s[~inside]
+        var_out = e_out ** 2 * 2.0 / self.a_v_dof
+        sd = np.sqrt(np.maximum(var_in, 0.0)) + np.sqrt(var_out)
+        lo, hi = _chi2_bounds(e, sd, level)
+        if w.ndim == 1:
+            return e[0], lo[0], hi[0]
+        return e, lo, hi
+
+
+def _chi2_bounds(e: NDArray[np.float64], sd: NDArray[np.float64], level: float
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    alpha = 1.0 - level
+    lo = np.empty(e.shape)
+    hi = np.empty(e.shape)
+    for i, (ei, si) in enumerate(zip(e.tolist(), sd.tolist(), strict=True)):
+        if not (ei > 0 and math.isfinite(ei)):
+            lo[i] = hi[i] = ei
+            continue
+        if not si > 0:
+            lo[i] = hi[i] = ei
+            continue
+        nu = min(2.0 * ei * ei / (si * si), 1e7)
+        lo[i] = ei * nu / chi2_quantile(1 - alpha / 2, nu)
+        hi[i] = ei * nu / chi2_quantile(alpha / 2, nu)
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class ComfortInterval:
+    """Headline c_I along the car with its 95 % interval."""
+
+    comfort_index: NDArray[np.float64]
+    ci95_low: NDArray[np.float64]
+    ci95_high: NDArray[np.float64]
+
+
+def comfort_with_interval(model: object, speed_mps: float, spectrum: HeadlineSpectrum,
+                          level: float = 0.95) -> ComfortInterval:
+    """c_I = 6 sqrt(E[a_w^2]) of ``spectrum`` at every position of ``model`` (a
+    :class:`~.model.CarBodyModel`), with the interval of :meth:`HeadlineSpectrum.
+    linear_functional` (the kernel rows are the weights)."""
+    kernel = model.weighted_response_power(speed_mps)  # type: ignore[attr-defined]
+    om = model.spatial_frequencies_rad_m(speed_mps)  # type: ignore[attr-defined]
+    e, lo, hi = spectrum.linear_functional(om, kernel, level)
+    return ComfortInterval(6.0 * np.sqrt(e), 6.0 * np.sqrt(lo), 6.0 * np.sqrt(hi))

@@ -1,0 +1,445 @@
+"""Shape of the measured track spectrum: ORE (configured or free corners) and a piecewise power
+law, fitted by the Whittle likelihood on log-spaced cells.
+
+Cells
+    Every kept (segment, bin) pair in the band gives ``S_z(Omega)`` (see
+    :func:`~.estimator.spatial_psd_of_segment`). The pairs are binned on the cells of
+    :data:`~.estimator.OMEGA_GRID_RAD_M` (24 per decade). A cell holds the number of pairs
+    ``n_c``, their mean ratio ``R_c = mean(S_z / g)`` (``g`` the ORE shape with the configured
+    corners, which takes the steep slope out of the cell average) and the geometric mean of
+    their Omega, where the models are evaluated.
+
+Fit
+    For a Gaussian track each pair is ``m(Omega) chi^2_2 / 2`` for the true spectrum ``m``, so
+    the negative log-likelihood (Whittle) of a model ``m(Omega; theta)`` is
+    ``sum_c n_c (log r_c + R_c / r_c)``, ``r_c = m(Omega_c) / g(Omega_c)``. It is minimised by
+    Fisher scoring (log link; convex for the linear-in-log forms). Unlike a least-squares fit
+    of ``log S`` it has no log bias (``E log chi^2_2/2 = -0.577``), and for the ORE form with
+    the configured corners its minimum is the mean of ratios, i.e. the A_v of
+    :func:`~.estimator.fit_a_v`.
+
+Forms
+    ``"ore"``
+        ``A_v g(Omega)`` with the configured corners (1 parameter).
+    ``"ore_free"``
+        ``A Omega_c^2 / ((Omega^2 + Omega_r^2)(Omega^2 + Omega_c^2))`` with ``A``, ``Omega_c``,
+        ``Omega_r`` free (3 parameters).
+    ``"power_law"``
+        ``S = A_k Omega^-n_k`` between breakpoints, continuous: a linear spline of ``log S``
+        against ``log Omega`` with knots equally spaced in ``log Omega`` over the measured
+        range, ``knots_per_decade`` intervals per decade (the form of the piecewise power-law
+        spectra of several national standards, with breakpoints on a fixed grid instead of
+        fitted: free breakpoints are poorly identified by 1.5 decades of noisy data, and a grid
+        of 1/4 decade follows a published breakpoint to within the knot spacing).
+
+Correlated pairs
+    The pairs are not independent (Hann bins, overlapping segments, the rear box repeating the
+    front box's rail). With ``M`` pairs and ``nu`` effective degrees of freedom (as for A_v,
+    :func:`~.estimator._rho_sum`), the information is that of ``nu / 2`` independent pairs:
+    the Fisher information and the deviance are scaled by ``phi = nu / (2 M)``.
+
+Which form fits best
+    The smallest ``BIC = phi D + p log(nu / 2)`` (``D`` the gamma deviance
+    ``2 sum n_c (R_c / r_c - 1 - log(R_c / r_c))``, ``p`` the parameter count): a richer form
+    wins only when the data ask for it, so an ORE track keeps the one-parameter ORE fit (and
+    its low noise). Each fit's ``residual`` is the rms over the cells of ``log10(R_c / r_c)``
+    (as ``fit_residual``).
+
+ORE does not fit
+    ``ore_misfit`` = count-weighted rms over the cells of ``log10(m_ore / m_best)``; the
+    diagnostics WARN when the best form is not ``"ore"`` and ``ore_misfit`` exceeds
+    :data:`ORE_MISFIT_WARN` (0.05, i.e. the ORE fit is about 12 % off the measured spectrum on
+    average over the band, enough to move c_I by several percent).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import ParameterError
+from .estimator import OMEGA_GRID_RAD_M, _rho_sum, spatial_psd_of_segment
+from .track_spectrum import ore_shape
+from .welch import WelchSegment
+
+FORMS: tuple[str, ...] = ("ore", "ore_free", "power_law")
+#: count-weighted rms of log10(ORE fit / best fit) above which the ORE shape does not fit
+ORE_MISFIT_WARN = 0.05
+#: default intervals of the piecewise power law per decade of Omega
+KNOTS_PER_DECADE = 4.0
+
+_EDGES_LOG = np.concatenate((
+    [1.5 * math.log(OMEGA_GRID_RAD_M[0]) - 0.5 * math.log(OMEGA_GRID_RAD_M[1])],
+    0.5 * (np.log(OMEGA_GRID_RAD_M[1:]) + np.log(OMEGA_GRID_RAD_M[:-1])),
+    [1.5 * math.log(OMEGA_GRID_RAD_M[-1]) - 0.5 * math.log(OMEGA_GRID_RAD_M[-2])]))
+
+
+@dataclass(frozen=True, eq=False)
+class CellSpectrum:
+    """The measured spatial spectrum binned on log-spaced cells.
+
+    Attributes
+    ----------
+    omega_rad_m : ndarray
+        Geometric mean Omega of each cell's pairs, rad/m.
+    ratio : ndarray
+        Mean ``S_z / g`` of each cell's pairs (``g`` the ORE shape with the reference corners),
+        m rad.
+    count : ndarray
+        Pairs per cell.
+    pairs : int
+        All pairs (``count.sum()``).
+    dof : float
+        Effective degrees of freedom of all pairs together (``2 M^2 / sum rho``).
+    omega_range_rad_m : (float, float)
+        Smallest and largest Omega measured, rad/m.
+    omega_c_rad_m, omega_r_rad_m : float
+        Reference ORE corners of ``g``, rad/m.
+    """
+
+    omega_rad_m: NDArray[np.float64]
+    ratio: NDArray[np.float64]
+    count: NDArray[np.float64]
+    pairs: int
+    dof: float
+    omega_range_rad_m: tuple[float, float]
+    omega_c_rad_m: float
+    omega_r_rad_m: float
+
+    @property
+    def phi(self) -> float:
+        """Information fraction ``nu / (2 M)`` of the correlated pairs."""
+        return min(1.0, self.dof / (2.0 * self.pairs))
+
+    @property
+    def shape(self) -> NDArray[np.float64]:
+        """Reference shape ``g`` at the cell centres, (rad/m)^-2."""
+        return ore_shape(self.omega_rad_m, self.omega_c_rad_m, self.omega_r_rad_m)
+
+
+def cells_from_pairs(omegas: Sequence[NDArray[np.float64]], szs: Sequence[NDArray[np.float64]],
+                     dof: float, omega_c_rad_m: float, omega_r_rad_m: float,
+                     ) -> CellSpectrum | None:
+    """Bin ``(Omega, S_z)`` pairs (one array pair per segment) on the cells.
+
+    Pairs with a non-finite or non-positive ``S_z`` or Omega are left out. Returns None when no
+    pair is left.
+    """
+    if not (math.isfinite(dof) and dof > 0):
+        raise ParameterError("dof", dof, "must be a finite number > 0")
+    om = np.concatenate([np.asarray(o, dtype=float) for o in omegas]) if omegas else np.empty(0)
+    sz = np.concatenate([np.asarray(s, dtype=float) for s in szs]) if szs else np.empty(0)
+    good = np.isfinite(om) & np.isfinite(sz) & (om > 0) & (sz > 0)
+    om, sz = om[good], sz[good]
+    if om.size == 0:
+        return None
+    lom = np.log(om)
+    cell = np.clip(np.searchsorted(_EDGES_LOG, lom) - 1, 0, OMEGA_GRID_RAD_M.size - 1)
+    ncell = OMEGA_GRID_RAD_M.size
+    n = np.bincount(cell, minlength=ncell).astype(float)
+    r = np.bincount(cell, weights=sz / ore_shape(om, omega_c_rad_m, omega_r_rad_m),
+                    minlength=ncell)
+    lsum = np.bincount(cell, weights=lom, minlength=ncell)
+    have = n > 0
+    return CellSpectrum(
+        omega_rad_m=np.exp(lsum[have] / n[have]), ratio=r[have] / n[have], count=n[have],
+        pairs=int(om.size), dof=float(dof),
+        omega_range_rad_m=(float(np.min(om)), float(np.max(om))),
+        omega_c_rad_m=float(omega_c_rad_m), omega_r_rad_m=float(omega_r_rad_m))
+
+
+def cells_from_segments(items: Iterable[tuple[str, WelchSegment, float]],
+                        band_hz: tuple[float, float], car_length_m: float,
+                        omega_c_rad_m: float, omega_r_rad_m: float) -> CellSpectrum | None:
+    """:func:`cells_from_pairs` of ``(channel, segment, speed_mps)`` triples (the estimator's
+    usable segments), with the effective dof of :func:`~.estimator.fit_a_v`."""
+    lo, hi = band_hz
+    omegas, szs, starts, keys, nbins, chans, speeds = [], [], [], [], [], [], []
+    for channel, seg, v in items:
+        f = seg.freq_hz
+        band = (f >= lo) & (f <= hi) & (f > 0) & (f < seg.fs_hz / 2)
+        nb = int(np.count_nonzero(band))
+        if nb == 0:
+            continue
+        om, sz = spatial_psd_of_segment(f[band], seg.psd[band], v)
+        omegas.append(om)
+        szs.append(sz)
+        starts.append(seg.start_s)
+        keys.append((seg.nperseg, seg.fs_hz))
+        nbins.append(nb)
+        chans.append(channel)
+        speeds.append(v)
+    if not omegas:
+        return None
+    m = sum(nbins)
+    rho = _rho_sum(np.array(starts), chans, speeds, keys, nbins, car_length_m)
+    return cells_from_pairs(omegas, szs, 2.0 * m * m / rho, omega_c_rad_m, omega_r_rad_m)
+
+
+# -- model forms ----------------------------------------------------------------------------
+LogModel = Callable[[NDArray[np.float64], NDArray[np.float64]],
+                    tuple[NDArray[np.float64], NDArray[np.float64]]]
+
+
+def _ore_fixed_model(wc: float, wr: float) -> LogModel:
+    def model(theta: NDArray[np.float64], om: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return theta[0] + np.log(ore_shape(om, wc, wr)), np.ones((om.size, 1))
+    return model
+
+
+def _ore_free_model(theta: NDArray[np.float64], om: NDArray[np.float64]
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    la, lwc, lwr = theta
+    wc2, wr2, om2 = math.exp(2 * lwc), math.exp(2 * lwr), om * om
+    log_m = la + 2 * lwc - np.log(om2 + wr2) - np.log(om2 + wc2)
+    jac = np.stack([np.ones_like(om), 2 * om2 / (om2 + wc2), -2 * wr2 / (om2 + wr2)], axis=1)
+    return log_m, jac
+
+
+def _hat_basis(x: NDArray[np.float64], knots: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Linear-spline (hat) basis at ``x`` on ``knots`` (linear continuation outside)."""
+    k = knots.size
+    out = np.zeros((x.size, k))
+    i = np.clip(np.searchsorted(knots, x, side="right") - 1, 0, k - 2)
+    t = (x - knots[i]) / (knots[i + 1] - knots[i])
+    rows = np.arange(x.size)
+    out[rows, i] = 1.0 - t
+    out[rows, i + 1] = t
+    return out
+
+
+def _power_law_model(knots: NDArray[np.float64]) -> LogModel:
+    def model(theta: NDArray[np.float64], om: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        basis = _hat_basis(np.log(om), knots)
+        return basis @ theta, basis
+    return model
+
+
+@dataclass(frozen=True, eq=False)
+class ShapeFit:
+    """One fitted form.
+
+    Attributes
+    ----------
+    form : str
+        ``"ore"``, ``"ore_free"`` or ``"power_law"``.
+    theta : ndarray
+        Parameters (log level and log corners, or log S at the knots).
+    cov : ndarray
+        Covariance of ``theta`` (inverse of the phi-scaled Fisher information).
+    residual : float
+        rms over the cells of ``log10(R_c / r_c)``.
+    deviance : float
+        Gamma deviance (unscaled).
+    bic : float
+        ``phi D + p log(nu / 2)``.
+    params : dict
+        Readable parameters: ``a_v_m_rad`` (ore), ``a_m_rad``, ``omega_c_rad_m``,
+        ``omega_r_rad_m`` (ore_free), ``breakpoints_rad_m`` and ``exponents`` (power_law,
+        ``S ~ Omega^-n`` per piece).
+    """
+
+    form: str
+    theta: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    residual: float
+    deviance: float
+    bic: float
+    params: dict[str, float | list[float]]
+    _model: LogModel
+
+    def log_psd(self, omega_rad_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(log S(Omega), d log S / d theta)`` at ``omega_rad_m`` (> 0)."""
+        om = np.atleast_1d(np.asarray(omega_rad_m, dtype=float))
+        return self._model(self.theta, om)
+
+    def psd(self, omega_rad_m: ArrayLike) -> NDArray[np.float64]:
+        """The fitted S_z(Omega), m^2/(rad/m) (Omega > 0)."""
+        return np.exp(self.log_psd(omega_rad_m)[0])
+
+
+def _score_fit(cells: CellSpectrum, model: LogModel, theta0: NDArray[np.float64],
+               bounds: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+               iterations: int = 50) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Fisher scoring of ``sum n (eta + R e^-eta)``, ``eta = log m - log g``; returns
+    ``(theta, fisher information)`` (unscaled)."""
+    om, n, ratio = cells.omega_rad_m, cells.count, cells.ratio
+    log_g = np.log(cells.shape)
+
+    def nll(theta: NDArray[np.float64]) -> float:
+        eta = model(theta, om)[0] - log_g
+        return float(np.sum(n * (eta + ratio * np.exp(-eta))))
+
+    theta = np.asarray(theta0, dtype=float).copy()
+    cur = nll(theta)
+    info = np.eye(theta.size)
+    for _ in range(iterations):
+        log_m, jac = model(theta, om)
+        u = ratio * np.exp(-(log_m - log_g))
+        grad = jac.T @ (n * (1.0 - u))
+        info = (jac * n[:, None]).T @ jac
+        ridge = 1e-9 * np.trace(info) / theta.size + 1e-300
+        step = np.linalg.solve(info + ridge * np.eye(theta.size), grad)
+        t = 1.0
+        improved = False
+        for _ in range(30):
+            cand = theta - t * step
+            if bounds is not None:
+                cand = np.clip(cand, bounds[0], bounds[1])
+            val = nll(cand)
+            if val <= cur:
+                improved = True
+                break
+            t *= 0.5
+        if not improved:
+            break
+        change = float(np.max(np.abs(cand - theta)))
+        theta, cur = cand, val
+        if change < 1e-10:
+            break
+    jac = model(theta, om)[1]
+    info = (jac * n[:, None]).T @ jac
+    return theta, info
+
+
+def _finish(cells: CellSpectrum, form: str, model: LogModel, theta: NDArray[np.float64],
+            info: NDArray[np.float64], params: dict[str, float | list[float]]) -> ShapeFit:
+    om = cells.omega_rad_m
+    log_r = model(theta, om)[0] - np.log(cells.shape)
+    q = cells.ratio / np.exp(log_r)
+    deviance = float(2.0 * np.sum(cells.count * (q - 1.0 - np.log(q))))
+    phi = cells.phi
+    p = theta.size
+    try:
+        cov = np.linalg.inv(phi * info)
+    except np.linalg.LinAlgError:
+        cov = np.linalg.pinv(phi * info)
+    return ShapeFit(form=form, theta=theta, cov=cov,
+                    residual=float(np.sqrt(np.mean(np.log10(q) ** 2))), deviance=deviance,
+                    bic=phi * deviance + p * math.log(max(cells.dof / 2.0, 2.0)),
+                    params=params, _model=model)
+
+
+def fit_ore(cells: CellSpectrum) -> ShapeFit:
+    """ORE with the reference corners: A_v = count-weighted mean of the cell ratios (the mean
+    of all pair ratios)."""
+    a = float(np.sum(cells.count * cells.ratio) / np.sum(cells.count))
+    model = _ore_fixed_model(cells.omega_c_rad_m, cells.omega_r_rad_m)
+    theta = np.array([math.log(a)])
+    info = np.array([[float(np.sum(cells.count))]])
+    return _finish(cells, "ore", model, theta, info, {"a_v_m_rad": a})
+
+
+def fit_ore_free(cells: CellSpectrum) -> ShapeFit | None:
+    """ORE with free level and corners; None with fewer than 4 cells."""
+    if cells.omega_rad_m.size < 4:
+        return None
+    wc0, wr0 = cells.omega_c_rad_m, cells.omega_r_rad_m
+    a0 = float(np.sum(cells.count * cells.ratio) / np.sum(cells.count))
+    theta0 = np.array([math.log(a0), math.log(wc0), math.log(wr0)])
+    bounds = (np.array([-80.0, math.log(1e-3), math.log(1e-5)]),
+              np.array([20.0, math.log(1e2), math.log(1e1)]))
+    theta, info = _score_fit(cells, _ore_free_model, theta0, bounds)
+    if theta[2] > theta[1]:  # the form is symmetric in the corners up to the level
+        la = theta[0] + 2 * (theta[2] - theta[1])
+        theta = np.array([la, theta[2], theta[1]])
+        info = (_score_fit(cells, _ore_free_model, theta, bounds, iterations=0)[1])
+    params: dict[str, float | list[float]] = {
+        "a_m_rad": float(math.exp(theta[0])), "omega_c_rad_m": float(math.exp(theta[1])),
+        "omega_r_rad_m": float(math.exp(theta[2]))}
+    return _finish(cells, "ore_free", _ore_free_model, theta, info, params)
+
+
+def power_law_knots(omega_range_rad_m: tuple[float, float],
+                    knots_per_decade: float = KNOTS_PER_DECADE) -> NDArray[np.float64]:
+    """Knots (log Omega) of the piecewise power law over the measured range."""
+    if not (math.isfinite(knots_per_decade) and knots_per_decade > 0):
+        raise ParameterError("knots_per_decade", knots_per_decade, "must be > 0")
+    lo, hi = (math.log(omega_range_rad_m[0]), math.log(omega_range_rad_m[1]))
+    pieces = max(1, int(round((hi - lo) / math.log(10.0) * knots_per_decade)))
+    return np.linspace(lo, hi, pieces + 1)
+
+
+def fit_power_law(cells: CellSpectrum, knots_per_decade: float = KNOTS_PER_DECADE,
+                  ) -> ShapeFit | None:
+    """Continuous piecewise power law (linear spline of log S in log Omega); None when there
+    are fewer cells than twice its parameters."""
+    knots = power_law_knots(cells.omega_range_rad_m, knots_per_decade)
+    if knots[-1] <= knots[0] or cells.omega_rad_m.size < 2 * knots.size:
+        return None
+    model = _power_law_model(knots)
+    om = cells.omega_rad_m
+    basis = _hat_basis(np.log(om), knots)
+    # start: least squares of log S, then Fisher scoring (convex)
+    y = np.log(cells.ratio * cells.shape)
+    theta0 = np.linalg.lstsq(basis * np.sqrt(cells.count)[:, None],
+                             y * np.sqrt(cells.count), rcond=None)[0] + 0.5772156649
+    theta, info = _score_fit(cells, model, theta0)
+    slopes = np.diff(theta) / np.diff(knots)
+    params: dict[str, float | list[float]] = {
+        "breakpoints_rad_m": [float(math.exp(k)) for k in knots],
+        "exponents": [float(-s) for s in slopes]}
+    return _finish(cells, "power_law", model, theta, info, params)
+
+
+@dataclass(frozen=True, eq=False)
+class ShapeFits:
+    """All fitted forms of one window and the verdict.
+
+    Attributes
+    ----------
+    fits : dict
+        Form name -> :class:`ShapeFit` (a form is missing when the data cannot carry it).
+    best : str
+        The form with the smallest BIC.
+    ore_misfit : float
+        Count-weighted rms over the cells of ``log10(m_ore / m_best)`` (0 when best is ore).
+    cells : CellSpectrum
+        The data.
+    """
+
+    fits: dict[str, ShapeFit]
+    best: str
+    ore_misfit: float
+    cells: CellSpectrum
+
+    @property
+    def best_fit(self) -> ShapeFit:
+        return self.fits[self.best]
+
+    @property
+    def ore_fits(self) -> bool:
+        """False when the ORE shape with the configured corners does not fit (WARN)."""
+        return self.best == "ore" or not self.ore_misfit > ORE_MISFIT_WARN
+
+    def summary(self) -> dict[str, object]:
+        """JSON-ready: ``best``, ``ore_misfit``, ``ore_fits`` and per form ``residual``,
+        ``bic`` and its readable parameters."""
+        return {"best": self.best, "ore_misfit": self.ore_misfit, "ore_fits": self.ore_fits,
+                "forms": {name: {"residual": f.residual, "bic": f.bic, **f.params}
+                          for name, f in self.fits.items()}}
+
+
+def fit_shapes(cells: CellSpectrum, knots_per_decade: float = KNOTS_PER_DECADE) -> ShapeFits:
+    """Fit every form to ``cells`` and pick the best (see the module docstring)."""
+    fits: dict[str, ShapeFit] = {"ore": fit_ore(cells)}
+    free = fit_ore_free(cells)
+    if free is not None:
+        fits["ore_free"] = free
+    pl = fit_power_law(cells, knots_per_decade)
+    if pl is not None:
+        fits["power_law"] = pl
+    best = min(fits, key=lambda k: (fits[k].bic, FORMS.index(k)))
+    if best == "ore":
+        misfit = 0.0
+    else:
+        om = cells.omega_rad_m
+        d = np.log10(fits["ore"].psd(om) / fits[best].psd(om))
+        misfit = float(np.sqrt(np.sum(cells.count * d * d) / np.sum(cells.count)))
+    return ShapeFits(fits=fits, best=best, ore_misfit=misfit, cells=cells)

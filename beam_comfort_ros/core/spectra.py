@@ -1,0 +1,223 @@
+"""Track spectra other than ORE B176, for synthetic recordings and closed-form checks.
+
+All are one-sided vertical irregularity PSDs ``S(Omega)`` in m^2/(rad/m) of the spatial
+frequency Omega (rad/m), callables on arrays.
+
+``PiecewisePowerLaw``
+    ``S = S_k (Omega / Omega_k)^-n_k`` for ``Omega_k <= Omega < Omega_{k+1}``, continuous
+    (the form of the piecewise power-law spectra that several national standards publish,
+    with their own breakpoints and exponents); the first piece continues below ``Omega_0``,
+    the last above the last breakpoint. Read from a CSV by :func:`load_power_law_csv`.
+``FraSpectrum``
+    US FRA vertical profile, ``S = k A_v Omega_c^2 / (Omega^2 (Omega^2 + Omega_c^2))`` with
+    ``k = 0.25``, ``Omega_c = 0.8245`` rad/m and ``A_v`` per track class (4: 0.5376, 5: 0.2095,
+    6: 0.0339 cm^2 rad/m): Omega^-2 at long wavelengths where ORE flattens.
+``OreSpectrum``
+    ORE B176 of :mod:`.track_spectrum` as an object.
+
+:func:`named_spectrum` knows ``ore-low``, ``ore-mid``, ``ore-high``, ``fra-4``, ``fra-5``,
+``fra-6``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import DataError, ParameterError
+from .track_spectrum import (
+    OMEGA_C_RAD_M,
+    OMEGA_R_RAD_M,
+    ORE_HIGH_A_V_M_RAD,
+    ORE_LOW_A_V_M_RAD,
+    ORE_MID_A_V_M_RAD,
+    ore_psd,
+)
+
+_CM2 = 1e-4
+
+
+def _omega(omega_rad_m: ArrayLike) -> NDArray[np.float64]:
+    om = np.asarray(omega_rad_m, dtype=float)
+    if not np.all(np.isfinite(om)) or np.any(om <= 0.0):
+        raise ParameterError("omega_rad_m", om[~(np.isfinite(om) & (om > 0))].tolist(),
+                             "spatial frequencies must be finite and > 0 rad/m")
+    return om
+
+
+@dataclass(frozen=True)
+class OreSpectrum:
+    """ORE B176: ``A_v Omega_c^2 / ((Omega^2 + Omega_r^2)(Omega^2 + Omega_c^2))``."""
+
+    a_v_m_rad: float = ORE_MID_A_V_M_RAD
+    omega_c_rad_m: float = OMEGA_C_RAD_M
+    omega_r_rad_m: float = OMEGA_R_RAD_M
+    name: str = "ore"
+
+    def __call__(self, omega_rad_m: ArrayLike) -> NDArray[np.float64]:
+        return ore_psd(omega_rad_m, self.a_v_m_rad, self.omega_c_rad_m, self.omega_r_rad_m)
+
+
+@dataclass(frozen=True)
+class FraSpectrum:
+    """US FRA vertical profile: ``k A_v Omega_c^2 / (Omega^2 (Omega^2 + Omega_c^2))``.
+
+    Attributes
+    ----------
+    a_v_m_rad : float
+        ``A_v`` in m^2 rad/m (the FRA tables give cm^2 rad/m).
+    omega_c_rad_m : float
+        Corner, rad/m.
+    k : float
+        Scale factor (0.25 in the FRA formulation).
+    """
+
+    a_v_m_rad: float
+    omega_c_rad_m: float = 0.8245
+    k: float = 0.25
+    name: str = "fra"
+
+    def __call__(self, omega_rad_m: ArrayLike) -> NDArray[np.float64]:
+        om2 = _omega(omega_rad_m) ** 2
+        wc2 = self.omega_c_rad_m ** 2
+        return self.k * self.a_v_m_rad * wc2 / (om2 * (om2 + wc2))
+
+
+@dataclass(frozen=True)
+class PiecewisePowerLaw:
+    """Continuous piecewise power law (see the module docstring).
+
+    Attributes
+    ----------
+    breakpoints_rad_m : tuple of float
+        ``Omega_0 < Omega_1 < ...``, rad/m; piece k starts at ``Omega_k``.
+    exponents : tuple of float
+        ``n_k`` (``S ~ Omega^-n_k``), one per breakpoint.
+    psd_at_first : float
+        ``S(Omega_0)``, m^2/(rad/m).
+    """
+
+    breakpoints_rad_m: tuple[float, ...]
+    exponents: tuple[float, ...]
+    psd_at_first: float
+    name: str = "power-law"
+
+    def __post_init__(self) -> None:
+        b = np.asarray(self.breakpoints_rad_m, dtype=float)
+        n = np.asarray(self.exponents, dtype=float)
+        if b.size == 0 or b.size != n.size:
+            raise ParameterError("breakpoints_rad_m", list(self.breakpoints_rad_m),
+                                 "need one exponent per breakpoint, at least one")
+        if not (np.all(np.isfinite(b)) and np.all(b > 0) and np.all(np.diff(b) > 0)):
+            raise ParameterError("breakpoints_rad_m", list(self.breakpoints_rad_m),
+                                 "must be finite, > 0 rad/m and increasing")
+        if not np.all(np.isfinite(n)):
+            raise ParameterError("exponents", list(self.exponents), "must be finite")
+        if not (math.isfinite(self.psd_at_first) and self.psd_at_first > 0):
+            raise ParameterError("psd_at_first", self.psd_at_first, "must be > 0 m^2/(rad/m)")
+
+    def _levels(self) -> NDArray[np.float64]:
+        """``S(Omega_k)`` at every breakpoint."""
+        b = np.asarray(self.breakpoints_rad_m)
+        n = np.asarray(self.exponents)
+        log_s = np.empty(b.size)
+        log_s[0] = math.log(self.psd_at_first)
+        for k in range(1, b.size):
+            log_s[k] = log_s[k - 1] - n[k - 1] * math.log(b[k] / b[k - 1])
+        return np.exp(log_s)
+
+    def _piece(self, om: NDArray[np.float64]) -> NDArray[np.intp]:
+        return np.clip(np.searchsorted(np.asarray(self.breakpoints_rad_m), om, side="right")
+                       - 1, 0, len(self.breakpoints_rad_m) - 1)
+
+    def __call__(self, omega_rad_m: ArrayLike) -> NDArray[np.float64]:
+        om = _omega(omega_rad_m)
+        k = self._piece(om)
+        b = np.asarray(self.breakpoints_rad_m)
+        return self._levels()[k] * (om / b[k]) ** (-np.asarray(self.exponents)[k])
+
+    def integral(self, omega_lo_rad_m: float, omega_hi_rad_m: float) -> float:
+        """``integral of S dOmega`` from ``omega_lo`` to ``omega_hi`` (closed form), m^2."""
+        lo, hi = float(omega_lo_rad_m), float(omega_hi_rad_m)
+        if not (0 < lo < hi and math.isfinite(hi)):
+            raise ParameterError("omega_lo_rad_m", lo, f"need 0 < lo < hi={hi:g} rad/m")
+        b = np.asarray(self.breakpoints_rad_m)
+        n = np.asarray(self.exponents)
+        levels = self._levels()
+        cuts = np.concatenate(([lo], b[(b > lo) & (b < hi)], [hi]))
+        total = 0.0
+        for a, c in zip(cuts[:-1], cuts[1:], strict=True):
+            k = int(self._piece(np.array([0.5 * (a + c)]))[0])
+            s0, w0, nk = levels[k], b[k], n[k]
+            if abs(nk - 1.0) < 1e-12:
+                total += s0 * w0 * math.log(c / a)
+            else:
+                total += s0 * w0 ** nk * (c ** (1 - nk) - a ** (1 - nk)) / (1 - nk)
+        return total
+
+
+def load_power_law_csv(path: str | Path) -> PiecewisePowerLaw:
+    """Read a piecewise power law from a CSV.
+
+    Rows ``omega_rad_m,exponent`` (breakpoint, exponent of the piece that starts there), in
+    increasing Omega; the first row also gives ``psd_m2_rad_m``, S at the first breakpoint
+    (m^2/(rad/m)). A header line and ``#`` comments are allowed::
+
+        omega_rad_m,exponent,psd_m2_rad_m
+        0.05,2.0,1.0e-4
+        0.3,3.5
+        1.2,2.5
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise DataError(f"{path}: cannot read power-law spectrum: {exc}") from None
+    omegas: list[float] = []
+    exps: list[float] = []
+    level: float | None = None
+    for lineno, line in enumerate(text.splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = [p.strip() for p in line.split(",")]
+        try:
+            om, n = float(parts[0]), float(parts[1])
+            if not omegas:
+                if len(parts) < 3 or not parts[2]:
+                    raise DataError(f"{path}:{lineno}: the first row needs psd_m2_rad_m, "
+                                    f"got {line!r}")
+                level = float(parts[2])
+        except (ValueError, IndexError):
+            if not omegas:
+                continue  # header
+            raise DataError(f"{path}:{lineno}: expected 'omega_rad_m,exponent', got "
+                            f"{line!r}") from None
+        omegas.append(om)
+        exps.append(n)
+    if not omegas or level is None:
+        raise DataError(f"{path}: no 'omega_rad_m,exponent,psd_m2_rad_m' rows")
+    try:
+        return PiecewisePowerLaw(tuple(omegas), tuple(exps), level, name=f"power-law {path}")
+    except ParameterError as exc:
+        raise DataError(f"{path}: {exc}") from None
+
+
+_FRA_CLASSES = {4: 0.5376, 5: 0.2095, 6: 0.0339}  # A_v, cm^2 rad/m
+NAMED_SPECTRA: tuple[str, ...] = ("ore-low", "ore-mid", "ore-high", "fra-4", "fra-5", "fra-6")
+
+
+def named_spectrum(name: str) -> OreSpectrum | FraSpectrum:
+    """A published spectrum by name (:data:`NAMED_SPECTRA`)."""
+    ore = {"ore-low": ORE_LOW_A_V_M_RAD, "ore-mid": ORE_MID_A_V_M_RAD,
+           "ore-high": ORE_HIGH_A_V_M_RAD}
+    if name in ore:
+        return OreSpectrum(ore[name], name=name)
+    if name.startswith("fra-") and name[4:].isdigit() and int(name[4:]) in _FRA_CLASSES:
+        return FraSpectrum(_FRA_CLASSES[int(name[4:])] * _CM2, name=name)
+    raise ParameterError("spectrum", name, f"unknown; known: {', '.join(NAMED_SPECTRA)}, "
+                         "ore, or power-law FILE")

@@ -1,0 +1,143 @@
+"""Track spectra other than ORE, and the shape fits (ORE, free corners, power law)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from beam_comfort_ros.core.errors import DataError, ParameterError
+from beam_comfort_ros.core.estimator import fit_a_v
+from beam_comfort_ros.core.shape_fit import (
+    cells_from_pairs,
+    cells_from_segments,
+    fit_ore_free,
+    fit_power_law,
+    fit_shapes,
+    power_law_knots,
+)
+from beam_comfort_ros.core.spectra import (
+    FraSpectrum,
+    PiecewisePowerLaw,
+    load_power_law_csv,
+    named_spectrum,
+)
+from beam_comfort_ros.core.synth import synthesize
+from beam_comfort_ros.core.track_spectrum import ore_psd
+from beam_comfort_ros.core.welch import StreamingWelch
+
+WC, WR = 0.8246, 0.0206
+PL = PiecewisePowerLaw((0.05, 0.25, 1.0), (2.0, 3.3, 2.2), 2e-4)
+
+
+def _items(rec, speed):
+    items = []
+    for ch, x in (("front", rec.front_mps2), ("rear", rec.rear_mps2)):
+        w = StreamingWelch(4.0, 0.5)
+        items += [(ch, s, speed) for s in w.push(rec.imu_stamps_s, x)]
+    return items
+
+
+def test_power_law_is_continuous_and_integrates_in_closed_form():
+    b = np.array(PL.breakpoints_rad_m)
+    left, right = PL(b[1:] * (1 - 1e-12)), PL(b[1:])
+    np.testing.assert_allclose(left, right, rtol=1e-9)
+    assert PL(np.array([0.05]))[0] == pytest.approx(2e-4)
+    # S ~ Omega^-n inside a piece
+    assert PL(np.array([0.2]))[0] / PL(np.array([0.1]))[0] == pytest.approx(2 ** -2.0)
+    om = np.geomspace(0.01, 5.0, 200001)
+    s = PL(om)
+    num = float(np.sum(0.5 * (s[1:] + s[:-1]) * np.diff(om)))
+    assert PL.integral(0.01, 5.0) == pytest.approx(num, rel=1e-6)
+
+
+def test_power_law_exponent_one_piece():
+    p = PiecewisePowerLaw((0.1,), (1.0,), 1e-6)
+    assert p.integral(0.1, 1.0) == pytest.approx(1e-6 * 0.1 * math.log(10.0))
+
+
+def test_power_law_csv(tmp_path):
+    f = tmp_path / "pl.csv"
+    f.write_text("omega_rad_m,exponent,psd_m2_rad_m\n# a comment\n0.05,2.0,2e-4\n0.25,3.3\n"
+                 "1.0,2.2\n")
+    p = load_power_law_csv(f)
+    assert p.breakpoints_rad_m == PL.breakpoints_rad_m and p.exponents == PL.exponents
+    f.write_text("omega_rad_m,exponent\n0.05,2.0\n")
+    with pytest.raises(DataError, match="psd_m2_rad_m"):
+        load_power_law_csv(f)
+    f.write_text("0.05,2.0,2e-4\n0.01,3\n")
+    with pytest.raises(DataError, match="increasing"):
+        load_power_law_csv(f)
+    f.write_text("0.05,2.0,2e-4\n0.1,x\n")
+    with pytest.raises(DataError, match=":2: expected"):
+        load_power_law_csv(f)
+
+
+def test_named_spectra():
+    assert named_spectrum("ore-mid")(np.array([0.3]))[0] == pytest.approx(
+        ore_psd(0.3, 6e-7))
+    fra = named_spectrum("fra-6")
+    assert isinstance(fra, FraSpectrum)
+    om = 0.5
+    assert fra(np.array([om]))[0] == pytest.approx(
+        0.25 * 0.0339e-4 * 0.8245 ** 2 / (om ** 2 * (om ** 2 + 0.8245 ** 2)))
+    with pytest.raises(ParameterError, match="unknown"):
+        named_spectrum("fra-9")
+
+
+def _exact_cells(spectrum, lo=0.08, hi=2.2, n=4000, dof=4000.0):
+    om = np.linspace(lo, hi, n)
+    return cells_from_pairs([om], [spectrum(om)], dof, WC, WR)
+
+
+def test_free_corners_recover_an_ore_shape_with_other_corners():
+    cells = _exact_cells(lambda om: ore_psd(om, 3e-7, 0.5, 0.05))
+    fit = fit_ore_free(cells)
+    assert fit is not None
+    assert fit.params["omega_c_rad_m"] == pytest.approx(0.5, rel=1e-3)
+    assert fit.params["omega_r_rad_m"] == pytest.approx(0.05, rel=1e-3)
+    assert fit.params["a_m_rad"] == pytest.approx(3e-7, rel=1e-3)
+    assert fit.residual < 1e-3
+
+
+def test_power_law_recovers_exponents_when_knots_are_the_breakpoints():
+    lo, hi = 0.05, 0.05 * 10 ** 1.5
+    knots = power_law_knots((lo, hi), 2.0)
+    bp = tuple(float(k) for k in np.exp(knots[:-1]))
+    truth = PiecewisePowerLaw(bp, (2.0, 3.5, 1.5), 1e-4)
+    cells = _exact_cells(truth, lo, hi, 20000)
+    fit = fit_power_law(cells, 2.0)
+    assert fit is not None
+    np.testing.assert_allclose(fit.params["exponents"], [2.0, 3.5, 1.5], atol=0.02)
+    om = np.geomspace(lo * 1.05, hi * 0.95, 50)
+    np.testing.assert_allclose(fit.psd(om), truth(om), rtol=0.01)
+
+
+def test_ore_form_is_the_mean_of_ratios_of_fit_a_v():
+    rec = synthesize(seconds=40, rate_hz=200, speed_mps=60.0, seed=4)
+    items = _items(rec, 60.0)
+    ref = fit_a_v(items, (1.0, 30.0), 13.0, WC, WR)
+    cells = cells_from_segments(items, (1.0, 30.0), 13.0, WC, WR)
+    fits = fit_shapes(cells)
+    assert fits.fits["ore"].params["a_v_m_rad"] == pytest.approx(ref.a_v_m_rad, rel=1e-12)
+    assert cells.dof == pytest.approx(ref.dof, rel=1e-12)
+    # the Fisher variance of log A_v is 2 / dof
+    assert fits.fits["ore"].cov[0, 0] == pytest.approx(2.0 / ref.dof, rel=1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_best_form_ore_on_ore_tracks_power_law_otherwise(seed):
+    v = 83.333
+    ore = fit_shapes(cells_from_segments(
+        _items(synthesize(seconds=60, rate_hz=200, speed_mps=v, seed=seed), v),
+        (1.0, 30.0), 13.0, WC, WR))
+    assert ore.best == "ore" and ore.ore_fits and ore.ore_misfit == 0.0
+    pl = fit_shapes(cells_from_segments(
+        _items(synthesize(seconds=60, rate_hz=200, speed_mps=v, seed=seed, spatial_psd=PL), v),
+        (1.0, 30.0), 13.0, WC, WR))
+    assert pl.best == "power_law" and not pl.ore_fits
+    assert pl.fits["power_law"].residual < pl.fits["ore"].residual / 2
+    summary = pl.summary()
+    assert summary["best"] == "power_law" and set(summary["forms"]) == {
+        "ore", "ore_free", "power_law"}
