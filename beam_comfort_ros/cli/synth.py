@@ -16,8 +16,9 @@ from typing import Any
 FRONT_TOPIC = "/journal_box/front/imu"
 REAR_TOPIC = "/journal_box/rear/imu"
 SPEED_TOPIC = "/speed"
+FIX_TOPIC = "/fix"
 FRAMES = {FRONT_TOPIC: "journal_box_front", REAR_TOPIC: "journal_box_rear",
-          SPEED_TOPIC: "base_link"}
+          SPEED_TOPIC: "base_link", FIX_TOPIC: "gnss"}
 
 
 def _dropout(text: str) -> tuple[float, float]:
@@ -67,15 +68,64 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "(s from the start); repeatable")
     p.add_argument("--start-stamp", type=float, default=None, metavar="S",
                    help="stamp of the first sample, s since the epoch (default 1.7e9)")
+    add_track_options(p)
     p.add_argument("--bare-mcap", action="store_true",
                    help="write a single .mcap file instead of a bag directory")
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
     p.set_defaults(func=run)
 
 
+def _lat_lon(text: str) -> tuple[float, float]:
+    lat, sep, lon = text.partition(",")
+    try:
+        if not sep:
+            raise ValueError
+        out = (float(lat), float(lon))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LAT,LON in degrees, got {text!r}") from None
+    if not (abs(out[0]) <= 90 and abs(out[1]) <= 180):
+        raise argparse.ArgumentTypeError(f"LAT,LON out of range: {text!r}")
+    return out
+
+
+def add_track_options(p: argparse.ArgumentParser) -> None:
+    """``--spectrum`` (the track spectrum) and ``--fix`` (a NavSatFix topic)."""
+    p.add_argument("--spectrum", nargs="+", default=["ore"], metavar="FORM",
+                   help="track spectrum: 'ore' (ORE B176 of level --a-v, the default), "
+                   "'power-law FILE' (CSV omega_rad_m,exponent[,psd_m2_rad_m]) or a "
+                   "published form by name: ore-low, ore-mid, ore-high, fra-4, fra-5, fra-6")
+    p.add_argument("--fix", action="store_true",
+                   help=f"also write {FIX_TOPIC} (sensor_msgs/NavSatFix) along a made-up "
+                   "great circle (latitude/longitude integrate the speed)")
+    p.add_argument("--fix-rate-hz", type=float, default=1.0, metavar="F",
+                   help="fix rate, Hz (default 1)")
+    p.add_argument("--fix-origin", type=_lat_lon, default=(52.0, 10.0), metavar="LAT,LON",
+                   help="first fix, degrees (default 52,10)")
+    p.add_argument("--fix-bearing-deg", type=float, default=60.0, metavar="DEG",
+                   help="direction of the line, degrees clockwise from north (default 60)")
+
+
+def spectrum_from_args(words: list[str]) -> Any:
+    """``--spectrum`` words -> a spectrum callable, or None for ORE of level --a-v."""
+    from ..core.errors import ParameterError
+    from ..core.spectra import load_power_law_csv, named_spectrum
+
+    if words == ["ore"]:
+        return None
+    if words[0] == "power-law":
+        if len(words) != 2:
+            raise ParameterError("--spectrum", " ".join(words), "expected 'power-law FILE'")
+        return load_power_law_csv(words[1])
+    if len(words) != 1:
+        raise ParameterError("--spectrum", " ".join(words),
+                             "expected ore, power-law FILE or one name")
+    return named_spectrum(words[0])
+
+
 def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
-              overwrite: bool = False) -> Path:
-    """Write a :class:`~beam_comfort_ros.core.synth.SynthRecording` as a bag; return its
+              overwrite: bool = False, fix: Any = None) -> Path:
+    """Write a :class:`~beam_comfort_ros.core.synth.SynthRecording` as a bag (and a
+    :class:`~beam_comfort_ros.core.synth.FixTrack` on ``/fix`` when given); return its
     path."""
     import numpy as np
 
@@ -90,15 +140,26 @@ def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
         (SPEED_TOPIC, spd_ns, encode_twist_stamped_batch(spd_ns, FRAMES[SPEED_TOPIC],
                                                          rec.speed_mps)),
     ]
-    # one time-ordered sequence over the three topics (stable: front, rear, speed at a tie)
+    topics = [(FRONT_TOPIC, "sensor_msgs/msg/Imu"), (REAR_TOPIC, "sensor_msgs/msg/Imu"),
+              (SPEED_TOPIC, "geometry_msgs/msg/TwistStamped")]
+    if fix is not None:
+        from ..bag.navsat import NAVSATFIX_TYPE, encode_navsatfix
+
+        fix_ns = np.asarray(fix.stamps_ns, dtype=np.int64)
+        streams.append((FIX_TOPIC, fix_ns, [
+            encode_navsatfix(int(t), FRAMES[FIX_TOPIC], la, lo, al)
+            for t, la, lo, al in zip(fix_ns.tolist(), fix.latitude_deg.tolist(),
+                                     fix.longitude_deg.tolist(), fix.altitude_m.tolist(),
+                                     strict=True)]))
+        topics.append((FIX_TOPIC, NAVSATFIX_TYPE))
+    # one time-ordered sequence over the topics (stable: front, rear, speed at a tie)
     times = np.concatenate([s[1] for s in streams])
     which = np.concatenate([np.full(s[1].size, i) for i, s in enumerate(streams)])
     index = np.concatenate([np.arange(s[1].size) for s in streams])
     order = np.lexsort((which, times))
     with BagWriter(out, bare_mcap=bare_mcap, overwrite=overwrite) as bag:
-        bag.add_topic(FRONT_TOPIC, "sensor_msgs/msg/Imu")
-        bag.add_topic(REAR_TOPIC, "sensor_msgs/msg/Imu")
-        bag.add_topic(SPEED_TOPIC, "geometry_msgs/msg/TwistStamped")
+        for name, msgtype in topics:
+            bag.add_topic(name, msgtype)
         names = [s[0] for s in streams]
         datas = [s[2] for s in streams]
         write = bag.write
@@ -112,20 +173,27 @@ def run(args: argparse.Namespace) -> int:
     import sys
     import time
 
-    from ..core.synth import DEFAULT_START_STAMP_S, load_speed_profile, synthesize
+    from ..core.synth import DEFAULT_START_STAMP_S, load_speed_profile, synth_fix, synthesize
 
     t0 = time.monotonic()
     profile = load_speed_profile(args.speed_profile) if args.speed_profile else None
+    spectrum = spectrum_from_args(args.spectrum)
     rec = synthesize(
         a_v_m_rad=args.a_v, seconds=args.seconds, rate_hz=args.rate_hz,
         speed_mps=83.333 if args.speed_mps is None else args.speed_mps,
         speed_profile=profile, noise_mps2=args.noise, seed=args.seed,
         car_length_m=args.car_length_m, feature_wavelength_m=args.feature_wavelength_m,
         feature_amplitude_m=args.feature_amplitude_m, dropouts=args.dropout,
-        start_stamp_s=DEFAULT_START_STAMP_S if args.start_stamp is None else args.start_stamp)
-    out = write_bag(rec, Path(args.out), bare_mcap=args.bare_mcap, overwrite=args.overwrite)
+        start_stamp_s=DEFAULT_START_STAMP_S if args.start_stamp is None else args.start_stamp,
+        spatial_psd=spectrum)
+    fix = (synth_fix(rec, rate_hz=args.fix_rate_hz, origin_deg=args.fix_origin,
+                     bearing_deg=args.fix_bearing_deg) if args.fix else None)
+    out = write_bag(rec, Path(args.out), bare_mcap=args.bare_mcap, overwrite=args.overwrite,
+                    fix=fix)
     n = rec.imu_stamps_s.size
     print(f"beam-comfort synth: wrote {out} ({n} samples x 2 journal boxes at "
-          f"{rec.rate_hz:g} Hz, {rec.speed_mps.size} speed samples, A_v = {rec.a_v_m_rad:g} "
-          f"m rad, seed {rec.seed}) in {time.monotonic() - t0:.1f} s", file=sys.stderr)
+          f"{rec.rate_hz:g} Hz, {rec.speed_mps.size} speed samples, "
+          + (f"A_v = {rec.a_v_m_rad:g} m rad" if spectrum is None else spectrum.name)
+          + (f", {fix.stamps_ns.size} fixes" if fix is not None else "")
+          + f", seed {rec.seed}) in {time.monotonic() - t0:.1f} s", file=sys.stderr)
     return 0

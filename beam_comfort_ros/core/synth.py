@@ -278,3 +278,57 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
         imu_stamps_ns=imu_ns[keep], speed_stamps_ns=spd_ns,
         a_v_m_rad=float(a_v_m_rad), rate_hz=float(rate_hz), car_length_m=float(car_length_m),
         seed=int(seed), imu_speed_mps=v[keep], front_z_m=zs[0][keep], rear_z_m=zs[1][keep])
+
+
+#: mean Earth radius (IUGG), m
+EARTH_RADIUS_M = 6_371_008.8
+
+
+@dataclass(frozen=True, eq=False)
+class FixTrack:
+    """GNSS fixes along a made-up line (``sensor_msgs/NavSatFix`` content)."""
+
+    stamps_ns: NDArray[np.int64]
+    latitude_deg: NDArray[np.float64]
+    longitude_deg: NDArray[np.float64]
+    altitude_m: NDArray[np.float64]
+    distance_m: NDArray[np.float64]
+
+
+def destination(latitude_deg: float, longitude_deg: float, bearing_deg: float,
+                distance_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Points ``distance_m`` along the great circle leaving ``(lat, lon)`` at ``bearing_deg``
+    (clockwise from north), on a sphere of :data:`EARTH_RADIUS_M`; degrees."""
+    for name, value, lim in (("latitude_deg", latitude_deg, 90.0),
+                             ("longitude_deg", longitude_deg, 180.0)):
+        if not (math.isfinite(value) and abs(value) <= lim):
+            raise ParameterError(name, value, f"must lie in [-{lim:g}, {lim:g}]")
+    if not math.isfinite(bearing_deg):
+        raise ParameterError("bearing_deg", bearing_deg, "must be finite")
+    d = np.asarray(distance_m, dtype=float) / EARTH_RADIUS_M
+    p1, l1, th = map(math.radians, (latitude_deg, longitude_deg, bearing_deg))
+    p2 = np.arcsin(math.sin(p1) * np.cos(d) + math.cos(p1) * np.sin(d) * math.cos(th))
+    l2 = l1 + np.arctan2(math.sin(th) * np.sin(d) * math.cos(p1),
+                         np.cos(d) - math.sin(p1) * np.sin(p2))
+    lon = (np.degrees(l2) + 540.0) % 360.0 - 180.0
+    return np.degrees(p2), lon
+
+
+def synth_fix(rec: SynthRecording, *, rate_hz: float = 1.0,
+              origin_deg: tuple[float, float] = (52.0, 10.0), bearing_deg: float = 60.0,
+              altitude_m: float = 100.0) -> FixTrack:
+    """Fixes at ``rate_hz`` along a great circle from ``origin_deg`` at ``bearing_deg``,
+    the distance being the integral of the true speed of ``rec`` from its first sample."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ParameterError("fix_rate_hz", rate_hz, "must be > 0 Hz")
+    t = rec.imu_stamps_ns.astype(np.float64) / 1e9
+    t0 = float(t[0])
+    s = np.concatenate(([0.0], np.cumsum(0.5 * (rec.imu_speed_mps[1:] + rec.imu_speed_mps[:-1])
+                                         * np.diff(t))))
+    n = int(math.floor((float(t[-1]) - t0) * rate_hz)) + 1
+    start_ns = int(rec.imu_stamps_ns[0])
+    stamps = start_ns + np.round(np.arange(n) * (1e9 / rate_hz)).astype(np.int64)
+    dist = np.interp((stamps - start_ns) / 1e9, t - t0, s)
+    lat, lon = destination(origin_deg[0], origin_deg[1], bearing_deg, dist)
+    return FixTrack(stamps_ns=stamps, latitude_deg=lat, longitude_deg=lon,
+                    altitude_m=np.full(n, float(altitude_m)), distance_m=dist)
