@@ -141,3 +141,19 @@ def test_best_form_ore_on_ore_tracks_power_law_otherwise(seed):
     summary = pl.summary()
     assert summary["best"] == "power_law" and set(summary["forms"]) == {
         "ore", "ore_free", "power_law"}
+
+
+def test_cell_cache_equals_the_reference_cells():
+    from beam_comfort_ros.core.shape_fit import CellCache
+
+    rec = synthesize(seconds=40, rate_hz=200, speed_mps=60.0, seed=4)
+    items = _items(rec, 60.0)
+    ref = cells_from_segments(items, (1.0, 30.0), 13.0, WC, WR)
+    cache = CellCache()
+    for part in (items[:20], items, items[5:]):
+        got = cache.cells(part, (1.0, 30.0), WC, WR, ref.dof)
+    want = cells_from_segments(items[5:], (1.0, 30.0), 13.0, WC, WR)
+    np.testing.assert_allclose(got.ratio, want.ratio, rtol=1e-12)
+    np.testing.assert_allclose(got.omega_rad_m, want.omega_rad_m, rtol=1e-12)
+    np.testing.assert_array_equal(got.count, want.count)
+    assert got.omega_range_rad_m == want.omega_range_rad_m and got.pairs == want.pairs

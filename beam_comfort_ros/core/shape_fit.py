@@ -180,6 +180,76 @@ def cells_from_segments(items: Iterable[tuple[str, WelchSegment, float]],
     return cells_from_pairs(omegas, szs, 2.0 * m * m / rho, omega_c_rad_m, omega_r_rad_m)
 
 
+def _segment_cells(seg: WelchSegment, v: float, band_hz: tuple[float, float], wc: float,
+                   wr: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                       NDArray[np.float64], float, float] | None:
+    """Per-cell pair count, ratio sum and log-Omega sum of one segment (None: no pair)."""
+    f = seg.freq_hz
+    band = (f >= band_hz[0]) & (f <= band_hz[1]) & (f > 0) & (f < seg.fs_hz / 2)
+    if not np.any(band):
+        return None
+    om, sz = spatial_psd_of_segment(f[band], seg.psd[band], v)
+    good = np.isfinite(om) & np.isfinite(sz) & (om > 0) & (sz > 0)
+    om, sz = om[good], sz[good]
+    if om.size == 0:
+        return None
+    lom = np.log(om)
+    ncell = OMEGA_GRID_RAD_M.size
+    cell = np.clip(np.searchsorted(_EDGES_LOG, lom) - 1, 0, ncell - 1)
+    return (np.bincount(cell, minlength=ncell).astype(float),
+            np.bincount(cell, weights=sz / ore_shape(om, wc, wr), minlength=ncell),
+            np.bincount(cell, weights=lom, minlength=ncell), float(om[0]), float(om[-1]))
+
+
+class CellCache:
+    """Per-segment cell sums kept from one output to the next (recomputed when a segment's
+    speed, the band or the corners change), so an output only adds them up. Same values as
+    :func:`cells_from_pairs` of the same pairs, to rounding."""
+
+    def __init__(self) -> None:
+        self._terms: dict[WelchSegment, tuple[tuple[float, float, float, float, float],
+                                              object]] = {}
+
+    def cells(self, items: Sequence[tuple[str, WelchSegment, float]],
+              band_hz: tuple[float, float], omega_c_rad_m: float, omega_r_rad_m: float,
+              dof: float) -> CellSpectrum | None:
+        """The cells of ``(channel, segment, speed)`` items whose pairs have ``dof``
+        effective degrees of freedom (the A_v fit's); forgets segments not in ``items``."""
+        if not (math.isfinite(dof) and dof > 0):
+            raise ParameterError("dof", dof, "must be a finite number > 0")
+        key_tail = (float(band_hz[0]), float(band_hz[1]), float(omega_c_rad_m),
+                    float(omega_r_rad_m))
+        ncell = OMEGA_GRID_RAD_M.size
+        n = np.zeros(ncell)
+        r = np.zeros(ncell)
+        lsum = np.zeros(ncell)
+        lo, hi = math.inf, -math.inf
+        fresh: dict[WelchSegment, tuple[tuple[float, float, float, float, float], object]] = {}
+        for _, seg, v in items:
+            key = (float(v), *key_tail)
+            hit = self._terms.get(seg)
+            if hit is None or hit[0] != key:
+                hit = (key, _segment_cells(seg, v, (key_tail[0], key_tail[1]),
+                                           key_tail[2], key_tail[3]))
+            fresh[seg] = hit
+            t = hit[1]
+            if t is None:
+                continue
+            tn, tr, tl, tlo, thi = t  # type: ignore[misc]
+            n += tn
+            r += tr
+            lsum += tl
+            lo, hi = min(lo, tlo), max(hi, thi)
+        self._terms = fresh
+        have = n > 0
+        if not np.any(have):
+            return None
+        return CellSpectrum(
+            omega_rad_m=np.exp(lsum[have] / n[have]), ratio=r[have] / n[have], count=n[have],
+            pairs=int(np.sum(n)), dof=float(dof), omega_range_rad_m=(lo, hi),
+            omega_c_rad_m=float(omega_c_rad_m), omega_r_rad_m=float(omega_r_rad_m))
+
+
 # -- model forms ----------------------------------------------------------------------------
 LogModel = Callable[[NDArray[np.float64], NDArray[np.float64]],
                     tuple[NDArray[np.float64], NDArray[np.float64]]]
@@ -214,9 +284,16 @@ def _hat_basis(x: NDArray[np.float64], knots: NDArray[np.float64]) -> NDArray[np
 
 
 def _power_law_model(knots: NDArray[np.float64]) -> LogModel:
+    last: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+
     def model(theta: NDArray[np.float64], om: NDArray[np.float64]
               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        basis = _hat_basis(np.log(om), knots)
+        # the fit evaluates the same cell array many times: keep its basis
+        if last and last[0][0] is om:
+            basis = last[0][1]
+        else:
+            basis = _hat_basis(np.log(om), knots)
+            last[:] = [(om, basis)]
         return basis @ theta, basis
     return model
 

@@ -1,0 +1,307 @@
+"""What the pipeline adds to a track estimate at an output: the speed at the stamp, the
+headline comfort and its interval, EN 13848-5 sigma, the shape fits, the distance along the
+line and the position from GNSS fixes; and the sections of a run.
+
+:class:`AlongLine` is owned by :class:`~.pipeline.ComfortPipeline` (one per time line); both
+the node and the replay only read its results from the outputs.
+
+Speed at the stamp
+    ``speed.source`` topic: the straight line through the speed samples the boundary may use
+    (stamped at or before ``t_k - SPEED_LOOKBACK_S``) of the last :data:`SPEED_TREND_S`,
+    evaluated at ``t_k`` (the latest sample when it is alone): under 1 m/s^2 the latest
+    sample alone is already 0.25-0.35 s (0.3 m/s) behind. fixed: ``speed.fixed_mps``. delay:
+    the window's delay speed. The comfort is predicted at this speed; the track estimate
+    still comes from the window's segments, each converted with its own speed.
+
+Distance
+    :class:`~.distance.DistanceTracker` from the first journal-box sample of the time line,
+    fed the speed used (the usable speed samples; the fixed or delay speed from one output to
+    the next), restarted when the stamps jump back.
+
+Position
+    ``lat_deg, lon_deg`` at ``t_k``: linear interpolation of the valid fixes (status >= 0)
+    bracketing it no more than :data:`FIX_STALE_S` apart; NaN otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .distance import DistanceTracker
+from .errors import DataError, ParameterError
+from .headline import ComfortInterval, HeadlineSpectrum, comfort_with_interval
+from .shape_fit import CellCache, ShapeFits, fit_shapes
+from .track_quality import TrackQuality, track_quality
+from .welch import WelchSegment
+
+#: speed samples of this span before the latest usable one set the trend at the stamp, s
+SPEED_TREND_S = 2.0
+#: fixes further apart than this do not give a position, s
+FIX_STALE_S = 5.0
+
+
+def speed_at_stamp(stamps_s: ArrayLike, speed_mps: ArrayLike, t_k: float,
+                   trend_s: float = SPEED_TREND_S) -> float:
+    """Speed at ``t_k`` from samples stamped before it (see the module docstring), m/s."""
+    t = np.asarray(stamps_s, dtype=float)
+    v = np.asarray(speed_mps, dtype=float)
+    if t.size == 0 or t.size != v.size:
+        raise DataError(f"speed at the stamp: {t.size} stamps, {v.size} values")
+    sel = t >= t[-1] - trend_s
+    tt, vv = t[sel] - t_k, v[sel]
+    if tt.size < 2 or float(np.ptp(tt)) <= 0:
+        return float(v[-1])
+    # least-squares line, its value at t_k (tt = 0)
+    tm, vm = float(np.mean(tt)), float(np.mean(vv))
+    slope = float(np.sum((tt - tm) * (vv - vm)) / np.sum((tt - tm) ** 2))
+    return max(0.0, vm - slope * tm)
+
+
+@dataclass(frozen=True, eq=False)
+class AlongLineResult:
+    """The additions to one output.
+
+    Attributes
+    ----------
+    speed_mps : float
+        Speed at the stamp the comfort is predicted at (rounded to 0.01 m/s), m/s.
+    comfort : ComfortInterval
+        Headline c_I per position and its 95 % interval.
+    comfort_index_ore_fit : ndarray
+        c_I from the ORE fit at the same speed.
+    quality : TrackQuality
+        sigma_D1, sigma_D2 (mm) with intervals and notes.
+    shapes : ShapeFits or None
+        The shape fits (None when the window had no in-band pair).
+    distance_m : float
+        Distance since the first journal-box sample of the time line, m.
+    lat_deg, lon_deg : float
+        Position at the stamp from the fixes (NaN without).
+    """
+
+    speed_mps: float
+    comfort: ComfortInterval
+    comfort_index_ore_fit: NDArray[np.float64]
+    quality: TrackQuality
+    shapes: ShapeFits | None
+    distance_m: float
+    lat_deg: float
+    lon_deg: float
+
+
+class AlongLine:
+    """Per-time-line state: cell cache, distance, fixes (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self._cells = CellCache()
+        self._distance = DistanceTracker()
+        self._fix_t = np.empty(0)
+        self._fix_lat = np.empty(0)
+        self._fix_lon = np.empty(0)
+
+    def restart(self) -> None:
+        """A new time line: distance from its first journal-box sample, fixes forgotten."""
+        self._cells = CellCache()
+        self._distance = DistanceTracker()
+        self._fix_t = np.empty(0)
+        self._fix_lat = np.empty(0)
+        self._fix_lon = np.empty(0)
+
+    def note_box_stamps(self, stamps_s: ArrayLike) -> None:
+        """Journal-box stamps: the first one starts the distance."""
+        if self._distance.started:
+            return
+        t = np.asarray(stamps_s, dtype=float).ravel()
+        t = t[np.isfinite(t)]
+        if t.size:
+            self._distance.start(float(np.min(t)))
+
+    def push_fix(self, stamps_s: ArrayLike, latitude_deg: ArrayLike, longitude_deg: ArrayLike,
+                 valid: ArrayLike | None = None) -> int:
+        """Add fixes (degrees); returns how many were dropped (invalid, non-finite, out of
+        range or not later than the last one)."""
+        t = np.asarray(stamps_s, dtype=float).ravel()
+        la = np.asarray(latitude_deg, dtype=float).ravel()
+        lo = np.asarray(longitude_deg, dtype=float).ravel()
+        if not t.size == la.size == lo.size:
+            raise DataError(f"fix: {t.size} stamps, {la.size} latitudes, {lo.size} longitudes")
+        ok = np.isfinite(t) & np.isfinite(la) & np.isfinite(lo) & (np.abs(la) <= 90) & (
+            np.abs(lo) <= 180)
+        if valid is not None:
+            ok &= np.asarray(valid, dtype=bool).ravel()
+        last = self._fix_t[-1] if self._fix_t.size else -math.inf
+        keep = []
+        for i in np.flatnonzero(ok).tolist():
+            if t[i] > last:
+                keep.append(i)
+                last = t[i]
+        self._fix_t = np.concatenate((self._fix_t, t[keep]))
+        self._fix_lat = np.concatenate((self._fix_lat, la[keep]))
+        self._fix_lon = np.concatenate((self._fix_lon, lo[keep]))
+        return int(t.size - len(keep))
+
+    def add_speed(self, stamps_s: ArrayLike, speed_mps: ArrayLike) -> None:
+        """Speed samples used (time-ordered; those already added are ignored)."""
+        if self._distance.started:
+            self._distance.add_speed(stamps_s, speed_mps)
+
+    def position(self, t_k: float) -> tuple[float, float]:
+        """``(lat, lon)`` at ``t_k`` (NaN without bracketing fixes)."""
+        t = self._fix_t
+        if t.size == 0:
+            return math.nan, math.nan
+        i = int(np.searchsorted(t, t_k, side="right"))
+        if i == 0 or i == t.size:
+            j = 0 if i == 0 else t.size - 1
+            if abs(t[j] - t_k) <= 0.5 * FIX_STALE_S:
+                return float(self._fix_lat[j]), float(self._fix_lon[j])
+            return math.nan, math.nan
+        if t[i] - t[i - 1] > FIX_STALE_S:
+            return math.nan, math.nan
+        return (float(np.interp(t_k, t[i - 1:i + 1], self._fix_lat[i - 1:i + 1])),
+                float(np.interp(t_k, t[i - 1:i + 1], self._fix_lon[i - 1:i + 1])))
+
+    def trim_fixes(self, before_s: float) -> None:
+        """Forget fixes older than ``before_s`` but the last one before it."""
+        i = int(np.searchsorted(self._fix_t, before_s)) - 1
+        if i > 0:
+            self._fix_t = self._fix_t[i:]
+            self._fix_lat = self._fix_lat[i:]
+            self._fix_lon = self._fix_lon[i:]
+
+    def evaluate(self, model: Any, items: Sequence[tuple[str, WelchSegment, float]],
+                 estimate: Any, band_hz: tuple[float, float], speed_mps: float,
+                 t_k: float) -> AlongLineResult:
+        """Headline comfort, ORE-fit comfort, sigma and the shape fits at ``speed_mps``
+        (already rounded) for the window's usable ``items`` and their ``estimate`` (a
+        :class:`~.estimator.TrackEstimate`)."""
+        if not (math.isfinite(speed_mps) and speed_mps > 0):
+            raise ParameterError("speed_mps", speed_mps, "must be > 0 m/s")
+        wc, wr = float(estimate.omega_c_rad_m), float(estimate.omega_r_rad_m)
+        cells = self._cells.cells(items, band_hz, wc, wr, float(estimate.dof))
+        ore = np.asarray(model.comfort_index(speed_mps, estimate.spatial_psd_function)
+                         .comfort_index, dtype=float)
+        shapes = fit_shapes(cells) if cells is not None else None
+        if shapes is not None:
+            head = HeadlineSpectrum(shapes, float(estimate.a_v_m_rad), float(estimate.dof),
+                                    wc, wr)
+            comfort = comfort_with_interval(model, speed_mps, head)
+            quality = track_quality(head, speed_mps, band_hz)
+        else:
+            nan = np.full(ore.shape, math.nan)
+            comfort = ComfortInterval(ore, nan, nan)
+            quality = TrackQuality(math.nan, math.nan, (math.nan, math.nan),
+                                   (math.nan, math.nan), ("no measured spectrum",))
+        lat, lon = self.position(t_k)
+        return AlongLineResult(speed_mps=float(speed_mps), comfort=comfort,
+                               comfort_index_ore_fit=ore, quality=quality, shapes=shapes,
+                               distance_m=self._distance.at(t_k), lat_deg=lat, lon_deg=lon)
+
+
+# -- sections -------------------------------------------------------------------------------
+SECTION_COLUMNS = ("start_m", "end_m", "speed_mps", "a_v_m_rad", "sigma_d1_mm", "sigma_d2_mm",
+                   "comfort_index_max")
+
+
+def _nanmean(values: Sequence[float]) -> float:
+    a = np.asarray(values, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(np.mean(a)) if a.size else math.nan
+
+
+def sections(outputs: Sequence[Any], length_m: float) -> list[dict[str, Any]]:
+    """One row per ``length_m`` of distance holding at least one output stamp.
+
+    A row has :data:`SECTION_COLUMNS`, then ``comfort_index_x=<x>m`` per position, and
+    ``lat_deg, lon_deg`` (section start and end: ``lat_start_deg``...) when the outputs have
+    positions. Values are the means over the outputs stamped in the section (each output's
+    estimate covers its estimation window before the stamp); ``comfort_index_max`` is the
+    largest of the per-position means. Outputs of another time line (distance restarting)
+    start new rows.
+    """
+    if not (math.isfinite(length_m) and length_m > 0):
+        raise ParameterError("sections.length_m", length_m, "must be > 0 m")
+    rows: list[dict[str, Any]] = []
+    groups: list[list[Any]] = []
+    keys: list[tuple[int, int]] = []
+    line = 0
+    last_d = -math.inf
+    for o in outputs:
+        d = float(o.distance_m)
+        if not math.isfinite(d):
+            continue
+        if d < last_d:
+            line += 1
+        last_d = d
+        key = (line, int(math.floor(d / length_m)))
+        if not keys or keys[-1] != key:
+            keys.append(key)
+            groups.append([])
+        groups[-1].append(o)
+    for (_, k), group in zip(keys, groups, strict=True):
+        positions = [float(x) for x in np.asarray(group[0].positions_m)]
+        ci = np.array([np.asarray(o.comfort_index, dtype=float) for o in group])
+        ci_mean = [_nanmean(col) for col in ci.T]
+        row: dict[str, Any] = {
+            "start_m": k * length_m, "end_m": (k + 1) * length_m,
+            "speed_mps": _nanmean([o.estimate.speed_mps for o in group]),
+            "a_v_m_rad": _nanmean([o.estimate.a_v_m_rad for o in group]),
+            "sigma_d1_mm": _nanmean([o.sigma_d1_mm for o in group]),
+            "sigma_d2_mm": _nanmean([o.sigma_d2_mm for o in group]),
+            "comfort_index_max": max(ci_mean) if ci_mean else math.nan,
+        }
+        for x, c in zip(positions, ci_mean, strict=True):
+            row[f"comfort_index_x={x:g}m"] = c
+        lats = [float(o.lat_deg) for o in group]
+        lons = [float(o.lon_deg) for o in group]
+        if any(math.isfinite(v) for v in lats):
+            row["lat_deg"] = _nanmean(lats)
+            row["lon_deg"] = _nanmean(lons)
+            row["_line"] = [(lo, la) for la, lo in zip(lats, lons, strict=True)
+                            if math.isfinite(la) and math.isfinite(lo)]
+        rows.append(row)
+    return rows
+
+
+def sections_csv(rows: Sequence[dict[str, Any]]) -> str:
+    """CSV text of :func:`sections` rows (NaN as empty)."""
+    if not rows:
+        return ",".join(SECTION_COLUMNS) + "\n"
+    cols = [c for c in rows[0] if not c.startswith("_")]
+    for r in rows[1:]:
+        cols += [c for c in r if not c.startswith("_") and c not in cols]
+    lines = [",".join(cols)]
+    for r in rows:
+        cells = []
+        for c in cols:
+            v = r.get(c, math.nan)
+            cells.append("" if isinstance(v, float) and not math.isfinite(v) else f"{v:.6g}"
+                         if isinstance(v, float) else str(v))
+        lines.append(",".join(cells))
+    return "\n".join(lines) + "\n"
+
+
+def sections_geojson(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """GeoJSON FeatureCollection: a LineString per section with a position (the output
+    positions in it, extended to the next section's first so that the line is continuous;
+    a single point is repeated), properties = the row."""
+    feats = []
+    with_pos = [r for r in rows if r.get("_line")]
+    for i, r in enumerate(with_pos):
+        coords = [list(c) for c in r["_line"]]
+        if i + 1 < len(with_pos) and with_pos[i + 1]["start_m"] == r["end_m"]:
+            coords.append(list(with_pos[i + 1]["_line"][0]))
+        if len(coords) == 1:
+            coords.append(coords[0])
+        props = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                 for k, v in r.items() if not k.startswith("_")}
+        feats.append({"type": "Feature", "geometry": {"type": "LineString",
+                                                      "coordinates": coords},
+                      "properties": props})
+    return {"type": "FeatureCollection", "features": feats}

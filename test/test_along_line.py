@@ -1,0 +1,71 @@
+"""Speed at the stamp, fixes, sections along the line (core.along_line)."""
+
+from __future__ import annotations
+
+import json
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from beam_comfort_ros.core.along_line import (
+    AlongLine,
+    sections,
+    sections_csv,
+    sections_geojson,
+    speed_at_stamp,
+)
+from beam_comfort_ros.core.errors import ParameterError
+
+
+def test_speed_at_stamp_follows_a_ramp_and_holds_a_single_sample():
+    ts = np.arange(0.0, 9.8, 0.1)
+    vs = 83.0 - 0.93 * ts
+    # the boundary at 10 s may use samples up to 9.75 s: the latest is 9.7 s old by 0.3 s
+    assert speed_at_stamp(ts, vs, 10.0) == pytest.approx(83.0 - 9.3, rel=1e-12)
+    assert vs[-1] - (83.0 - 9.3) == pytest.approx(0.93 * 0.3)
+    assert speed_at_stamp([5.0], [40.0], 10.0) == 40.0
+    assert speed_at_stamp([1.0, 2.0], [1.0, 0.0], 10.0) == 0.0  # never negative
+
+
+def test_positions_interpolate_between_fixes_and_not_across_gaps():
+    a = AlongLine()
+    dropped = a.push_fix([0.0, 1.0, 2.0, 2.0, 12.0, 13.0], [50.0, 50.1, 50.2, 9.0, 51.0, 99.0],
+                         [8.0, 8.1, 8.2, 9.0, 9.0, 9.0])
+    assert dropped == 2  # a repeated stamp and a latitude out of range
+    assert a.position(1.5) == pytest.approx((50.15, 8.15))
+    assert all(math.isnan(v) for v in a.position(7.0))  # 10 s between fixes
+    assert a.position(13.0) == pytest.approx((51.0, 9.0))  # 1 s after the last
+    assert all(math.isnan(v) for v in a.position(30.0))
+
+
+def _out(d, ci, lat=math.nan, lon=math.nan, v=80.0):
+    return SimpleNamespace(distance_m=d, positions_m=[0.0, 6.5], comfort_index=ci,
+                           estimate=SimpleNamespace(speed_mps=v, a_v_m_rad=6e-7),
+                           sigma_d1_mm=1.0, sigma_d2_mm=math.nan, lat_deg=lat, lon_deg=lon)
+
+
+def test_sections_group_outputs_by_distance():
+    outs = [_out(50.0, [1.0, 2.0], 50.0, 8.0), _out(150.0, [3.0, 2.0], 50.001, 8.001),
+            _out(250.0, [1.0, 1.0], 50.002, 8.002), _out(30.0, [5.0, 5.0])]
+    rows = sections(outs, 200.0)
+    assert [(r["start_m"], r["end_m"]) for r in rows] == [(0, 200), (200, 400), (0, 200)]
+    assert rows[0]["comfort_index_x=0m"] == 2.0 and rows[0]["comfort_index_max"] == 2.0
+    assert rows[0]["lat_deg"] == pytest.approx(50.0005)
+    assert "lat_deg" not in rows[2]  # the restarted line has no fixes
+    text = sections_csv(rows)
+    head = text.splitlines()[0].split(",")
+    assert head[:7] == ["start_m", "end_m", "speed_mps", "a_v_m_rad", "sigma_d1_mm",
+                        "sigma_d2_mm", "comfort_index_max"]
+    assert "comfort_index_x=6.5m" in head and "lat_deg" in head
+    assert text.splitlines()[1].split(",")[5] == ""  # NaN sigma_d2 is empty
+    geo = json.loads(json.dumps(sections_geojson(rows), allow_nan=False))
+    assert geo["type"] == "FeatureCollection" and len(geo["features"]) == 2
+    first = geo["features"][0]
+    assert first["geometry"]["type"] == "LineString"
+    # lon, lat order; continued to the next section's first point
+    assert first["geometry"]["coordinates"] == [[8.0, 50.0], [8.001, 50.001], [8.002, 50.002]]
+    assert first["properties"]["sigma_d2_mm"] is None
+    with pytest.raises(ParameterError):
+        sections(outs, 0.0)
