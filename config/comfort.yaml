@@ -34,3 +34,5 @@ beam_comfort:
       source: "topic"  # Where the speed comes from: the speed topic, speed.fixed_mps, or the front/rear delay
       fixed_mps: 83.333  # Speed when speed.source is fixed, and for studies [m/s]
     publish_period_s: 1.0  # Output period (data time) [s]
+    sections:
+      length_m: 200.0  # Length of the sections of sections.csv written by replay (the EN 13848-5 section is 200 m) [m]

@@ -17,6 +17,7 @@ from beam_comfort_ros.core.along_line import (
     speed_at_stamp,
 )
 from beam_comfort_ros.core.errors import ParameterError
+from beam_comfort_ros.core.geo import destination
 
 
 def test_speed_at_stamp_follows_a_ramp_and_holds_a_single_sample():
@@ -36,8 +37,16 @@ def test_positions_interpolate_between_fixes_and_not_across_gaps():
     assert dropped == 2  # a repeated stamp and a latitude out of range
     assert a.position(1.5) == pytest.approx((50.15, 8.15))
     assert all(math.isnan(v) for v in a.position(7.0))  # 10 s between fixes
-    assert a.position(13.0) == pytest.approx((51.0, 9.0))  # 1 s after the last
+    assert a.position(12.0) == pytest.approx((51.0, 9.0))
     assert all(math.isnan(v) for v in a.position(30.0))
+    # past the last fix: dead reckoning along the last two fixes' bearing
+    b = AlongLine()
+    lat, lon = destination(50.0, 8.0, 30.0, [0.0, 80.0])
+    b.push_fix([0.0, 1.0], lat, lon)
+    la, lo = b.position(1.5, speed_mps=80.0)
+    want = destination(50.0, 8.0, 30.0, [120.0])
+    assert (la, lo) == pytest.approx((want[0][0], want[1][0]), abs=1e-7)  # 1 cm
+    assert b.position(1.5) == pytest.approx((lat[1], lon[1]))  # no speed: the last fix
 
 
 def _out(d, ci, lat=math.nan, lon=math.nan, v=80.0):

@@ -78,6 +78,16 @@ def test_fit_levels() -> None:
     good = d.fit_status("n", fit(6e-7, 29))
     assert good.level == d.OK and "6e-07" in good.message
     assert ("A_v 95 % interval", "[4.8e-07, 7.2e-07] m rad") in good.values
+    shape = dict(shape_best="power_law", ore_misfit=0.12, shape_residuals={"ore": 0.16},
+                 sigma_d1_mm=1.2, sigma_d2_mm=float("nan"), notes=("25-70 m not covered",))
+    base = fit(6e-7, 29)
+    bad = d.fit_status("n", d.FitSnapshot(**{**base.__dict__, **shape}))
+    assert bad.level == d.WARN and "ORE shape does not fit" in bad.message
+    vals = dict(bad.values)
+    assert vals["best shape fit"] == "power_law" and vals["sigma D2 25-70 m"] == "not covered"
+    assert vals["note"] == "25-70 m not covered" and vals["sigma D1 3-25 m"] == "1.200 mm"
+    small = d.fit_status("n", d.FitSnapshot(**{**base.__dict__, **shape, "ore_misfit": 0.02}))
+    assert small.level == d.OK
 
 
 def test_comfort_values_carry_en12299_classes() -> None:

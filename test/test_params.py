@@ -39,6 +39,7 @@ SPEC_DEFAULTS = {
     "speed.source": "topic",
     "speed.fixed_mps": 83.333,
     "publish_period_s": 1.0,
+    "sections.length_m": 200.0,  # SPEC section 8.1
 }
 
 

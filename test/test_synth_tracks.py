@@ -14,7 +14,8 @@ from beam_comfort_ros.bag.reader import BagReader
 from beam_comfort_ros.cli.main import main
 from beam_comfort_ros.core.errors import DataError
 from beam_comfort_ros.core.spectra import PiecewisePowerLaw
-from beam_comfort_ros.core.synth import EARTH_RADIUS_M, destination, synth_fix, synthesize
+from beam_comfort_ros.core.geo import EARTH_RADIUS_M, bearing_deg, destination, distance_m
+from beam_comfort_ros.core.synth import synth_fix, synthesize
 
 
 @pytest.mark.parametrize("frame_id", ["", "gnss", "a_longer_frame_id"])
@@ -49,6 +50,8 @@ def test_destination_runs_the_distance_along_the_bearing():
                                [0.0, 1000.0, 111_000.0], atol=1e-6)
     lat_n, _ = destination(0.0, 0.0, 0.0, [EARTH_RADIUS_M * math.pi / 2])
     assert lat_n[0] == pytest.approx(90.0)
+    assert distance_m(52.0, 10.0, lat[2], lon[2]) == pytest.approx(111_000.0, rel=1e-9)
+    assert bearing_deg(52.0, 10.0, lat[1], lon[1]) == pytest.approx(90.0, abs=1e-6)
 
 
 def test_fix_distance_integrates_the_speed():

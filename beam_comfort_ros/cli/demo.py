@@ -37,7 +37,7 @@ def format_profile_table(positions_m: list[float] | tuple[float, ...],
     title : str
         Optional first line.
     extra : dict, optional
-        More c_I columns (for example ``{"c_I measured PSD": [...]}``), shown after c_I.
+        More c_I columns (for example ``{"c_I ORE fit": [...]}``), shown after c_I.
     """
     from ..core.weighting import comfort_class
 
@@ -254,9 +254,9 @@ def run_live_demo(bag: Path, out_dir: Path, rate: float, true_a_v_m_rad: float |
     print(f"speed {est.speed_mps:.2f} m/s, {est.values.get('segments', float('nan')):.0f} "
           "segments", file=stream)
     print_profile(list(prof.positions_m), list(prof.comfort_index),
-                  title="Comfort predicted by the live node (ORE fit; measured-PSD column)",
+                  title="Comfort predicted by the live node (headline; ORE-fit column)",
                   stream=stream,
-                  extra={"c_I measured PSD": list(prof.comfort_index_measured_psd)})
+                  extra={"c_I ORE fit": list(prof.comfort_index_ore_fit)})
     print("=" * 78, file=stream)
     return 0
 

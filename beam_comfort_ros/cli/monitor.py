@@ -1,8 +1,8 @@
 """``beam-comfort monitor``: live terminal view of the ``beam_comfort`` node's outputs.
 
 Subscribes to ``comfort/profile``, ``track/estimate`` (under ``--namespace``) and
-``/diagnostics`` and shows c_I per position with its EN 12299 class (from the ORE fit and from
-the measured PSD), A_v with its 95 % interval, speed, segments, and every diagnostic status of
+``/diagnostics`` and shows c_I per position with its EN 12299 class (the headline c_I and the
+ORE-fit c_I), A_v with its 95 % interval, speed, segments, and every diagnostic status of
 the node (level and message). On a terminal the view is redrawn in place; otherwise a block is
 appended for every new profile (at most one per ``--period`` seconds). ``--once`` prints the
 first complete view (profile, estimate and diagnostics all received) and exits: 0 when it
@@ -93,9 +93,9 @@ def render(state: MonitorState) -> str:
     lines.append("")
     if p is not None:
         lines.append(f"comfort profile @ {p.stamp_s:.3f} s")
-        lines.append(f"  {'x [m]':>8}  {'c_I ORE fit':>11}  {'class':<20}  "
-                     f"{'c_I measured':>12}  {'class':<20}")
-        for x, ci, cm in zip(p.positions_m, p.comfort_index, p.comfort_index_measured_psd,
+        lines.append(f"  {'x [m]':>8}  {'c_I':>11}  {'class':<20}  "
+                     f"{'c_I ORE fit':>12}  {'class':<20}")
+        for x, ci, cm in zip(p.positions_m, p.comfort_index, p.comfort_index_ore_fit,
                              strict=False):
             lines.append(f"  {x:8.3f}  {_fmt(ci, '.3f'):>11}  {_label(ci):<20}  "
                          f"{_fmt(cm, '.3f'):>12}  {_label(cm):<20}")

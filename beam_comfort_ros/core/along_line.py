@@ -20,7 +20,9 @@ Distance
 
 Position
     ``lat_deg, lon_deg`` at ``t_k``: linear interpolation of the valid fixes (status >= 0)
-    bracketing it no more than :data:`FIX_STALE_S` apart; NaN otherwise.
+    bracketing it no more than :data:`FIX_STALE_S` apart; past the last fix, dead reckoning
+    from it at the speed at the stamp along the last two fixes' bearing (a boundary settles
+    before the next fix, up to a fix period later in data time, has arrived); NaN otherwise.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .distance import DistanceTracker
 from .errors import DataError, ParameterError
+from .geo import bearing_deg, destination, distance_m
 from .headline import ComfortInterval, HeadlineSpectrum, comfort_with_interval
 from .shape_fit import CellCache, ShapeFits, fit_shapes
 from .track_quality import TrackQuality, track_quality
@@ -151,17 +154,27 @@ class AlongLine:
         if self._distance.started:
             self._distance.add_speed(stamps_s, speed_mps)
 
-    def position(self, t_k: float) -> tuple[float, float]:
-        """``(lat, lon)`` at ``t_k`` (NaN without bracketing fixes)."""
+    def position(self, t_k: float, speed_mps: float = math.nan) -> tuple[float, float]:
+        """``(lat, lon)`` at ``t_k``: between the fixes bracketing it; past the last fix (a
+        fix stamped after ``t_k`` may still be on its way) dead reckoning from it, along the
+        bearing of the last two fixes at ``speed_mps``; NaN without fixes within
+        :data:`FIX_STALE_S`."""
         t = self._fix_t
         if t.size == 0:
             return math.nan, math.nan
         i = int(np.searchsorted(t, t_k, side="right"))
         if i == 0 or i == t.size:
             j = 0 if i == 0 else t.size - 1
-            if abs(t[j] - t_k) <= 0.5 * FIX_STALE_S:
-                return float(self._fix_lat[j]), float(self._fix_lon[j])
-            return math.nan, math.nan
+            if abs(t[j] - t_k) > FIX_STALE_S:
+                return math.nan, math.nan
+            lat, lon = float(self._fix_lat[j]), float(self._fix_lon[j])
+            if i == t.size and t.size >= 2 and math.isfinite(speed_mps) and t_k > t[j]:
+                a, b = (float(self._fix_lat[j - 1]), float(self._fix_lon[j - 1])), (lat, lon)
+                if distance_m(*a, *b) > 0.1:
+                    la, lo = destination(lat, lon, bearing_deg(*a, *b),
+                                         speed_mps * (t_k - float(t[j])))
+                    return float(la), float(lo)
+            return lat, lon
         if t[i] - t[i - 1] > FIX_STALE_S:
             return math.nan, math.nan
         return (float(np.interp(t_k, t[i - 1:i + 1], self._fix_lat[i - 1:i + 1])),
@@ -198,7 +211,7 @@ class AlongLine:
             comfort = ComfortInterval(ore, nan, nan)
             quality = TrackQuality(math.nan, math.nan, (math.nan, math.nan),
                                    (math.nan, math.nan), ("no measured spectrum",))
-        lat, lon = self.position(t_k)
+        lat, lon = self.position(t_k, speed_mps)
         return AlongLineResult(speed_mps=float(speed_mps), comfort=comfort,
                                comfort_index_ore_fit=ore, quality=quality, shapes=shapes,
                                distance_m=self._distance.at(t_k), lat_deg=lat, lon_deg=lon)

@@ -205,6 +205,9 @@ PARAMETERS: dict[str, ParameterSpec] = {
               "studies", unit="m/s", minimum=0.0, maximum=MAX_SPEED_MPS, exclusive_minimum=True),
         _spec("publish_period_s", "float", 1.0, "Output period (data time)", unit="s",
               minimum=0.05, maximum=60.0),
+        _spec("sections.length_m", "float", 200.0, "Length of the sections of sections.csv "
+              "written by replay (the EN 13848-5 section is 200 m)", unit="m", minimum=1.0,
+              maximum=1.0e6),
     )
 }
 
@@ -349,6 +352,14 @@ class SpeedParams(_Group):
     fixed_mps: float = 83.333
 
 
+@dataclass(frozen=True)
+class SectionsParams(_Group):
+    """Sections along the line (replay's sections.csv)."""
+
+    _group = "sections"
+    length_m: float = 200.0
+
+
 _GROUPS: dict[str, type[_Group]] = {
     "car": CarParams,
     "suspension": SuspensionParams,
@@ -357,6 +368,7 @@ _GROUPS: dict[str, type[_Group]] = {
     "comfort": ComfortParams,
     "estimation": EstimationParams,
     "speed": SpeedParams,
+    "sections": SectionsParams,
 }
 
 
@@ -372,6 +384,7 @@ class Settings:
     estimation: EstimationParams = field(default_factory=EstimationParams)
     speed: SpeedParams = field(default_factory=SpeedParams)
     publish_period_s: float = 1.0
+    sections: SectionsParams = field(default_factory=SectionsParams)
 
     def __post_init__(self) -> None:
         object.__setattr__(

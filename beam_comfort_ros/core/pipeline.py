@@ -20,10 +20,12 @@ Finality of a boundary
 What a boundary does
     Welch segments (see :mod:`.welch`) that end at or before ``t_k`` get their speed and join
     the :class:`~.estimator.TrackEstimator`; segments that start before ``t_k - window_s`` are
-    forgotten; A_v is fitted to the window; comfort is predicted at the mean speed of the most
-    recent segment, rounded to 0.01 m/s (so the model's per-speed cache is hit at steady
-    speed), from the ORE fit and from the measured S_z (the ORE fit outside the measured
-    Omega range). The output stamp is ``t_k``, the end of the data window.
+    forgotten; A_v is fitted to the window; comfort is predicted at the speed at the stamp
+    (:func:`~.along_line.speed_at_stamp`), rounded to 0.01 m/s (so the model's per-speed cache
+    is hit at steady speed): the headline c_I with its 95 % interval from the best shape fit of
+    the measured spectrum (:mod:`.along_line`, :mod:`.headline`), the ORE-fit c_I, and the c_I
+    of the grid-averaged measured S_z; with EN 13848-5 sigma, the shape fits, the distance and
+    the GNSS position. The output stamp is ``t_k``, the end of the data window.
 
 Speed
     ``"topic"``: a segment's speed is the time average over the segment of the linearly
@@ -49,6 +51,7 @@ Settings changes (:meth:`ComfortPipeline.apply_settings`)
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -56,6 +59,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .along_line import AlongLine, AlongLineResult, speed_at_stamp
 from .errors import DataError, ParameterError
 from .estimator import CHANNELS, TrackEstimate, TrackEstimator
 from .params import Settings
@@ -87,9 +91,14 @@ class ComfortOutput:
     positions_m : ndarray
         Positions along the car, m.
     comfort_index : ndarray
-        c_I from the ORE fit at each position.
+        Headline c_I at each position (best shape fit of the measured spectrum, the ORE fit
+        outside the measured range), at the speed at the stamp ``estimate.speed_mps``.
     comfort_index_measured_psd : ndarray
-        c_I from the measured spatial PSD at each position.
+        c_I from the grid-averaged measured spatial PSD at each position.
+    comfort_index_ore_fit : ndarray
+        c_I from the ORE fit at each position (``comfort_index`` when not given).
+    along : AlongLineResult or None
+        Interval of the headline c_I, sigma_D1/D2, shape fits, distance, position.
     """
 
     stamp_s: float
@@ -97,6 +106,46 @@ class ComfortOutput:
     positions_m: NDArray[np.float64]
     comfort_index: NDArray[np.float64]
     comfort_index_measured_psd: NDArray[np.float64]
+    comfort_index_ore_fit: NDArray[np.float64] = None  # type: ignore[assignment]
+    along: AlongLineResult | None = None
+
+    def __post_init__(self) -> None:
+        if self.comfort_index_ore_fit is None:
+            object.__setattr__(self, "comfort_index_ore_fit", self.comfort_index)
+
+    @property
+    def comfort_index_ci95(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """95 % interval of the headline c_I (NaN without)."""
+        if self.along is None:
+            nan = np.full(np.shape(self.comfort_index), math.nan)
+            return nan, nan
+        return self.along.comfort.ci95_low, self.along.comfort.ci95_high
+
+    def _along(self, name: str) -> float:
+        return math.nan if self.along is None else float(getattr(self.along, name))
+
+    @property
+    def distance_m(self) -> float:
+        """Distance since the first journal-box sample of the time line, m."""
+        return self._along("distance_m")
+
+    @property
+    def lat_deg(self) -> float:
+        return self._along("lat_deg")
+
+    @property
+    def lon_deg(self) -> float:
+        return self._along("lon_deg")
+
+    @property
+    def sigma_d1_mm(self) -> float:
+        """EN 13848-5 sigma of the longitudinal level, 3-25 m, mm (NaN: not covered)."""
+        return math.nan if self.along is None else self.along.quality.sigma_d1_mm
+
+    @property
+    def sigma_d2_mm(self) -> float:
+        """EN 13848-5 sigma of the longitudinal level, 25-70 m, mm (NaN: not covered)."""
+        return math.nan if self.along is None else self.along.quality.sigma_d2_mm
 
 
 @dataclass(frozen=True)
@@ -187,6 +236,8 @@ class ComfortPipeline:
         self._model_key: tuple[Any, ...] | None = None
         self._epoch = 0
         self._stream_epoch = {"front": 0, "rear": 0, "speed": 0}
+        self._along = AlongLine()
+        self._fix_drops = 0
         #: boundaries settled by the grace rule before this stream ("front", "rear", "speed")
         #: reached them (silent, or more than GRACE_S behind the latest journal box): outputs
         #: that may differ from a run on the whole recording
@@ -220,6 +271,7 @@ class ComfortPipeline:
                 self._count_seg(channel, "time_jump")
             return
         self._note_first(stamps_s)
+        self._along.note_box_stamps(stamps_s)
         self._pending[channel].extend(segs)
 
     def push_speed(self, stamps_s: ArrayLike, speed_mps: ArrayLike) -> None:
@@ -273,6 +325,17 @@ class ComfortPipeline:
             self._speed_t = np.concatenate((self._speed_t, tt[good]))
             self._speed_v = np.concatenate((self._speed_v, vv[good]))
             self._speed_last_t = float(self._speed_t[-1])
+
+    def push_fix(self, stamps_s: ArrayLike, latitude_deg: ArrayLike, longitude_deg: ArrayLike,
+                 valid: ArrayLike | None = None) -> None:
+        """Add GNSS fixes (degrees; ``valid`` False for a no-fix status). Invalid, out of
+        range and not increasing fixes are dropped and counted (:attr:`fix_drops`)."""
+        self._fix_drops += self._along.push_fix(stamps_s, latitude_deg, longitude_deg, valid)
+
+    @property
+    def fix_drops(self) -> int:
+        """Fixes dropped (invalid, out of range, not later than the previous one)."""
+        return self._fix_drops
 
     # -- outputs -------------------------------------------------------------------------
     def pop_outputs(self) -> list[ComfortOutput]:
@@ -388,6 +451,7 @@ class ComfortPipeline:
             self._next_k = None
             self._first_stamp = None
             self._settled_stamp = None
+            self._along.restart()
             self._fail("input stamps jumped back: estimation restarted")
         self._stream_epoch[stream] = self._epoch
         self._note_first(stamps_s)
@@ -512,10 +576,12 @@ class ComfortPipeline:
         override: float | None = None
         src = settings.speed.source
         if src == "topic":
+            usable, usable_v = self._speed_samples(t_k)
+            if usable.size:
+                self._along.add_speed(usable, usable_v)
             if self._speed_t.size == 0:
                 self._fail("no speed received on the speed topic")
                 return
-            usable, _ = self._speed_samples(t_k)
             age = t_k - float(usable[-1]) if usable.size else math.inf
             if age > SPEED_STALE_S:
                 self._fail(f"speed is stale: no speed sample in the {SPEED_STALE_S:g} s "
@@ -526,23 +592,37 @@ class ComfortPipeline:
                 self._fail("no front/rear segment pairs for the delay speed")
                 return
             override = d.speed_mps
+            self._along.add_speed([t_k], [d.speed_mps])
+        else:
+            self._along.add_speed([t_k], [settings.speed.fixed_mps])
         est = self._estimator.estimate(t_k, speed_override_mps=override, speed_source=src,
                                        delay_speed_mps=d_speed, delay_coherence=d_coh)
         if isinstance(est, str):
             self._fail(est)
             return
         model = self._model_for(settings)
-        v = round(est.speed_mps, 2)
-        fit = model.comfort_index(v, est.spatial_psd_function)
+        if src == "topic":
+            v_stamp = speed_at_stamp(usable, usable_v, t_k)
+        else:
+            v_stamp = float(override if override is not None else settings.speed.fixed_mps)
+        v = round(v_stamp, 2)
+        if not v > 0:
+            self._fail(f"speed at the stamp is {v_stamp:g} m/s: no comfort prediction")
+            return
+        est = dataclasses.replace(est, speed_mps=v_stamp)
+        items = self._estimator.usable(t_k, override)
+        along = self._along.evaluate(model, items, est, band, v, t_k)
+        self._along.trim_fixes(t_k - settings.estimation.window_s)
         meas = model.comfort_index(v, est.measured_psd_function)
         self._latest = est
         self._reason = None
         self._last_output_stamp = t_k
         self._n_outputs += 1
         self._outputs.append(ComfortOutput(
-            stamp_s=t_k, estimate=est, positions_m=np.asarray(fit.positions_m, dtype=float),
-            comfort_index=np.asarray(fit.comfort_index, dtype=float),
-            comfort_index_measured_psd=np.asarray(meas.comfort_index, dtype=float)))
+            stamp_s=t_k, estimate=est, positions_m=np.asarray(meas.positions_m, dtype=float),
+            comfort_index=np.asarray(along.comfort.comfort_index, dtype=float),
+            comfort_index_measured_psd=np.asarray(meas.comfort_index, dtype=float),
+            comfort_index_ore_fit=along.comfort_index_ore_fit, along=along))
 
     def _fail(self, reason: str) -> None:
         self._reason = reason

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import DataError, ParameterError
+from .geo import destination
 from .track_spectrum import OMEGA_C_RAD_M, OMEGA_R_RAD_M, ore_psd
 
 SpatialPsd = Callable[[NDArray[np.float64]], NDArray[np.float64]]
@@ -280,10 +281,6 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
         seed=int(seed), imu_speed_mps=v[keep], front_z_m=zs[0][keep], rear_z_m=zs[1][keep])
 
 
-#: mean Earth radius (IUGG), m
-EARTH_RADIUS_M = 6_371_008.8
-
-
 @dataclass(frozen=True, eq=False)
 class FixTrack:
     """GNSS fixes along a made-up line (``sensor_msgs/NavSatFix`` content)."""
@@ -293,25 +290,6 @@ class FixTrack:
     longitude_deg: NDArray[np.float64]
     altitude_m: NDArray[np.float64]
     distance_m: NDArray[np.float64]
-
-
-def destination(latitude_deg: float, longitude_deg: float, bearing_deg: float,
-                distance_m: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Points ``distance_m`` along the great circle leaving ``(lat, lon)`` at ``bearing_deg``
-    (clockwise from north), on a sphere of :data:`EARTH_RADIUS_M`; degrees."""
-    for name, value, lim in (("latitude_deg", latitude_deg, 90.0),
-                             ("longitude_deg", longitude_deg, 180.0)):
-        if not (math.isfinite(value) and abs(value) <= lim):
-            raise ParameterError(name, value, f"must lie in [-{lim:g}, {lim:g}]")
-    if not math.isfinite(bearing_deg):
-        raise ParameterError("bearing_deg", bearing_deg, "must be finite")
-    d = np.asarray(distance_m, dtype=float) / EARTH_RADIUS_M
-    p1, l1, th = map(math.radians, (latitude_deg, longitude_deg, bearing_deg))
-    p2 = np.arcsin(math.sin(p1) * np.cos(d) + math.cos(p1) * np.sin(d) * math.cos(th))
-    l2 = l1 + np.arctan2(math.sin(th) * np.sin(d) * math.cos(p1),
-                         np.cos(d) - math.sin(p1) * np.sin(p2))
-    lon = (np.degrees(l2) + 540.0) % 360.0 - 180.0
-    return np.degrees(p2), lon
 
 
 def synth_fix(rec: SynthRecording, *, rate_hz: float = 1.0,

@@ -4,8 +4,9 @@ Two mappings (SPEC section 4), chosen so that ``ros2 topic echo`` shows named nu
 
 ``comfort/profile``
     ``name[i]`` = ``"x=<metres>m"`` (:func:`position_name`, e.g. ``"x=1.625m"``),
-    ``position[i]`` = x_i in m, ``effort[i]`` = comfort index c_I from the ORE fit,
-    ``velocity[i]`` = c_I from the measured spatial PSD; frame ``car_body``.
+    ``position[i]`` = x_i in m, ``effort[i]`` = the headline comfort index c_I (from the
+    best shape fit of the measured spatial spectrum, the ORE fit where nothing was measured),
+    ``velocity[i]`` = c_I from the ORE fit; frame ``car_body``.
 ``track/estimate``
     ``name`` = :data:`ESTIMATE_NAMES`, ``position`` = the values in the same order (SI units
     as the names say; ``NaN`` where a value is not available), ``velocity`` and ``effort``
@@ -36,6 +37,7 @@ ESTIMATE_FRAME_ID = "track"
 ESTIMATE_NAMES: tuple[str, ...] = (
     "a_v_m_rad", "a_v_low_m_rad", "a_v_high_m_rad", "speed_mps", "segments", "fit_residual",
     "dof", "omega_c_rad_m", "omega_r_rad_m", "delay_speed_mps", "delay_coherence",
+    "sigma_d1_mm", "sigma_d2_mm", "distance_m",
 )
 
 _NS_PER_S = 1_000_000_000
@@ -131,16 +133,16 @@ def comfort_profile_fields(output: ComfortOutput,
                            frame_id: str = PROFILE_FRAME_ID) -> JointStateFields:
     """The ``comfort/profile`` JointState of a pipeline output (see the module docstring)."""
     positions = np.asarray(output.positions_m, dtype=np.float64).ravel()
-    fit = np.asarray(output.comfort_index, dtype=np.float64).ravel()
-    measured = np.asarray(output.comfort_index_measured_psd, dtype=np.float64).ravel()
-    if not fit.size == measured.size == positions.size:
-        raise DataError(f"comfort output: {positions.size} positions but {fit.size} fitted "
-                        f"and {measured.size} measured comfort indices")
+    head = np.asarray(output.comfort_index, dtype=np.float64).ravel()
+    ore = np.asarray(output.comfort_index_ore_fit, dtype=np.float64).ravel()
+    if not head.size == ore.size == positions.size:
+        raise DataError(f"comfort output: {positions.size} positions but {head.size} headline "
+                        f"and {ore.size} ORE-fit comfort indices")
     sec, nanosec = split_seconds(output.stamp_s)
     return JointStateFields(sec, nanosec, frame_id,
                             tuple(position_name(x) for x in positions),
-                            tuple(positions.tolist()), tuple(measured.tolist()),
-                            tuple(fit.tolist()))
+                            tuple(positions.tolist()), tuple(ore.tolist()),
+                            tuple(head.tolist()))
 
 
 def comfort_profile_msg(output: ComfortOutput, frame_id: str = PROFILE_FRAME_ID) -> Any:
@@ -158,7 +160,7 @@ class ProfileReading:
     names: tuple[str, ...]
     positions_m: np.ndarray
     comfort_index: np.ndarray
-    comfort_index_measured_psd: np.ndarray
+    comfort_index_ore_fit: np.ndarray
 
 
 def profile_from_msg(msg: Any) -> ProfileReading:
@@ -178,7 +180,7 @@ def profile_from_msg(msg: Any) -> ProfileReading:
         frame_id=str(msg.header.frame_id), names=tuple(str(s) for s in msg.name),
         positions_m=np.asarray(msg.position, dtype=np.float64),
         comfort_index=np.asarray(msg.effort, dtype=np.float64),
-        comfort_index_measured_psd=np.asarray(msg.velocity, dtype=np.float64),
+        comfort_index_ore_fit=np.asarray(msg.velocity, dtype=np.float64),
     )
 
 
@@ -193,8 +195,9 @@ def _number(value: Any) -> float:
         return math.nan
 
 
-def estimate_values(estimate: TrackEstimate) -> dict[str, float]:
-    """The named values of ``track/estimate`` (NaN for a value that is not available)."""
+def estimate_values(estimate: TrackEstimate, output: Any = None) -> dict[str, float]:
+    """The named values of ``track/estimate`` (NaN for a value that is not available; sigma
+    and distance come from the pipeline ``output`` when given)."""
     lo, hi = estimate.a_v_ci95
     values = {
         "a_v_m_rad": estimate.a_v_m_rad, "a_v_low_m_rad": lo, "a_v_high_m_rad": hi,
@@ -203,6 +206,9 @@ def estimate_values(estimate: TrackEstimate) -> dict[str, float]:
         "omega_c_rad_m": estimate.omega_c_rad_m, "omega_r_rad_m": estimate.omega_r_rad_m,
         "delay_speed_mps": getattr(estimate, "delay_speed_mps", None),
         "delay_coherence": getattr(estimate, "delay_coherence", None),
+        "sigma_d1_mm": getattr(output, "sigma_d1_mm", None),
+        "sigma_d2_mm": getattr(output, "sigma_d2_mm", None),
+        "distance_m": getattr(output, "distance_m", None),
     }
     return {name: _number(values[name]) for name in ESTIMATE_NAMES}
 
@@ -211,7 +217,7 @@ def track_estimate_fields(output: ComfortOutput | TrackEstimate,
                           frame_id: str = ESTIMATE_FRAME_ID) -> JointStateFields:
     """The ``track/estimate`` JointState (see :func:`track_estimate_msg`)."""
     estimate = getattr(output, "estimate", output)
-    values = estimate_values(estimate)
+    values = estimate_values(estimate, output if estimate is not output else None)
     sec, nanosec = split_seconds(output.stamp_s)
     return JointStateFields(sec, nanosec, frame_id, ESTIMATE_NAMES,
                             tuple(values[n] for n in ESTIMATE_NAMES))

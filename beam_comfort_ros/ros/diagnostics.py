@@ -22,12 +22,16 @@ Concerns and levels
 ``<node>: fit``
     STALE before any data; WARN while data comes in without an estimate yet, with too few
     segments in the window or a poor fit
-    (log10-domain residual above :data:`FIT_RESIDUAL_WARN`); OK otherwise, with A_v and its 95 %
-    interval.
+    (log10-domain residual above :data:`FIT_RESIDUAL_WARN`), or when the ORE shape does not fit
+    the measured spectrum (the best shape fit is not ORE and the ORE fit departs from it by more
+    than :data:`~beam_comfort_ros.core.shape_fit.ORE_MISFIT_WARN` rms log10); OK otherwise,
+    with A_v and its 95 % interval, the shape fits, sigma_D1/D2 and a note where they are not
+    covered at the current speed.
 ``<node>: comfort``
-    STALE before the first output; OK with c_I and its EN 12299 class per position; WARN when
-    the ORE fit and the measured PSD disagree by more than :data:`PSD_DISAGREEMENT_WARN`
-    (relative) somewhere: the track departs from the ORE shape there.
+    STALE before the first output; OK with the headline c_I and its EN 12299 class per
+    position; WARN when the headline and the ORE-fit c_I disagree by more than
+    :data:`PSD_DISAGREEMENT_WARN` (relative) somewhere: the track departs from the ORE shape
+    there.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from ..core.params import MAX_SPEED_MPS
+from ..core.shape_fit import ORE_MISFIT_WARN
 from ..core.weighting import comfort_class
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -127,6 +132,16 @@ class FitSnapshot:
     fit_residual: float | None
     dof: float | None = None
     reason: str = ""
+    #: best shape fit ("ore", "ore_free", "power_law"), None when not fitted
+    shape_best: str | None = None
+    #: rms log10(ORE fit / best fit) over the measured cells
+    ore_misfit: float | None = None
+    #: per form: residual (rms log10)
+    shape_residuals: Mapping[str, float] = field(default_factory=dict)
+    sigma_d1_mm: float | None = None
+    sigma_d2_mm: float | None = None
+    #: why a sigma band is not covered
+    notes: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -136,7 +151,22 @@ class ComfortSnapshot:
     stamp_s: float | None
     positions_m: Sequence[float]
     comfort_index: Sequence[float]
-    comfort_index_measured_psd: Sequence[float]
+    comfort_index_ore_fit: Sequence[float]
+
+
+def shape_fields(output: object) -> dict[str, object]:
+    """The shape/sigma fields of :class:`FitSnapshot` from a pipeline output (empty for None
+    or an output without them)."""
+    along = getattr(output, "along", None)
+    if along is None:
+        return {}
+    out: dict[str, object] = {"sigma_d1_mm": along.quality.sigma_d1_mm,
+                              "sigma_d2_mm": along.quality.sigma_d2_mm,
+                              "notes": tuple(along.quality.notes)}
+    if along.shapes is not None:
+        out.update(shape_best=along.shapes.best, ore_misfit=along.shapes.ore_misfit,
+                   shape_residuals={k: f.residual for k, f in along.shapes.fits.items()})
+    return out
 
 
 def _fmt_counts(counts: Mapping[str, int]) -> str:
@@ -234,6 +264,18 @@ def fit_status(prefix: str, fit: FitSnapshot, inputs_active: bool = True) -> Sta
         values.append(("degrees of freedom", f"{fit.dof:g}"))
     if fit.fit_residual is not None:
         values.append(("fit residual (rms log10)", f"{fit.fit_residual:.3f}"))
+    if fit.shape_best is not None:
+        values.append(("best shape fit", fit.shape_best))
+        for form, res in fit.shape_residuals.items():
+            values.append((f"{form} fit residual (rms log10)", f"{res:.3f}"))
+        if fit.ore_misfit is not None:
+            values.append(("ORE misfit (rms log10 ORE / best)", f"{fit.ore_misfit:.3f}"))
+    for key, sigma in (("sigma D1 3-25 m", fit.sigma_d1_mm), ("sigma D2 25-70 m",
+                                                             fit.sigma_d2_mm)):
+        if sigma is not None:
+            values.append((key, f"{sigma:.3f} mm" if math.isfinite(sigma) else "not covered"))
+    for note in fit.notes:
+        values.append(("note", note))
     needed = max(2, math.ceil(0.5 * fit.segments_full))
     if fit.segments < needed:
         return StatusReport(name, WARN, f"too few segments: {fit.segments} of "
@@ -243,6 +285,12 @@ def fit_status(prefix: str, fit: FitSnapshot, inputs_active: bool = True) -> Sta
                                          or fit.fit_residual > FIT_RESIDUAL_WARN):
         return StatusReport(name, WARN, f"poor ORE fit: residual {fit.fit_residual:.3f} > "
                             f"{FIT_RESIDUAL_WARN:g}", tuple(values))
+    if (fit.shape_best not in (None, "ore") and fit.ore_misfit is not None
+            and fit.ore_misfit > ORE_MISFIT_WARN):
+        return StatusReport(name, WARN, f"ORE shape does not fit the measured spectrum: best "
+                            f"fit {fit.shape_best}, ORE off by {fit.ore_misfit:.3f} rms log10 "
+                            f"(> {ORE_MISFIT_WARN:g}); the headline c_I follows the measured "
+                            "spectrum", tuple(values))
     return StatusReport(name, OK, f"A_v = {fit.a_v_m_rad:.4g} m rad from {fit.segments} "
                         "segments", tuple(values))
 
@@ -256,8 +304,8 @@ def comfort_status(prefix: str, comfort: ComfortSnapshot) -> StatusReport:
     worst = (-1.0, 0.0)
     disagree: list[str] = []
     for x, ci, cm in zip(comfort.positions_m, comfort.comfort_index,
-                         comfort.comfort_index_measured_psd, strict=False):
-        values.append((f"c_I at x={x:g} m", f"{ci:.3f} ({_label(ci)}); measured PSD "
+                         comfort.comfort_index_ore_fit, strict=False):
+        values.append((f"c_I at x={x:g} m", f"{ci:.3f} ({_label(ci)}); ORE fit "
                                              f"{cm:.3f} ({_label(cm)})"))
         if math.isfinite(ci) and ci > worst[0]:
             worst = (ci, x)
@@ -266,7 +314,7 @@ def comfort_status(prefix: str, comfort: ComfortSnapshot) -> StatusReport:
                 disagree.append(f"{x:g} m")
     summary = f"worst c_I {worst[0]:.2f} ({_label(worst[0])}) at x={worst[1]:g} m"
     if disagree:
-        return StatusReport(name, WARN, f"{summary}; ORE fit and measured PSD differ by more "
+        return StatusReport(name, WARN, f"{summary}; headline and ORE-fit c_I differ by more "
                             f"than {PSD_DISAGREEMENT_WARN:.0%} at {', '.join(disagree)}",
                             tuple(values))
     return StatusReport(name, OK, summary, tuple(values))

@@ -487,7 +487,7 @@ class ComfortNode(Node):
             diag.inputs_status(prefix, channels, self.input_timeout_s),
             diag.speed_status(prefix, _speed_snapshot(status, settings, imu_active),
                               SPEED_STALE_S, SPEED_LOST_S),
-            diag.fit_status(prefix, _fit_snapshot(status, settings), imu_active),
+            diag.fit_status(prefix, _fit_snapshot(status, settings, self._last_output), imu_active),
             diag.comfort_status(prefix, _comfort_snapshot(self._last_output)),
         ]
         return reports
@@ -553,7 +553,7 @@ def segments_in_full_window(settings: Settings) -> int:
     return 2 * per_channel
 
 
-def _fit_snapshot(status, settings: Settings) -> diag.FitSnapshot:
+def _fit_snapshot(status, settings: Settings, out=None) -> diag.FitSnapshot:
     est = status.estimate
     full = segments_in_full_window(settings)
     reason = str(status.reason or "")
@@ -565,6 +565,7 @@ def _fit_snapshot(status, settings: Settings) -> diag.FitSnapshot:
         a_v_m_rad=float(est.a_v_m_rad), a_v_ci95=(float(lo), float(hi)),
         segments=int(est.segments), segments_full=full,
         fit_residual=_finite(est.fit_residual), dof=_finite(est.dof), reason=reason,
+        **diag.shape_fields(out),
     )
 
 
@@ -572,7 +573,7 @@ def _comfort_snapshot(out) -> diag.ComfortSnapshot:
     if out is None:
         return diag.ComfortSnapshot(None, (), (), ())
     return diag.ComfortSnapshot(float(out.stamp_s), tuple(out.positions_m),
-                                tuple(out.comfort_index), tuple(out.comfort_index_measured_psd))
+                                tuple(out.comfort_index), tuple(out.comfort_index_ore_fit))
 
 
 # -- process entry point ----------------------------------------------------------------------
