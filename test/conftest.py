@@ -238,7 +238,8 @@ def make_node(ctx, **kwargs):
 
 
 def outputs_equal(a, b, rtol: float = 1e-12) -> bool:
-    """Same stamps, A_v, segments and comfort indices (ORE fit and measured PSD)."""
+    """Same stamps, A_v, segments, distance and comfort indices (headline, ORE fit and
+    measured PSD)."""
     import numpy as np
 
     if len(a) != len(b):
@@ -248,7 +249,9 @@ def outputs_equal(a, b, rtol: float = 1e-12) -> bool:
             return False
         if not np.isclose(x.estimate.a_v_m_rad, y.estimate.a_v_m_rad, rtol=rtol, atol=0):
             return False
-        for f in ("comfort_index", "comfort_index_measured_psd"):
+        for f in ("comfort_index", "comfort_index_measured_psd", "comfort_index_ore_fit"):
             if not np.allclose(getattr(x, f), getattr(y, f), rtol=rtol, atol=0):
                 return False
+        if not np.isclose(x.distance_m, y.distance_m, rtol=rtol, atol=0, equal_nan=True):
+            return False
     return True

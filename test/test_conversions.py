@@ -28,7 +28,8 @@ def _output(stamp_s: float = 1_700_000_060.0) -> ComfortOutput:
     return ComfortOutput(stamp_s=stamp_s, estimate=_estimate(stamp_s, delay=82.9),
                          positions_m=positions, comfort_index=np.array([2.1, 1.4, 1.2, 1.9,
                                                                         2.2]),
-                         comfort_index_measured_psd=np.array([2.0, 1.5, 1.1, 2.0, 2.3]))
+                         comfort_index_measured_psd=np.array([2.0, 1.5, 1.1, 2.0, 2.3]),
+                         comfort_index_ore_fit=np.array([2.2, 1.3, 1.2, 1.8, 2.1]))
 
 
 def test_profile_mapping() -> None:
@@ -39,8 +40,13 @@ def test_profile_mapping() -> None:
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (1_700_000_060, 0)
     assert list(msg.name) == ["x=0m", "x=1.625m", "x=3.25m", "x=6.5m", "x=13m"]
     assert list(msg.position) == out.positions_m.tolist()
-    assert list(msg.effort) == out.comfort_index.tolist()  # ORE fit
-    assert list(msg.velocity) == out.comfort_index_measured_psd.tolist()  # measured PSD
+    assert list(msg.effort) == out.comfort_index.tolist()  # headline
+    assert list(msg.velocity) == out.comfort_index_ore_fit.tolist()  # ORE fit
+    # without an ORE-fit array the headline is both
+    plain = ComfortOutput(stamp_s=1.0, estimate=_estimate(), positions_m=np.array([0.0]),
+                          comfort_index=np.array([1.5]), comfort_index_measured_psd=np.array(
+                              [1.4]))
+    assert list(conv.comfort_profile_msg(plain).velocity) == [1.5]
 
 
 def test_estimate_mapping() -> None:
@@ -48,9 +54,12 @@ def test_estimate_mapping() -> None:
     msg = conv.track_estimate_msg(out)
     assert list(msg.name) == ["a_v_m_rad", "a_v_low_m_rad", "a_v_high_m_rad", "speed_mps",
                               "segments", "fit_residual", "dof", "omega_c_rad_m",
-                              "omega_r_rad_m", "delay_speed_mps", "delay_coherence"]
-    assert list(msg.position) == [6.1e-7, 5.2e-7, 7.3e-7, 83.33, 58.0, 0.071, 91.5, 0.8246,
-                                  0.0206, 82.9, 0.93]
+                              "omega_r_rad_m", "delay_speed_mps", "delay_coherence",
+                              "sigma_d1_mm", "sigma_d2_mm", "distance_m"]
+    assert list(msg.position)[:11] == [6.1e-7, 5.2e-7, 7.3e-7, 83.33, 58.0, 0.071, 91.5,
+                                       0.8246, 0.0206, 82.9, 0.93]
+    # an output without the along-line part: sigma and distance NaN
+    assert all(math.isnan(v) for v in list(msg.position)[11:])
     assert list(msg.velocity) == [] and list(msg.effort) == []
     assert msg.header.frame_id == "track"
     # a TrackEstimate alone is accepted too; a missing delay speed is NaN
@@ -67,8 +76,7 @@ def test_round_trip_through_cdr() -> None:
     assert profile.stamp_s == 1_700_000_061.25
     assert profile.positions_m.tolist() == out.positions_m.tolist()
     assert profile.comfort_index.tolist() == out.comfort_index.tolist()
-    assert profile.comfort_index_measured_psd.tolist() == \
-        out.comfort_index_measured_psd.tolist()
+    assert profile.comfort_index_ore_fit.tolist() == out.comfort_index_ore_fit.tolist()
     assert profile.names[1] == "x=1.625m"
     est = conv.estimate_from_msg(deserialize_message(
         serialize_message(conv.track_estimate_msg(out)), JointState))
@@ -116,7 +124,7 @@ class _Duck:
     estimate: object
     positions_m: list
     comfort_index: list
-    comfort_index_measured_psd: list
+    comfort_index_ore_fit: list
 
 
 def test_position_names_are_stable() -> None:

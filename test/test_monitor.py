@@ -44,7 +44,7 @@ def test_render_shows_everything(outputs: list) -> None:
         statuses={r.name: r for r in REPORTS[:2]},
     )
     text = render(state)
-    for x, ci, cm in zip(out.positions_m, out.comfort_index, out.comfort_index_measured_psd,
+    for x, ci, cm in zip(out.positions_m, out.comfort_index, out.comfort_index_ore_fit,
                          strict=True):
         row = next(line for line in text.splitlines() if line.strip().startswith(f"{x:.3f}"))
         assert f"{ci:.3f}" in row and comfort_class(ci) in row

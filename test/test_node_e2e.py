@@ -166,8 +166,8 @@ def check_against_replay(listener: Listener, profiles: dict, summary: dict,
     assert set(got) == set(direct), listener.node_stderr
     for stamp, want in direct.items():
         np.testing.assert_allclose(got[stamp].comfort_index, want.comfort_index, rtol=1e-9)
-        np.testing.assert_allclose(got[stamp].comfort_index_measured_psd,
-                                   want.comfort_index_measured_psd, rtol=1e-9)
+        np.testing.assert_allclose(got[stamp].comfort_index_ore_fit,
+                                   want.comfort_index_ore_fit, rtol=1e-9)
     # ... and the outputs of the offline replay: the same stamps, comfort within 1 %.
     assert len(profiles) >= 40
     assert set(profiles) == set(got)
@@ -175,8 +175,8 @@ def check_against_replay(listener: Listener, profiles: dict, summary: dict,
         live = got[stamp]
         np.testing.assert_allclose(live.positions_m, want.positions_m)
         np.testing.assert_allclose(live.comfort_index, want.comfort_index, rtol=0.01)
-        np.testing.assert_allclose(live.comfort_index_measured_psd,
-                                   want.comfort_index_measured_psd, rtol=0.01)
+        np.testing.assert_allclose(live.comfort_index_ore_fit,
+                                   want.comfort_index_ore_fit, rtol=0.01)
     estimates = {e.stamp_ns: e for e in map(conversions.estimate_from_msg, listener.estimates)}
     assert set(estimates) == set(got)
     final = summary["final"]

@@ -109,7 +109,7 @@ def test_over_dds_outputs_equal_pipeline(ros_context) -> None:
     assert [p.stamp_s for p in got] == pytest.approx([o.stamp_s for o in want], abs=1e-9)
     for p, o in zip(got, want, strict=True):
         np.testing.assert_allclose(p.comfort_index, o.comfort_index, rtol=1e-12)
-        np.testing.assert_allclose(p.comfort_index_measured_psd, o.comfort_index_measured_psd,
+        np.testing.assert_allclose(p.comfort_index_ore_fit, o.comfort_index_ore_fit,
                                    rtol=1e-12)
         np.testing.assert_allclose(p.positions_m, o.positions_m)
     est = [conversions.estimate_from_msg(m) for m in estimates]

@@ -13,8 +13,8 @@ from beam_comfort_ros.bag.navsat import decode_navsatfix, encode_navsatfix
 from beam_comfort_ros.bag.reader import BagReader
 from beam_comfort_ros.cli.main import main
 from beam_comfort_ros.core.errors import DataError
-from beam_comfort_ros.core.spectra import PiecewisePowerLaw
 from beam_comfort_ros.core.geo import EARTH_RADIUS_M, bearing_deg, destination, distance_m
+from beam_comfort_ros.core.spectra import PiecewisePowerLaw
 from beam_comfort_ros.core.synth import synth_fix, synthesize
 
 

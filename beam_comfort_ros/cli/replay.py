@@ -17,6 +17,10 @@ equal the node's for the same recording. Written to ``DIR``:
     the output's data stamp.
 ``comfort_heatmap.png``, ``a_v.png``
     c_I along the car over time; A_v over time with its 95 % interval.
+``sections.csv``, ``sections.geojson``, ``along_line.png``
+    One row per ``sections.length_m`` of distance; a LineString per section when the
+    recording has a ``/fix`` topic (sensor_msgs/NavSatFix); c_I and sigma_D1 against km
+    (:mod:`.along_line_files`).
 """
 
 from __future__ import annotations
@@ -218,6 +222,10 @@ def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[D
         if batch.msgtype != expected:
             yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch), empty)
             continue
+        if expected == "sensor_msgs/msg/NavSatFix":
+            yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch),
+                               _fix_samples(batch.datas))
+            continue
         decode = (cdr.decode_linear_x_buffer if expected == cdr.TWIST_STAMPED_TYPE
                   else cdr.decode_accel_z_buffer)
         decoded = decode(batch.buffer, batch.data_offsets, batch.data_lengths)
@@ -227,6 +235,28 @@ def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[D
         samples = conversions.channel_samples(decoded, lambda i, b=batch: b.datas[i],
                                               expected)
         yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch), samples)
+
+
+def _fix_samples(datas: Any) -> ChannelSamples:
+    """NavSatFix messages -> stamps and ``(lat, lon, valid)`` rows (one message at a time:
+    fixes come about once a second)."""
+    import numpy as np
+
+    from ..bag.navsat import decode_navsatfix
+    from ..core.errors import DataError
+    from ..ros.conversions import ChannelSamples
+
+    stamps, rows, failed = [], [], []
+    for data in datas:
+        try:
+            fix = decode_navsatfix(data)
+        except DataError as exc:
+            failed.append(str(exc))
+            continue
+        stamps.append(fix.stamp_ns)
+        rows.append((fix.latitude_deg, fix.longitude_deg, 1.0 if fix.valid else 0.0))
+    return ChannelSamples(np.asarray(stamps, dtype=np.int64),
+                          np.asarray(rows, dtype=float).reshape(-1, 3), tuple(failed))
 
 
 def default_jobs() -> int:
@@ -274,6 +304,11 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
         rear_topic: _Input(rear_topic, cdr.IMU_TYPE, "rear"),
         speed_topic: _Input(speed_topic, cdr.TWIST_STAMPED_TYPE, "speed"),
     }
+    from ..bag.navsat import NAVSATFIX_TYPE
+    from .along_line_files import FIX_TOPIC
+
+    if FIX_TOPIC in reader.topics and FIX_TOPIC not in inputs:
+        inputs[FIX_TOPIC] = _Input(FIX_TOPIC, NAVSATFIX_TYPE, "fix")
     notes = list(reader.problems)
     missing = [t for t in (front_topic, rear_topic) if t not in reader.topics]
     if missing:
@@ -322,6 +357,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
 
     from ..bag.writer import BagWriter
     from ..ros import conversions
+    from . import along_line_files
 
     pipeline = make_pipeline(settings)
     outputs: list[Any] = []
@@ -348,6 +384,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     # that the others come later in the file.
     expected = {t: reader.topics[t].message_count for t in inputs
                 if t in reader.topics and reader.topics[t].msgtype == inputs[t].expected_type
+                and inputs[t].channel != "fix"
                 and (inputs[t].channel != "speed" or settings.speed.source == "topic")}
     heads: dict[str, float] = {}
     block = None
@@ -389,6 +426,8 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
             heads[batch.topic] = max(heads.get(batch.topic, -math.inf), float(stamps_s.max()))
             if inp.channel == "speed":
                 pipeline.push_speed(stamps_s, values)
+            elif inp.channel == "fix":
+                pipeline.push_fix(stamps_s, values[:, 0], values[:, 1], values[:, 2] > 0)
             else:
                 pipeline.push_imu(inp.channel, stamps_s, values)
         emit()
@@ -411,10 +450,13 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
             for reason, n in pipeline_drops.items():
                 inp.drop(reason, n)
             entry["used"] = max(0, inp.decoded - sum(pipeline_drops.values()))
+        elif inp.channel == "fix":
+            inp.drop("invalid_fix", pipeline.fix_drops)
+            entry["used"] = max(0, inp.decoded - pipeline.fix_drops)
         else:
             entry["used"] = inp.decoded
         entry["dropped"] = dict(sorted(inp.dropped.items()))
-        if inp.channel != "speed":
+        if inp.channel not in ("speed", "fix"):
             entry["segments_dropped"] = dict(sorted(pipeline_drops.items()))
             if pipeline_drops:
                 notes.append(f"topic {topic}: Welch segments dropped: " + ", ".join(
@@ -442,14 +484,18 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
             "comfort_index_measured_psd": np.asarray(last.comfort_index_measured_psd).tolist(),
             "segments": last.estimate.segments,
             "speed_source": getattr(last.estimate, "speed_source", ""),
+            **along_line_files.final_fields(last),
         }
     else:
         final = {"stamp_s": None, "a_v_m_rad": None, "a_v_ci95": [None, None],
                  "speed_mps": None, "comfort_index": [None] * len(positions),
-                 "comfort_index_measured_psd": [None] * len(positions)}
+                 "comfort_index_measured_psd": [None] * len(positions),
+                 **along_line_files.empty_final_fields(len(positions))}
     timeline = [{"stamp_s": o.stamp_s, "a_v_m_rad": o.estimate.a_v_m_rad,
                  "a_v_ci95": list(o.estimate.a_v_ci95), "speed_mps": o.estimate.speed_mps,
-                 "comfort_index": np.asarray(o.comfort_index).tolist()} for o in outputs]
+                 "comfort_index": np.asarray(o.comfort_index).tolist(),
+                 **along_line_files.timeline_fields(o)} for o in outputs]
+    notes.extend(along_line_files.notes(outputs))
     data_s = reader.duration_ns * 1e-9
     summary = {
         "positions_m": positions,
@@ -469,6 +515,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         raise BagError(f"{out / 'summary.json'}: cannot write: {exc}") from None
     if plots and outputs:
         write_plots(out, outputs)
+    along_line_files.write_files(out, outputs, settings.sections.length_m, plots)
     wall = time.perf_counter() - t_start
     return ReplayResult(summary=summary, messages=done, wall_s=wall, data_s=data_s,
                         outputs=len(outputs), processes=2 if producer is not None else 1)
@@ -492,7 +539,7 @@ def write_plots(out: Path, outputs: list[Any]) -> None:
     else:
         mesh = ax.scatter(np.repeat(t, len(x)), np.tile(x, len(t)), c=ci.ravel(),
                           cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label="comfort index c_I (ORE fit)")
+    fig.colorbar(mesh, ax=ax, label="comfort index c_I (headline)")
     ax.set_xlabel(f"data time since {t0:.3f} s [s]")
     ax.set_ylabel("position along the car x [m]")
     ax.set_title("Predicted comfort index along the car")

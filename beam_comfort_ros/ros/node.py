@@ -487,7 +487,8 @@ class ComfortNode(Node):
             diag.inputs_status(prefix, channels, self.input_timeout_s),
             diag.speed_status(prefix, _speed_snapshot(status, settings, imu_active),
                               SPEED_STALE_S, SPEED_LOST_S),
-            diag.fit_status(prefix, _fit_snapshot(status, settings, self._last_output), imu_active),
+            diag.fit_status(prefix, _fit_snapshot(status, settings, self._last_output),
+                            imu_active),
             diag.comfort_status(prefix, _comfort_snapshot(self._last_output)),
         ]
         return reports

@@ -1,0 +1,132 @@
+"""What replay writes about the line: the headline fields of ``summary.json``, and
+``sections.csv``, ``sections.geojson`` (with a fix topic) and ``along_line.png``.
+
+All values come from the pipeline's outputs (:class:`~beam_comfort_ros.core.pipeline.
+ComfortOutput`); the rows of a section are :func:`~beam_comfort_ros.core.along_line.sections`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ..core.errors import BagError
+
+FIX_TOPIC = "/fix"
+
+
+def final_fields(last: Any) -> dict[str, Any]:
+    """The ``final`` entries of one output beyond A_v: headline, ORE fit, intervals, sigma,
+    distance, position, shape fits."""
+    import numpy as np
+
+    lo, hi = last.comfort_index_ci95
+    along = last.along
+    out: dict[str, Any] = {
+        "comfort_index_ore_fit": np.asarray(last.comfort_index_ore_fit).tolist(),
+        "comfort_index_ci95": [np.asarray(lo).tolist(), np.asarray(hi).tolist()],
+        "sigma_d1_mm": last.sigma_d1_mm, "sigma_d2_mm": last.sigma_d2_mm,
+        "sigma_d1_ci95": [math.nan, math.nan], "sigma_d2_ci95": [math.nan, math.nan],
+        "distance_m": last.distance_m, "lat_deg": last.lat_deg, "lon_deg": last.lon_deg,
+        "shape_fits": None, "track_quality_notes": [],
+    }
+    if along is not None:
+        out["sigma_d1_ci95"] = list(along.quality.sigma_d1_ci95)
+        out["sigma_d2_ci95"] = list(along.quality.sigma_d2_ci95)
+        out["track_quality_notes"] = list(along.quality.notes)
+        if along.shapes is not None:
+            out["shape_fits"] = along.shapes.summary()
+    return out
+
+
+def empty_final_fields(n_positions: int) -> dict[str, Any]:
+    """:func:`final_fields` when there is no output (all null)."""
+    return {"comfort_index_ore_fit": [None] * n_positions,
+            "comfort_index_ci95": [[None] * n_positions, [None] * n_positions],
+            "sigma_d1_mm": None, "sigma_d2_mm": None, "sigma_d1_ci95": [None, None],
+            "sigma_d2_ci95": [None, None], "distance_m": None, "lat_deg": None,
+            "lon_deg": None, "shape_fits": None, "track_quality_notes": []}
+
+
+def timeline_fields(o: Any) -> dict[str, Any]:
+    """The per-output additions of a ``timeline`` entry."""
+    import numpy as np
+
+    return {"comfort_index_ore_fit": np.asarray(o.comfort_index_ore_fit).tolist(),
+            "distance_m": o.distance_m, "sigma_d1_mm": o.sigma_d1_mm,
+            "sigma_d2_mm": o.sigma_d2_mm}
+
+
+def notes(outputs: Sequence[Any]) -> list[str]:
+    """Notes for summary.json: sigma bands not covered (once per reason kind), ORE misfit."""
+    out: list[str] = []
+    seen: set[str] = set()
+    misfit = 0
+    for o in outputs:
+        along = o.along
+        if along is None:
+            continue
+        for n in along.quality.notes:
+            key = n.split(" not covered")[0]
+            if key not in seen:
+                seen.add(key)
+                out.append(f"sigma {n} (first at {o.stamp_s:.1f} s)")
+        if along.shapes is not None and not along.shapes.ore_fits:
+            misfit += 1
+    if misfit:
+        out.append(f"the ORE shape did not fit the measured spectrum at {misfit} of "
+                   f"{len(outputs)} outputs (the headline c_I follows the measured spectrum)")
+    return out
+
+
+def write_files(out: Path, outputs: Sequence[Any], length_m: float, plots: bool) -> list[str]:
+    """``sections.csv`` (always), ``sections.geojson`` (when the sections have positions),
+    ``along_line.png`` (with ``plots``); returns the names written."""
+    from ..core.along_line import sections, sections_csv, sections_geojson
+
+    rows = sections(outputs, length_m)
+    written = ["sections.csv"]
+    try:
+        (out / "sections.csv").write_text(sections_csv(rows))
+        if any("lat_deg" in r for r in rows):
+            (out / "sections.geojson").write_text(
+                json.dumps(sections_geojson(rows), indent=1, allow_nan=False) + "\n")
+            written.append("sections.geojson")
+    except OSError as exc:
+        raise BagError(f"{out}: cannot write the sections: {exc}") from None
+    if plots and outputs:
+        plot_along_line(out / "along_line.png", outputs)
+        written.append("along_line.png")
+    return written
+
+
+def plot_along_line(path: Path, outputs: Sequence[Any]) -> None:
+    """c_I range along the car (min-max over the positions, and the worst position) and
+    sigma_D1 against km."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    km = np.array([o.distance_m for o in outputs], dtype=float) / 1e3
+    ci = np.array([np.asarray(o.comfort_index, dtype=float) for o in outputs])
+    s1 = np.array([o.sigma_d1_mm for o in outputs], dtype=float)
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    ax1.fill_between(km, np.nanmin(ci, axis=1), np.nanmax(ci, axis=1), alpha=0.35,
+                     label="c_I range along the car")
+    ax1.plot(km, np.nanmax(ci, axis=1), lw=1.0, label="worst position")
+    ax1.set_ylabel("comfort index c_I")
+    ax1.legend(fontsize=8)
+    ax1.grid(True, alpha=0.3)
+    ax2.plot(km, s1, lw=1.2, color="C2")
+    ax2.set_ylabel("sigma D1 (3-25 m) [mm]")
+    ax2.set_xlabel("distance along the line [km]")
+    ax2.grid(True, alpha=0.3)
+    fig.suptitle("Along the line: headline comfort and EN 13848-5 longitudinal level")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
