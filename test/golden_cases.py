@@ -12,6 +12,12 @@ order and at the log time of their delivery). Each synthetic case also stores a 
 its input samples: should the synthesis change, the test says so instead of reporting a
 pipeline difference.
 
+Issue 11 regenerated them once on purpose: the headline c_I (``comfort_index``), the speed at
+the stamp (``speed_mps``) and the new fields (ORE-fit c_I, intervals, sigma, distance, shape
+fits, sections notes) changed; before writing them, every field it does not change (stamps,
+A_v, its interval, segments, inputs) was checked bit-identical to the files of the
+restructuring.
+
 Regenerate (only from code whose outputs are known right):
 ``.venv/bin/python test/golden_cases.py``.
 """
