@@ -40,9 +40,10 @@ Correlated pairs
 
 Which form fits best
     The smallest ``BIC = phi D + p log(nu / 2)`` (``D`` the gamma deviance
-    ``2 sum n_c (R_c / r_c - 1 - log(R_c / r_c))``, ``p`` the parameter count): a richer form
-    wins only when the data ask for it, so an ORE track keeps the one-parameter ORE fit (and
-    its low noise). Each fit's ``residual`` is the rms over the cells of ``log10(R_c / r_c)``
+    ``2 sum n_c (R_c / r_c - 1 - log(R_c / r_c))``, ``p`` the parameter count), a form other
+    than ORE only when it beats ORE by more than :data:`BIC_MARGIN`: a richer form wins only
+    when the data ask for it, so an ORE track keeps the one-parameter ORE fit (and its low
+    noise). Each fit's ``residual`` is the rms over the cells of ``log10(R_c / r_c)``
     (as ``fit_residual``).
 
 ORE does not fit
@@ -69,6 +70,10 @@ from .welch import WelchSegment
 FORMS: tuple[str, ...] = ("ore", "ore_free", "power_law")
 #: count-weighted rms of log10(ORE fit / best fit) above which the ORE shape does not fit
 ORE_MISFIT_WARN = 0.05
+#: a form other than ORE must lower the BIC by more than this to be chosen (very strong
+#: evidence on the scale of Kass and Raftery: the scaled deviance of correlated pairs is only
+#: approximately chi-square, and a false switch moves c_I by several percent)
+BIC_MARGIN = 10.0
 #: default intervals of the piecewise power law per decade of Omega
 KNOTS_PER_DECADE = 4.0
 
@@ -512,7 +517,8 @@ def fit_shapes(cells: CellSpectrum, knots_per_decade: float = KNOTS_PER_DECADE) 
     pl = fit_power_law(cells, knots_per_decade)
     if pl is not None:
         fits["power_law"] = pl
-    best = min(fits, key=lambda k: (fits[k].bic, FORMS.index(k)))
+    best = min(fits, key=lambda k: (fits[k].bic + (0.0 if k == "ore" else BIC_MARGIN),
+                                    FORMS.index(k)))
     if best == "ore":
         misfit = 0.0
     else:
