@@ -150,10 +150,12 @@ def test_cell_cache_equals_the_reference_cells():
     items = _items(rec, 60.0)
     ref = cells_from_segments(items, (1.0, 30.0), 13.0, WC, WR)
     cache = CellCache()
-    for part in (items[:20], items, items[5:]):
+    slower = [(c, g, 55.0) for c, g, _ in items]
+    # a sliding window (segments join and leave), all at once, and a new speed for all
+    for part in [items[i:i + 12] for i in range(0, 30, 2)] + [items, items[5:], slower[3:]]:
         got = cache.cells(part, (1.0, 30.0), WC, WR, ref.dof)
-    want = cells_from_segments(items[5:], (1.0, 30.0), 13.0, WC, WR)
-    np.testing.assert_allclose(got.ratio, want.ratio, rtol=1e-12)
-    np.testing.assert_allclose(got.omega_rad_m, want.omega_rad_m, rtol=1e-12)
-    np.testing.assert_array_equal(got.count, want.count)
-    assert got.omega_range_rad_m == want.omega_range_rad_m and got.pairs == want.pairs
+        want = cells_from_segments(part, (1.0, 30.0), 13.0, WC, WR)
+        np.testing.assert_allclose(got.ratio, want.ratio, rtol=1e-12)
+        np.testing.assert_allclose(got.omega_rad_m, want.omega_rad_m, rtol=1e-12)
+        np.testing.assert_array_equal(got.count, want.count)
+        assert got.omega_range_rad_m == want.omega_range_rad_m and got.pairs == want.pairs

@@ -102,6 +102,7 @@ class AlongLine:
     """Per-time-line state: cell cache, distance, fixes (see the module docstring)."""
 
     def __init__(self) -> None:
+        self._shapes: ShapeFits | None = None
         self._cells = CellCache()
         self._distance = DistanceTracker()
         self._fix_t = np.empty(0)
@@ -110,6 +111,7 @@ class AlongLine:
 
     def restart(self) -> None:
         """A new time line: distance from its first journal-box sample, fixes forgotten."""
+        self._shapes = None
         self._cells = CellCache()
         self._distance = DistanceTracker()
         self._fix_t = np.empty(0)
@@ -200,7 +202,13 @@ class AlongLine:
         cells = self._cells.cells(items, band_hz, wc, wr, float(estimate.dof))
         ore = np.asarray(model.comfort_index(speed_mps, estimate.spatial_psd_function)
                          .comfort_index, dtype=float)
-        shapes = fit_shapes(cells) if cells is not None else None
+        if cells is None:
+            shapes = None
+        elif self._shapes is not None and self._shapes.cells is cells:
+            shapes = self._shapes  # the window holds the same pairs as at the last output
+        else:
+            shapes = fit_shapes(cells, start=self._shapes)
+        self._shapes = shapes if shapes is not None else self._shapes
         if shapes is not None:
             head = HeadlineSpectrum(shapes, float(estimate.a_v_m_rad), float(estimate.dof),
                                     wc, wr)

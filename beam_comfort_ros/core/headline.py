@@ -104,16 +104,21 @@ class HeadlineSpectrum:
         if not (0 < level < 1):
             raise ParameterError("level", level, "must lie in (0, 1)")
         w2 = np.atleast_2d(w)
-        s = self(om)
         inside = self._inside(om)
-        e = w2 @ s
         fit = self.shapes.best_fit
-        var_in = np.zeros(e.shape)
+        s = np.empty(om.shape)
+        outside = ~inside
+        if np.any(outside):
+            s[outside] = ore_psd(om[outside], self.a_v_m_rad, self.omega_c_rad_m,
+                                 self.omega_r_rad_m)
+        var_in = np.zeros(w2.shape[0])
         if np.any(inside):
-            jac = fit.log_psd(om[inside])[1]
+            log_s, jac = fit.log_psd(om[inside])
+            s[inside] = np.exp(log_s)
             g = (w2[:, inside] * s[inside]) @ jac
             var_in = np.einsum("ij,jk,ik->i", g, fit.cov, g)
-        e_out = w2[:, ~inside] @ s[~inside]
+        e = w2 @ s
+        e_out = w2[:, outside] @ s[outside]
         var_out = e_out ** 2 * 2.0 / self.a_v_dof
         sd = np.sqrt(np.maximum(var_in, 0.0)) + np.sqrt(var_out)
         lo, hi = _chi2_bounds(e, sd, level)
@@ -122,21 +127,36 @@ class HeadlineSpectrum:
         return e, lo, hi
 
 
+#: above this many degrees of freedom the Wilson-Hilferty form replaces the exact chi-square
+#: quantile (relative error of the interval ends below 1e-4 there)
+WILSON_HILFERTY_DOF = 100.0
+_Z975 = 1.959963984540054
+
+
 def _chi2_bounds(e: NDArray[np.float64], sd: NDArray[np.float64], level: float
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``[E nu / chi2_{1 - a/2}, E nu / chi2_{a/2}]`` with ``nu = 2 E^2 / sd^2``."""
     alpha = 1.0 - level
-    lo = np.empty(e.shape)
-    hi = np.empty(e.shape)
-    for i, (ei, si) in enumerate(zip(e.tolist(), sd.tolist(), strict=True)):
-        if not (ei > 0 and math.isfinite(ei)):
-            lo[i] = hi[i] = ei
-            continue
-        if not si > 0:
-            lo[i] = hi[i] = ei
-            continue
-        nu = min(2.0 * ei * ei / (si * si), 1e7)
-        lo[i] = ei * nu / chi2_quantile(1 - alpha / 2, nu)
-        hi[i] = ei * nu / chi2_quantile(alpha / 2, nu)
+    e = np.asarray(e, dtype=float)
+    sd = np.asarray(sd, dtype=float)
+    lo = e.copy()
+    hi = e.copy()
+    ok = (e > 0) & np.isfinite(e) & (sd > 0) & np.isfinite(sd)
+    nu = np.full(e.shape, math.nan)
+    nu[ok] = np.minimum(2.0 * e[ok] ** 2 / sd[ok] ** 2, 1e7)
+    big = ok & (nu >= WILSON_HILFERTY_DOF)
+    if np.any(big) and level == 0.95:
+        n = nu[big]
+        c = 2.0 / (9.0 * n)
+        q_hi = n * (1.0 - c + _Z975 * np.sqrt(c)) ** 3
+        q_lo = n * (1.0 - c - _Z975 * np.sqrt(c)) ** 3
+        lo[big] = e[big] * n / q_hi
+        hi[big] = e[big] * n / q_lo
+    else:
+        big = np.zeros(e.shape, dtype=bool)
+    for i in np.flatnonzero(ok & ~big).tolist():
+        lo[i] = e[i] * nu[i] / chi2_quantile(1 - alpha / 2, float(nu[i]))
+        hi[i] = e[i] * nu[i] / chi2_quantile(alpha / 2, float(nu[i]))
     return lo, hi
 
 

@@ -58,6 +58,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -120,7 +121,7 @@ class CellSpectrum:
         """Information fraction ``nu / (2 M)`` of the correlated pairs."""
         return min(1.0, self.dof / (2.0 * self.pairs))
 
-    @property
+    @cached_property
     def shape(self) -> NDArray[np.float64]:
         """Reference shape ``g`` at the cell centres, (rad/m)^-2."""
         return ore_shape(self.omega_rad_m, self.omega_c_rad_m, self.omega_r_rad_m)
@@ -185,10 +186,13 @@ def cells_from_segments(items: Iterable[tuple[str, WelchSegment, float]],
     return cells_from_pairs(omegas, szs, 2.0 * m * m / rho, omega_c_rad_m, omega_r_rad_m)
 
 
+_Terms = tuple[NDArray[np.float64], float, float]
+
+
 def _segment_cells(seg: WelchSegment, v: float, band_hz: tuple[float, float], wc: float,
-                   wr: float) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                       NDArray[np.float64], float, float] | None:
-    """Per-cell pair count, ratio sum and log-Omega sum of one segment (None: no pair)."""
+                   wr: float) -> _Terms | None:
+    """Per-cell pair count, ratio sum and log-Omega sum (rows) of one segment, and its Omega
+    range (None: no pair)."""
     f = seg.freq_hz
     band = (f >= band_hz[0]) & (f <= band_hz[1]) & (f > 0) & (f < seg.fs_hz / 2)
     if not np.any(band):
@@ -201,19 +205,22 @@ def _segment_cells(seg: WelchSegment, v: float, band_hz: tuple[float, float], wc
     lom = np.log(om)
     ncell = OMEGA_GRID_RAD_M.size
     cell = np.clip(np.searchsorted(_EDGES_LOG, lom) - 1, 0, ncell - 1)
-    return (np.bincount(cell, minlength=ncell).astype(float),
-            np.bincount(cell, weights=sz / ore_shape(om, wc, wr), minlength=ncell),
-            np.bincount(cell, weights=lom, minlength=ncell), float(om[0]), float(om[-1]))
+    sums = np.stack((np.bincount(cell, minlength=ncell).astype(float),
+                     np.bincount(cell, weights=sz / ore_shape(om, wc, wr), minlength=ncell),
+                     np.bincount(cell, weights=lom, minlength=ncell)))
+    return sums, float(np.min(om)), float(np.max(om))
 
 
 class CellCache:
     """Per-segment cell sums kept from one output to the next (recomputed when a segment's
-    speed, the band or the corners change), so an output only adds them up. Same values as
-    :func:`cells_from_pairs` of the same pairs, to rounding."""
+    speed, the band or the corners change), and their totals, updated by the segments that
+    joined and left the window: an output costs what changed. Same values as
+    :func:`cells_from_pairs` of the same pairs, to rounding (the counts exactly)."""
 
     def __init__(self) -> None:
-        self._terms: dict[WelchSegment, tuple[tuple[float, float, float, float, float],
-                                              object]] = {}
+        self._terms: dict[WelchSegment, tuple[tuple[float, ...], _Terms | None]] = {}
+        self._total: NDArray[np.float64] | None = None  # rows: count, ratio sum, log sum
+        self._last: tuple[tuple[float, ...], CellSpectrum | None] | None = None
 
     def cells(self, items: Sequence[tuple[str, WelchSegment, float]],
               band_hz: tuple[float, float], omega_c_rad_m: float, omega_r_rad_m: float,
@@ -222,37 +229,55 @@ class CellCache:
         effective degrees of freedom (the A_v fit's); forgets segments not in ``items``."""
         if not (math.isfinite(dof) and dof > 0):
             raise ParameterError("dof", dof, "must be a finite number > 0")
-        key_tail = (float(band_hz[0]), float(band_hz[1]), float(omega_c_rad_m),
-                    float(omega_r_rad_m))
-        ncell = OMEGA_GRID_RAD_M.size
-        n = np.zeros(ncell)
-        r = np.zeros(ncell)
-        lsum = np.zeros(ncell)
-        lo, hi = math.inf, -math.inf
-        fresh: dict[WelchSegment, tuple[tuple[float, float, float, float, float], object]] = {}
+        tail = (float(band_hz[0]), float(band_hz[1]), float(omega_c_rad_m),
+                float(omega_r_rad_m))
+        old = self._terms
+        fresh: dict[WelchSegment, tuple[tuple[float, ...], _Terms | None]] = {}
+        added: list[_Terms] = []
         for _, seg, v in items:
-            key = (float(v), *key_tail)
-            hit = self._terms.get(seg)
+            key = (float(v), *tail)
+            hit = old.get(seg)
             if hit is None or hit[0] != key:
-                hit = (key, _segment_cells(seg, v, (key_tail[0], key_tail[1]),
-                                           key_tail[2], key_tail[3]))
+                hit = (key, _segment_cells(seg, v, (tail[0], tail[1]), tail[2], tail[3]))
+                if seg in old and old[seg][1] is not None:
+                    fresh[seg] = hit
+                    self._total = None  # a kept segment changed: sum again
+                    continue
+                if hit[1] is not None:
+                    added.append(hit[1])
             fresh[seg] = hit
-            t = hit[1]
-            if t is None:
-                continue
-            tn, tr, tl, tlo, thi = t  # type: ignore[misc]
-            n += tn
-            r += tr
-            lsum += tl
-            lo, hi = min(lo, tlo), max(hi, thi)
+        removed = [t for seg, (_, t) in old.items() if seg not in fresh and t is not None]
         self._terms = fresh
-        have = n > 0
-        if not np.any(have):
+        same = (self._last is not None and self._total is not None and not added
+                and not removed and len(fresh) == len(old) and self._last[0] == (*tail, dof))
+        if same and self._last is not None:
+            return self._last[1]  # the very same cells: callers may keep what they made
+        present = [t for _, t in fresh.values() if t is not None]
+        if self._total is None or len(removed) + len(added) >= len(present):
+            total = np.zeros((3, OMEGA_GRID_RAD_M.size))
+            for t in present:
+                total += t[0]
+        else:
+            total = self._total.copy()
+            for t in added:
+                total += t[0]
+            for t in removed:
+                total -= t[0]
+        self._total = total
+        if not present:
+            self._last = ((*tail, float(dof)), None)
             return None
-        return CellSpectrum(
-            omega_rad_m=np.exp(lsum[have] / n[have]), ratio=r[have] / n[have], count=n[have],
-            pairs=int(np.sum(n)), dof=float(dof), omega_range_rad_m=(lo, hi),
-            omega_c_rad_m=float(omega_c_rad_m), omega_r_rad_m=float(omega_r_rad_m))
+        n, r, lsum = total
+        have = n > 0.5
+        lo = min(t[1] for t in present)
+        hi = max(t[2] for t in present)
+        out = CellSpectrum(
+            omega_rad_m=np.exp(lsum[have] / n[have]), ratio=r[have] / n[have],
+            count=np.round(n[have]), pairs=int(round(float(np.sum(n)))), dof=float(dof),
+            omega_range_rad_m=(lo, hi), omega_c_rad_m=float(omega_c_rad_m),
+            omega_r_rad_m=float(omega_r_rad_m))
+        self._last = ((*tail, float(dof)), out)
+        return out
 
 
 # -- model forms ----------------------------------------------------------------------------
@@ -263,7 +288,10 @@ LogModel = Callable[[NDArray[np.float64], NDArray[np.float64]],
 def _ore_fixed_model(wc: float, wr: float) -> LogModel:
     def model(theta: NDArray[np.float64], om: NDArray[np.float64]
               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return theta[0] + np.log(ore_shape(om, wc, wr)), np.ones((om.size, 1))
+        om = np.asarray(om, dtype=float)
+        om2 = om * om
+        log_g = 2 * math.log(wc) - np.log(om2 + wr * wr) - np.log(om2 + wc * wc)
+        return theta[0] + log_g, np.ones((om.size, 1))
     return model
 
 
@@ -359,15 +387,22 @@ def _score_fit(cells: CellSpectrum, model: LogModel, theta0: NDArray[np.float64]
         return float(np.sum(n * (eta + ratio * np.exp(-eta))))
 
     theta = np.asarray(theta0, dtype=float).copy()
-    cur = nll(theta)
-    info = np.eye(theta.size)
+    log_m, jac = model(theta, om)
+    cur = float(np.sum(n * (log_m - log_g + ratio * np.exp(log_g - log_m))))
+    info = (jac * n[:, None]).T @ jac
+    fresh = True  # log_m, jac and info belong to theta
     for _ in range(iterations):
-        log_m, jac = model(theta, om)
+        if not fresh:
+            log_m, jac = model(theta, om)
         u = ratio * np.exp(-(log_m - log_g))
         grad = jac.T @ (n * (1.0 - u))
         info = (jac * n[:, None]).T @ jac
         ridge = 1e-9 * np.trace(info) / theta.size + 1e-300
         step = np.linalg.solve(info + ridge * np.eye(theta.size), grad)
+        # Newton decrement: the NLL still to gain is about half of it (the NLL is a sum over
+        # thousands of pairs; 1e-9 of it is far below the statistical resolution)
+        if float(grad @ step) < 1e-9 * (1.0 + abs(cur)):
+            break
         t = 1.0
         improved = False
         for _ in range(30):
@@ -383,10 +418,12 @@ def _score_fit(cells: CellSpectrum, model: LogModel, theta0: NDArray[np.float64]
             break
         change = float(np.max(np.abs(cand - theta)))
         theta, cur = cand, val
+        fresh = False
         if change < 1e-10:
             break
-    jac = model(theta, om)[1]
-    info = (jac * n[:, None]).T @ jac
+    if not fresh:
+        log_m, jac = model(theta, om)
+        info = (jac * n[:, None]).T @ jac
     return theta, info
 
 
@@ -418,13 +455,16 @@ def fit_ore(cells: CellSpectrum) -> ShapeFit:
     return _finish(cells, "ore", model, theta, info, {"a_v_m_rad": a})
 
 
-def fit_ore_free(cells: CellSpectrum) -> ShapeFit | None:
-    """ORE with free level and corners; None with fewer than 4 cells."""
+def fit_ore_free(cells: CellSpectrum, start: ShapeFit | None = None) -> ShapeFit | None:
+    """ORE with free level and corners; None with fewer than 4 cells. ``start``: a previous
+    fit of this form to start from (the previous output's: one or two steps then)."""
     if cells.omega_rad_m.size < 4:
         return None
     wc0, wr0 = cells.omega_c_rad_m, cells.omega_r_rad_m
     a0 = float(np.sum(cells.count * cells.ratio) / np.sum(cells.count))
     theta0 = np.array([math.log(a0), math.log(wc0), math.log(wr0)])
+    if start is not None and start.form == "ore_free":
+        theta0 = start.theta.copy()
     bounds = (np.array([-80.0, math.log(1e-3), math.log(1e-5)]),
               np.array([20.0, math.log(1e2), math.log(1e1)]))
     theta, info = _score_fit(cells, _ore_free_model, theta0, bounds)
@@ -449,7 +489,7 @@ def power_law_knots(omega_range_rad_m: tuple[float, float],
 
 
 def fit_power_law(cells: CellSpectrum, knots_per_decade: float = KNOTS_PER_DECADE,
-                  ) -> ShapeFit | None:
+                  start: ShapeFit | None = None) -> ShapeFit | None:
     """Continuous piecewise power law (linear spline of log S in log Omega); None when there
     are fewer cells than twice its parameters."""
     knots = power_law_knots(cells.omega_range_rad_m, knots_per_decade)
@@ -462,11 +502,14 @@ def fit_power_law(cells: CellSpectrum, knots_per_decade: float = KNOTS_PER_DECAD
     y = np.log(cells.ratio * cells.shape)
     theta0 = np.linalg.lstsq(basis * np.sqrt(cells.count)[:, None],
                              y * np.sqrt(cells.count), rcond=None)[0] + 0.5772156649
+    if (start is not None and start.form == "power_law"
+            and np.array_equal(start.params.get("_knots"), knots)):  # type: ignore[arg-type]
+        theta0 = start.theta.copy()
     theta, info = _score_fit(cells, model, theta0)
     slopes = np.diff(theta) / np.diff(knots)
     params: dict[str, float | list[float]] = {
         "breakpoints_rad_m": [float(math.exp(k)) for k in knots],
-        "exponents": [float(-s) for s in slopes]}
+        "exponents": [float(-s) for s in slopes], "_knots": knots}  # type: ignore[dict-item]
     return _finish(cells, "power_law", model, theta, info, params)
 
 
@@ -504,17 +547,22 @@ class ShapeFits:
         """JSON-ready: ``best``, ``ore_misfit``, ``ore_fits`` and per form ``residual``,
         ``bic`` and its readable parameters."""
         return {"best": self.best, "ore_misfit": self.ore_misfit, "ore_fits": self.ore_fits,
-                "forms": {name: {"residual": f.residual, "bic": f.bic, **f.params}
+                "forms": {name: {"residual": f.residual, "bic": f.bic,
+                                 **{k: v for k, v in f.params.items() if not k.startswith("_")}}
                           for name, f in self.fits.items()}}
 
 
-def fit_shapes(cells: CellSpectrum, knots_per_decade: float = KNOTS_PER_DECADE) -> ShapeFits:
-    """Fit every form to ``cells`` and pick the best (see the module docstring)."""
+def fit_shapes(cells: CellSpectrum, knots_per_decade: float = KNOTS_PER_DECADE,
+               start: ShapeFits | None = None) -> ShapeFits:
+    """Fit every form to ``cells`` and pick the best (see the module docstring); ``start``:
+    the fits of the previous output, to start the iterations from (same optimum, fewer
+    steps)."""
+    prev = start.fits if start is not None else {}
     fits: dict[str, ShapeFit] = {"ore": fit_ore(cells)}
-    free = fit_ore_free(cells)
+    free = fit_ore_free(cells, prev.get("ore_free"))
     if free is not None:
         fits["ore_free"] = free
-    pl = fit_power_law(cells, knots_per_decade)
+    pl = fit_power_law(cells, knots_per_decade, prev.get("power_law"))
     if pl is not None:
         fits["power_law"] = pl
     best = min(fits, key=lambda k: (fits[k].bic + (0.0 if k == "ore" else BIC_MARGIN),

@@ -15,8 +15,8 @@ Coverage
     Otherwise sigma is NaN and :attr:`TrackQuality.notes` says which end is missing (a value
     extrapolated from the ORE fit would look measured and is not).
 
-The integral is a trapezoid on :data:`QUADRATURE_POINTS` log-spaced points (relative error
-below 1e-5 for the ORE and power-law spectra, tested against their closed forms).
+The integral is Simpson's rule in log Omega on :data:`QUADRATURE_POINTS` points (relative
+error below 1e-5 for the ORE and power-law spectra, tested against their closed forms).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,24 +34,32 @@ from .errors import ParameterError
 #: EN 13848-5 wavelength bands (lambda_min, lambda_max], m
 D1_M: tuple[float, float] = (3.0, 25.0)
 D2_M: tuple[float, float] = (25.0, 70.0)
-QUADRATURE_POINTS = 801
+QUADRATURE_POINTS = 201
 
 
+@lru_cache(maxsize=16)
 def band_quadrature(wavelength_min_m: float, wavelength_max_m: float,
                     points: int = QUADRATURE_POINTS
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Nodes (rad/m) and trapezoid weights (rad/m) of ``integral dOmega`` over the band."""
+    """Nodes (rad/m) and Simpson weights (rad/m, in log Omega) of ``integral dOmega`` over
+    the band (read-only arrays, cached)."""
     lo, hi = float(wavelength_min_m), float(wavelength_max_m)
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
         raise ParameterError("wavelength_m", [wavelength_min_m, wavelength_max_m],
                              "need 0 < lambda_min < lambda_max (finite, m)")
     if points < 3:
         raise ParameterError("points", points, "need at least 3")
-    om = np.geomspace(2 * math.pi / hi, 2 * math.pi / lo, int(points))
-    d = np.diff(om)
-    w = np.zeros(om.size)
-    w[:-1] += 0.5 * d
-    w[1:] += 0.5 * d
+    n = int(points) | 1  # Simpson needs an odd count
+    # Simpson's rule in x = log Omega: integral S dOmega = integral S Omega dx
+    x = np.linspace(math.log(2 * math.pi / hi), math.log(2 * math.pi / lo), n)
+    om = np.exp(x)
+    h = x[1] - x[0]
+    simpson = np.ones(n)
+    simpson[1:-1:2] = 4.0
+    simpson[2:-1:2] = 2.0
+    w = simpson * h / 3.0 * om
+    om.setflags(write=False)
+    w.setflags(write=False)
     return om, w
 
 
