@@ -109,3 +109,14 @@ def test_interval_coverage_monte_carlo(spectrum):
     assert 0.83 <= frac <= 1.0, frac
     assert inside_s >= 20
     assert abs(float(np.mean(errs))) < 0.015  # no bias beyond the noise of 24 tracks
+
+
+@pytest.mark.parametrize("nu", [3.0, 40.0, 100.0, 1000.0, 3.0e5])
+def test_interval_ends_match_the_exact_chi_square_quantiles(nu):
+    from beam_comfort_ros.core.chi2 import chi2_quantile
+    from beam_comfort_ros.core.headline import _chi2_bounds
+
+    e = np.array([2.0])
+    lo, hi = _chi2_bounds(e, e * math.sqrt(2.0 / nu), 0.95)
+    assert lo[0] == pytest.approx(2.0 * nu / chi2_quantile(0.975, nu), rel=1e-4)
+    assert hi[0] == pytest.approx(2.0 * nu / chi2_quantile(0.025, nu), rel=1e-4)

@@ -316,8 +316,10 @@ def _hat_basis(x: NDArray[np.float64], knots: NDArray[np.float64]) -> NDArray[np
     return out
 
 
-def _power_law_model(knots: NDArray[np.float64]) -> LogModel:
-    last: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+def _power_law_model(knots: NDArray[np.float64],
+                     known: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+                     ) -> LogModel:
+    last: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = [known] if known else []
 
     def model(theta: NDArray[np.float64], om: NDArray[np.float64]
               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -495,21 +497,22 @@ def fit_power_law(cells: CellSpectrum, knots_per_decade: float = KNOTS_PER_DECAD
     knots = power_law_knots(cells.omega_range_rad_m, knots_per_decade)
     if knots[-1] <= knots[0] or cells.omega_rad_m.size < 2 * knots.size:
         return None
-    model = _power_law_model(knots)
     om = cells.omega_rad_m
     basis = _hat_basis(np.log(om), knots)
-    # start: least squares of log S, then Fisher scoring (convex)
-    y = np.log(cells.ratio * cells.shape)
-    theta0 = np.linalg.lstsq(basis * np.sqrt(cells.count)[:, None],
-                             y * np.sqrt(cells.count), rcond=None)[0] + 0.5772156649
-    if (start is not None and start.form == "power_law"
-            and np.array_equal(start.params.get("_knots"), knots)):  # type: ignore[arg-type]
-        theta0 = start.theta.copy()
+    model = _power_law_model(knots, (om, basis))
+    if start is not None and start.form == "power_law":
+        # the previous fit at the new knots (the measured range moves with the speed)
+        theta0 = start.log_psd(np.exp(knots))[0]
+    else:
+        # start: least squares of log S (+ Euler's gamma, the log bias), then Fisher scoring
+        y = np.log(cells.ratio * cells.shape)
+        theta0 = np.linalg.lstsq(basis * np.sqrt(cells.count)[:, None],
+                                 y * np.sqrt(cells.count), rcond=None)[0] + 0.5772156649
     theta, info = _score_fit(cells, model, theta0)
     slopes = np.diff(theta) / np.diff(knots)
     params: dict[str, float | list[float]] = {
         "breakpoints_rad_m": [float(math.exp(k)) for k in knots],
-        "exponents": [float(-s) for s in slopes], "_knots": knots}  # type: ignore[dict-item]
+        "exponents": [float(-s) for s in slopes]}
     return _finish(cells, "power_law", model, theta, info, params)
 
 
