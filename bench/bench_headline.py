@@ -172,7 +172,7 @@ def _pct(values: list[float], how: str = "max") -> str:
     if not values:
         return "-"
     v = max(values) if how == "max" else float(np.median(values))
-    return f"{100 * v:.1f} %"
+    return f"{100 * v:.1f} %" if v >= 0.01 else f"{100 * v:.2g} %"
 
 
 def main() -> int:
