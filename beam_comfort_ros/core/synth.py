@@ -25,7 +25,7 @@ module only makes arrays.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,7 +34,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import stamps
 from .errors import DataError, ParameterError
+from .geo import destination
 from .track_spectrum import OMEGA_C_RAD_M, OMEGA_R_RAD_M, ore_psd
+
+SpatialPsd = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
 G_MPS2 = 9.80665
 #: default first stamp of synthetic recordings (2023-11-14T22:13:20Z), s
@@ -67,8 +70,10 @@ def track_realisation(length_m: float, a_v_m_rad: float, omega_max_rad_m: float,
                       rng: np.random.Generator, *, omega_c_rad_m: float = OMEGA_C_RAD_M,
                       omega_r_rad_m: float = OMEGA_R_RAD_M,
                       feature_wavelength_m: float | None = None,
-                      feature_amplitude_m: float = 0.0) -> TrackRealisation:
-    """One ORE track realisation of at least ``length_m`` (see the module docstring)."""
+                      feature_amplitude_m: float = 0.0,
+                      spatial_psd: SpatialPsd | None = None) -> TrackRealisation:
+    """One track realisation of at least ``length_m`` (see the module docstring): ORE of
+    level ``a_v_m_rad``, or ``spatial_psd`` (Omega in rad/m -> m^2/(rad/m)) when given."""
     if not length_m > 0:
         raise ParameterError("seconds", length_m, "the run must cover a positive distance")
     if not omega_max_rad_m > 0:
@@ -80,7 +85,10 @@ def track_realisation(length_m: float, a_v_m_rad: float, omega_max_rad_m: float,
     om = k * dom
     sig2 = np.zeros(om.size)
     inband = (k > 0) & (om <= omega_max_rad_m)
-    sig2[inband] = ore_psd(om[inband], a_v_m_rad, omega_c_rad_m, omega_r_rad_m) * dom
+    if spatial_psd is None:
+        sig2[inband] = ore_psd(om[inband], a_v_m_rad, omega_c_rad_m, omega_r_rad_m) * dom
+    else:
+        sig2[inband] = _checked_psd(spatial_psd, np.asarray(om[inband], dtype=np.float64)) * dom
     sd = np.sqrt(sig2)
     a = rng.standard_normal(om.size) * sd
     b = rng.standard_normal(om.size) * sd
@@ -101,6 +109,14 @@ def track_realisation(length_m: float, a_v_m_rad: float, omega_max_rad_m: float,
         dz = dz + feature_amplitude_m * kf * np.cos(kf * s + phase)
         d2z = d2z - feature_amplitude_m * kf ** 2 * np.sin(kf * s + phase)
     return TrackRealisation(dx_m=dx, z_m=z, dz=dz, d2z_per_m=d2z)
+
+
+def _checked_psd(spatial_psd: SpatialPsd, om: NDArray[np.float64]) -> NDArray[np.float64]:
+    s = np.asarray(spatial_psd(om), dtype=float)
+    if s.shape != om.shape or not np.all(np.isfinite(s)) or np.any(s < 0):
+        raise ParameterError("spectrum", getattr(spatial_psd, "name", spatial_psd),
+                             "must give one finite value >= 0 per spatial frequency")
+    return s
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,7 +182,8 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
                dropouts: Sequence[tuple[float, float]] = (), speed_rate_hz: float = 10.0,
                start_stamp_s: float = DEFAULT_START_STAMP_S,
                omega_c_rad_m: float = OMEGA_C_RAD_M,
-               omega_r_rad_m: float = OMEGA_R_RAD_M) -> SynthRecording:
+               omega_r_rad_m: float = OMEGA_R_RAD_M,
+               spatial_psd: SpatialPsd | None = None) -> SynthRecording:
     """A synthetic recording: front/rear journal-box specific force and the speed.
 
     Parameters
@@ -195,6 +212,9 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
         Rate of the speed samples, Hz.
     start_stamp_s : float
         Stamp of the first sample, s.
+    spatial_psd : callable or None
+        Track spectrum ``Omega (rad/m) -> S (m^2/(rad/m))`` instead of ORE (e.g. a
+        :class:`~.spectra.PiecewisePowerLaw`); ``a_v_m_rad`` is then only recorded.
     """
     for name, value, lo in (("a_v_m_rad", a_v_m_rad, 0.0), ("seconds", seconds, 0.0),
                             ("rate_hz", rate_hz, 0.0), ("speed_rate_hz", speed_rate_hz, 0.0),
@@ -238,7 +258,8 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
     track = track_realisation(s[-1] + car_length_m + 10.0, a_v_m_rad, omega_max, rng,
                               omega_c_rad_m=omega_c_rad_m, omega_r_rad_m=omega_r_rad_m,
                               feature_wavelength_m=feature_wavelength_m,
-                              feature_amplitude_m=feature_amplitude_m)
+                              feature_amplitude_m=feature_amplitude_m,
+                              spatial_psd=spatial_psd)
     v2 = v * v
     out = []
     zs = []
@@ -267,3 +288,34 @@ def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: flo
         imu_stamps_ns=imu_ns[keep], speed_stamps_ns=spd_ns,
         a_v_m_rad=float(a_v_m_rad), rate_hz=float(rate_hz), car_length_m=float(car_length_m),
         seed=int(seed), imu_speed_mps=v[keep], front_z_m=zs[0][keep], rear_z_m=zs[1][keep])
+
+
+@dataclass(frozen=True, eq=False)
+class FixTrack:
+    """GNSS fixes along a made-up line (``sensor_msgs/NavSatFix`` content)."""
+
+    stamps_ns: NDArray[np.int64]
+    latitude_deg: NDArray[np.float64]
+    longitude_deg: NDArray[np.float64]
+    altitude_m: NDArray[np.float64]
+    distance_m: NDArray[np.float64]
+
+
+def synth_fix(rec: SynthRecording, *, rate_hz: float = 1.0,
+              origin_deg: tuple[float, float] = (52.0, 10.0), bearing_deg: float = 60.0,
+              altitude_m: float = 100.0) -> FixTrack:
+    """Fixes at ``rate_hz`` along a great circle from ``origin_deg`` at ``bearing_deg``,
+    the distance being the integral of the true speed of ``rec`` from its first sample."""
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise ParameterError("fix_rate_hz", rate_hz, "must be > 0 Hz")
+    t = rec.imu_stamps_ns.astype(np.float64) / 1e9
+    t0 = float(t[0])
+    s = np.concatenate(([0.0], np.cumsum(0.5 * (rec.imu_speed_mps[1:] + rec.imu_speed_mps[:-1])
+                                         * np.diff(t))))
+    n = int(math.floor((float(t[-1]) - t0) * rate_hz)) + 1
+    start_ns = int(rec.imu_stamps_ns[0])
+    stamps = start_ns + np.round(np.arange(n) * (1e9 / rate_hz)).astype(np.int64)
+    dist = np.interp((stamps - start_ns) / 1e9, t - t0, s)
+    lat, lon = destination(origin_deg[0], origin_deg[1], bearing_deg, dist)
+    return FixTrack(stamps_ns=stamps, latitude_deg=lat, longitude_deg=lon,
+                    altitude_m=np.full(n, float(altitude_m)), distance_m=dist)
