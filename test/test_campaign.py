@@ -11,7 +11,6 @@ flags are what sets it).
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import socket
@@ -43,7 +42,7 @@ from beam_comfort_ros.core.synth import synthesize
 SETS = ["estimation.window_s=12", "estimation.segment_s=2"]
 GRID = "car.length_m=20,24"
 DASK = str(Path(sys.executable).with_name("dask"))
-FIGURES = ("a_v_m_rad", "speed_mps", "comfort_index_max")
+FIGURES = ("a_v_m_rad", "speed_mps", "comfort_index_max", "sigma_d1_mm", "distance_m")
 #: the HTTP server of a scheduler or worker (health, metrics) starts even with --no-dashboard,
 #: on :8787 (all interfaces) by default: give it a free port of 127.0.0.1
 LOCAL_ANY = "127.0.0.1:0"
@@ -74,7 +73,9 @@ def _single(bag: str, variant: str, tmp: Path) -> dict:
     result = replay(bag, tmp / f"{abs(hash((bag, variant)))}", settings, plots=False, jobs=1)
     final = result.summary["final"]
     return {"a_v_m_rad": final["a_v_m_rad"], "speed_mps": final["speed_mps"],
-            "comfort_index_max": max(final["comfort_index"]), "outputs": result.outputs}
+            "comfort_index_max": max(final["comfort_index"]),
+            "sigma_d1_mm": final["sigma_d1_mm"], "distance_m": final["distance_m"],
+            "outputs": result.outputs}
 
 
 def _check_equal_to_single_replays(rows: list[dict], tmp: Path) -> None:
@@ -170,8 +171,8 @@ def test_local_cluster_campaign_resume_and_force(bags: Path, tmp_path: Path, cap
     ok = [r for r in rows if r["status"] == "ok"]
     assert len(ok) == 6 and all(r["error"] == "" and int(r["outputs"]) > 0 for r in ok)
     assert {r["car.length_m"] for r in rows} == {"20.0", "24.0"}
-    # sigma_d1_mm and distance_m: empty while the replay does not report them
-    assert all(r["sigma_d1_mm"] == "" and r["distance_m"] == "" for r in rows)
+    assert all(r["sigma_d1_mm"] == "" and r["distance_m"] == "" for r in failed)
+    assert all(float(r["distance_m"]) > 0 and float(r["sigma_d1_mm"]) > 0 for r in ok)
     _check_equal_to_single_replays(rows, tmp_path)
     # the sqlite3 twin gives the MCAP bag's figures
     by = {(Path(r["bag"]).name, r["variant"]): r for r in rows}
@@ -183,7 +184,6 @@ def test_local_cluster_campaign_resume_and_force(bags: Path, tmp_path: Path, cap
     for t, r in zip(table, rows, strict=True):
         for name in FIGURES:
             assert (t[name] is None and r[name] == "") or t[name] == float(r[name])
-        assert t["sigma_d1_mm"] is None or math.isnan(t["sigma_d1_mm"])
     assert (out / "campaign.png").stat().st_size > 1000
     run_dir = out / "runs" / "run2" / "car.length_m=24"
     assert json.loads((run_dir / "summary.json").read_text())["timeline"]
