@@ -20,8 +20,8 @@ Written to ``DIR``:
     sigma_d1_mm, distance_m, outputs``. Figures come from the run's ``summary.json`` ``final``
     (``comfort_index_max`` = the largest c_I along the car; ``sigma_d1_mm`` and
     ``distance_m`` are empty where the replay reports none: a failed run, or sigma where the
-    band does not cover D1); ``outputs`` is the number of outputs of the run. Floats are written with Python's ``repr``, so they read back to the
-    same double.
+    band does not cover D1); ``outputs`` is the number of outputs of the run. Floats are
+    written with Python's ``repr``, so they read back to the same double.
 ``campaign.png``
     the distribution of ``comfort_index_max`` per variant (box and points).
 
