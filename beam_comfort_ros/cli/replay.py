@@ -55,7 +55,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--params", metavar="FILE", help="ROS 2 params file (config/comfort.yaml)")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    dest="assignments", help="override one parameter (repeatable)")
-    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output directory (new or empty, unless --overwrite)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="write into a directory that holds files already (the outputs of "
+                   "an earlier replay are replaced)")
     p.add_argument("--front-topic", default=DEFAULT_FRONT_TOPIC, metavar="T",
                    help=f"front journal-box Imu topic (default {DEFAULT_FRONT_TOPIC})")
     p.add_argument("--rear-topic", default=DEFAULT_REAR_TOPIC, metavar="T",
@@ -77,6 +81,41 @@ def load_settings(params: str | None, assignments: list[str]) -> Any:
     if assignments:
         settings = settings.replace(dict(parse_assignment(a) for a in assignments))
     return settings
+
+
+#: what replay writes into its output directory (removed first by ``--overwrite``)
+OUTPUT_NAMES = ("summary.json", "comfort", "comfort_heatmap.png", "a_v.png", "report.html")
+
+
+def check_out_dir(out: str | Path, overwrite: bool) -> None:
+    """Refuse an output directory that holds files unless ``overwrite``; with it, remove the
+    outputs of an earlier replay (:data:`OUTPUT_NAMES`) so that none is left stale.
+
+    Raises
+    ------
+    ParameterError
+        ``--out`` names a file, or a directory in use without ``overwrite``.
+    """
+    import shutil
+
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ParameterError("--out", str(path), "is a file, not a directory")
+    if not path.is_dir():
+        return
+    entries = sorted(e.name for e in path.iterdir())
+    if not entries:
+        return
+    if not overwrite:
+        shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
+        raise ParameterError("--out", str(path), f"directory is in use (holds {shown}); "
+                             "choose a new one or pass --overwrite")
+    for name in OUTPUT_NAMES:
+        target = path / name
+        if target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
+        elif target.exists() or target.is_symlink():
+            target.unlink()
 
 
 def make_pipeline(settings: Any) -> Any:
@@ -423,10 +462,10 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         if inp.dropped:
             notes.append(f"topic {topic}: messages dropped: " + ", ".join(
                 f"{n} {reason}" for reason, n in sorted(inp.dropped.items())))
+    for note in dict.fromkeys(o.estimate.band_note for o in outputs if o.estimate.band_note):
+        notes.append(note)
     if not outputs:
-        notes.append("no output: the data never completed an estimation window "
-                     f"(estimation.window_s={settings.estimation.window_s:g} s) with usable "
-                     "speed")
+        notes.append(no_output_note(settings, pipeline.status().reason))
 
     positions = list(settings.comfort.positions_m)
     final: dict[str, Any]
@@ -474,6 +513,21 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                         outputs=len(outputs), processes=2 if producer is not None else 1)
 
 
+def no_output_note(settings: Any, reason: str | None) -> str:
+    """Why a replay gave no output: the pipeline's last reason and what an estimate needs
+    (:data:`~beam_comfort_ros.core.estimator.MIN_SEGMENTS` Welch segments of the two journal
+    boxes together, each with a usable speed)."""
+    from ..core.estimator import MIN_SEGMENTS
+
+    est = settings.estimation
+    per_box = math.ceil(MIN_SEGMENTS / 2)
+    need_s = est.segment_s + (per_box - 1) * est.hop_s
+    text = (f"no output: an estimate needs {MIN_SEGMENTS} Welch segments of the two journal "
+            f"boxes together with a usable speed (estimation.segment_s={est.segment_s:g} s, "
+            f"one every {est.hop_s:g} s: at least {need_s:g} s of data from both boxes)")
+    return text + (f"; last reason: {reason}" if reason else "")
+
+
 def write_plots(out: Path, outputs: list[Any]) -> None:
     """``comfort_heatmap.png`` (c_I over position and time) and ``a_v.png`` (A_v, 95 %)."""
     import matplotlib
@@ -519,6 +573,7 @@ def run(args: argparse.Namespace) -> int:
     from .progress import Progress
 
     settings = load_settings(args.params, args.assignments)
+    check_out_dir(args.out, args.overwrite)
     bars: list[Progress] = []
 
     def on_progress(done: int, total: int, outputs: int) -> None:

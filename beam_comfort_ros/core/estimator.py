@@ -57,6 +57,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
+from .band import usable_band
 from .chi2 import chi2_quantile
 from .errors import ParameterError
 from .params import MAX_SPEED_MPS, EstimationParams, TrackParams
@@ -151,6 +152,9 @@ class TrackEstimate:
         Speed from the front/rear delay (NaN when not available), m/s.
     delay_coherence : float
         Band-averaged front/rear coherence of that delay estimate (NaN when not available).
+    band_note : str
+        Empty when ``estimation.band_hz`` was fitted as configured; else how it was clipped
+        to the journal boxes' sample rate (:func:`.band.usable_band`).
     """
 
     stamp_s: float
@@ -167,6 +171,7 @@ class TrackEstimate:
     speed_source: str
     delay_speed_mps: float
     delay_coherence: float
+    band_note: str = ""
 
     def spatial_psd_function(self, omega_rad_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """The ORE fit as a callable S_z(Omega), m^2/(rad/m)."""
@@ -691,7 +696,12 @@ class TrackEstimator:
                         f"speed (>= estimation.min_speed_mps={self.estimation.min_speed_mps:g}"
                         f" m/s, <= {MAX_SPEED_MPS:g} m/s)")
             return f"too few segments in the window ({inwin} < {MIN_SEGMENTS})"
-        band = (float(self.estimation.band_hz[0]), float(self.estimation.band_hz[1]))
+        usable = usable_band((float(self.estimation.band_hz[0]),
+                              float(self.estimation.band_hz[1])),
+                             min(seg.fs_hz for _, seg, _ in items))
+        if usable.band_hz is None:
+            return usable.note
+        band = usable.band_hz
         wc, wr = float(self.track.omega_c_rad_m), float(self.track.omega_r_rad_m)
         if self.cache and not self.fit_shape:
             fit = _fit_a_v_cached(items, band, self.car_length_m, wc, wr, self._fit_cache)
@@ -712,4 +722,5 @@ class TrackEstimator:
             fit_residual=fit.fit_residual, omega_rad_m=fit.omega_rad_m,
             spatial_psd=fit.spatial_psd, omega_c_rad_m=fit.omega_c_rad_m,
             omega_r_rad_m=fit.omega_r_rad_m, speed_source=speed_source,
-            delay_speed_mps=float(delay_speed_mps), delay_coherence=float(delay_coherence))
+            delay_speed_mps=float(delay_speed_mps), delay_coherence=float(delay_coherence),
+            band_note=usable.note)

@@ -21,9 +21,10 @@ Concerns and levels
     :data:`~beam_comfort_ros.core.params.MAX_SPEED_MPS` (segments are not used).
 ``<node>: fit``
     STALE before any data; WARN while data comes in without an estimate yet, with too few
-    segments in the window or a poor fit
-    (log10-domain residual above :data:`FIT_RESIDUAL_WARN`); OK otherwise, with A_v and its 95 %
-    interval.
+    segments in the window, a poor fit
+    (log10-domain residual above :data:`FIT_RESIDUAL_WARN`) or a fit band clipped to the
+    journal boxes' sample rate (:func:`~beam_comfort_ros.core.band.usable_band`); OK
+    otherwise, with A_v and its 95 % interval.
 ``<node>: comfort``
     STALE before the first output; OK with c_I and its EN 12299 class per position; WARN when
     the ORE fit and the measured PSD disagree by more than :data:`PSD_DISAGREEMENT_WARN`
@@ -127,6 +128,8 @@ class FitSnapshot:
     fit_residual: float | None
     dof: float | None = None
     reason: str = ""
+    #: how ``estimation.band_hz`` was clipped to the sample rate (empty: used as configured)
+    band_note: str = ""
 
 
 @dataclass(frozen=True)
@@ -234,6 +237,8 @@ def fit_status(prefix: str, fit: FitSnapshot, inputs_active: bool = True) -> Sta
         values.append(("degrees of freedom", f"{fit.dof:g}"))
     if fit.fit_residual is not None:
         values.append(("fit residual (rms log10)", f"{fit.fit_residual:.3f}"))
+    if fit.band_note:
+        values.append(("fit band", fit.band_note))
     needed = max(2, math.ceil(0.5 * fit.segments_full))
     if fit.segments < needed:
         return StatusReport(name, WARN, f"too few segments: {fit.segments} of "
@@ -243,6 +248,9 @@ def fit_status(prefix: str, fit: FitSnapshot, inputs_active: bool = True) -> Sta
                                          or fit.fit_residual > FIT_RESIDUAL_WARN):
         return StatusReport(name, WARN, f"poor ORE fit: residual {fit.fit_residual:.3f} > "
                             f"{FIT_RESIDUAL_WARN:g}", tuple(values))
+    if fit.band_note:
+        return StatusReport(name, WARN, f"A_v = {fit.a_v_m_rad:.4g} m rad; {fit.band_note}",
+                            tuple(values))
     return StatusReport(name, OK, f"A_v = {fit.a_v_m_rad:.4g} m rad from {fit.segments} "
                         "segments", tuple(values))
 

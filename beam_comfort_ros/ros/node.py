@@ -565,6 +565,7 @@ def _fit_snapshot(status, settings: Settings) -> diag.FitSnapshot:
         a_v_m_rad=float(est.a_v_m_rad), a_v_ci95=(float(lo), float(hi)),
         segments=int(est.segments), segments_full=full,
         fit_residual=_finite(est.fit_residual), dof=_finite(est.dof), reason=reason,
+        band_note=str(getattr(est, "band_note", "")),
     )
 
 
