@@ -181,7 +181,7 @@ def test_faults_end_to_end_over_dds(tmp_path: Path, children, ros_context) -> No
         code = node.stop()
     finally:
         listener.close()
-    assert code == 0, node.stderr
+    assert code == 130, node.stderr  # SIGINT: interrupted, shut down cleanly
     assert "Traceback" not in node.stderr + node.stdout, node.stderr
     diags = list(listener.diags)
     missing = []

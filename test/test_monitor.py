@@ -60,10 +60,19 @@ def test_render_shows_everything(outputs: list) -> None:
     assert "waiting" in render(MonitorState())
 
 
+def test_render_says_when_a_topic_has_no_publisher() -> None:
+    state = MonitorState(publishers={"profile": 1, "estimate": 1, "diagnostics": 0})
+    text = render(state)
+    assert "diagnostics: waiting for /diagnostics ... (no publisher)" in text
+    assert "comfort profile: waiting for /comfort/profile ... (1 publisher, nothing yet)" in text
+    assert "(no publisher)" not in render(MonitorState(publishers={
+        "profile": 1, "estimate": 1, "diagnostics": 2}))
+
+
 class Publisher:
     """Publishes the node's three outputs from the test process."""
 
-    def __init__(self, ctx, namespace: str = "") -> None:
+    def __init__(self, ctx, namespace: str = "", diagnostics: bool = True) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from sensor_msgs.msg import JointState
@@ -74,14 +83,16 @@ class Publisher:
         self.hardware_id = self.node.get_fully_qualified_name()
         self.profile = self.node.create_publisher(JointState, "comfort/profile", output_qos())
         self.estimate = self.node.create_publisher(JointState, "track/estimate", output_qos())
-        self.diag = self.node.create_publisher(DiagnosticArray, "/diagnostics", output_qos())
+        self.diag = self.node.create_publisher(DiagnosticArray, "/diagnostics", output_qos()) \
+            if diagnostics else None
 
     def send(self, out) -> None:
         from builtin_interfaces.msg import Time
 
         self.profile.publish(conversions.comfort_profile_msg(out))
         self.estimate.publish(conversions.track_estimate_msg(out))
-        self.diag.publish(d.to_diagnostic_array(REPORTS, Time(sec=5), self.hardware_id))
+        if self.diag is not None:
+            self.diag.publish(d.to_diagnostic_array(REPORTS, Time(sec=5), self.hardware_id))
 
 
 def test_once_prints_first_complete_view(ros_context, children, domain_id: int,
@@ -225,3 +236,21 @@ def test_redraws_in_place_on_a_terminal(ros_context, domain_id: int, outputs: li
     last = frames[-1]
     assert stamps[2] in last and stamps[0] not in last
     assert "beam_comfort: fit: too few segments" in last
+
+
+def test_node_without_diagnostics_is_named(ros_context, children, domain_id: int,
+                                           outputs: list) -> None:
+    """Profiles come but nobody publishes /diagnostics: the appended blocks say so (before,
+    the monitor printed nothing at all)."""
+    pub = Publisher(ros_context, diagnostics=False)
+    try:
+        mon = children([BEAM_COMFORT, "monitor"], ros_env(domain_id), "monitor")
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and "comfort profile @" not in mon.stdout:
+            pub.send(outputs[-1])
+            time.sleep(0.3)
+        assert mon.stop(signal.SIGINT) == 0, mon.stderr
+    finally:
+        pub.node.destroy_node()
+    assert "comfort profile @" in mon.stdout
+    assert "diagnostics: waiting for /diagnostics ... (no publisher)" in mon.stdout

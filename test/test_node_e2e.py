@@ -2,7 +2,8 @@
 --clock`` feeds a synthetic bag to ``beam-comfort node``; a test subscriber receives
 ``comfort/profile``, ``track/estimate`` and ``/diagnostics``. The comfort values equal those of
 ``beam-comfort replay`` on the same bag (matched by stamp); with ``use_sim_time`` the
-diagnostics follow the bag's clock. The node stops cleanly on SIGINT and on SIGTERM."""
+diagnostics follow the bag's clock. The node stops cleanly on SIGINT (exit 130) and on SIGTERM
+(exit 0)."""
 
 from __future__ import annotations
 
@@ -145,7 +146,7 @@ def _run_once(bag: Path, domain_id: int, children, node_args: list[str]) -> List
                          "--wait-for-subscribers", "30", "--quiet"], env, "play")
         assert play.wait(SECONDS / PLAY_RATE + 60) == 0, play.stderr
         time.sleep(1.5)  # the node settles its last boundary; a diagnostics period passes
-        assert node.stop(signal.SIGINT) == 0, node.stderr
+        assert node.stop(signal.SIGINT) == 130, node.stderr  # interrupted
         assert "Traceback" not in node.stderr + play.stderr, node.stderr + play.stderr
         time.sleep(0.3)
     finally:
@@ -229,8 +230,10 @@ def test_node_stops_cleanly(executable: str, sig: int, children, tmp_path: Path)
     node.proc.send_signal(sig)
     code = node.wait(10)
     assert time.monotonic() - t0 < 5.0
-    assert code == 0, node.stderr
+    # SIGINT is an interruption (130, as the README says), SIGTERM a supervisor's stop (0)
+    assert code == (130 if sig == signal.SIGINT else 0), node.stderr
     assert "Traceback" not in node.stderr, node.stderr
+    assert "published 0 outputs" in node.stderr  # the summary of a clean shutdown
 
 
 @pytest.mark.parametrize("args", [

@@ -72,8 +72,9 @@ def test_record_what_play_publishes(tmp_path: Path, children, domain_id: int) ->
                      "--wait-for-subscribers", "10", "--quiet"], env, "play")
     assert play.wait(60) == 0, play.stderr
     time.sleep(0.5)
-    assert rec.stop() == 0, rec.stderr
+    assert rec.stop() == 130, rec.stderr  # SIGINT: interrupted
     assert "Traceback" not in rec.stderr + play.stderr
+    assert "warning" not in play.stderr  # the recorder subscribed
 
     played = BagReader(src)
     recorded = BagReader(out)
@@ -123,7 +124,7 @@ def test_play_paces_by_rate(tmp_path: Path, children, domain_id: int, rate: floa
                      "--wait-for-subscribers", "10", "--quiet"], env, "play")
     assert play.wait(60) == 0, play.stderr
     time.sleep(0.5)
-    assert rec.stop() == 0, rec.stderr
+    assert rec.stop() == 130, rec.stderr  # SIGINT: interrupted
     got = by_topic(BagReader(out))["/journal_box/front/imu"]
     assert len(got) == int(50 * seconds)
     bag_s = cdr.decode_imu_batch([m.data for m in got]).stamps_ns / 1e9
@@ -153,10 +154,35 @@ def test_play_remap_topic_selection_and_offset(tmp_path: Path, children,
                      "--wait-for-subscribers", "10", "--quiet"], env, "play")
     assert play.wait(60) == 0, play.stderr
     time.sleep(0.5)
-    assert rec.stop() == 0, rec.stderr
+    assert rec.stop() == 130, rec.stderr  # SIGINT: interrupted
     got = by_topic(BagReader(out))
     assert set(got) == {"/train/speed"}
     want = [m for m in BagReader(src).messages(["/speed"])
             if m.log_time_ns >= T0_NS + 1_000_000_000]
     assert len(want) == int(SPEED_HZ * (SECONDS - 1.0))
     assert [m.data for m in got["/train/speed"]] == [m.data for m in want]
+
+
+@pytest.mark.parametrize("wait", ["0.5", "0"])
+def test_play_warns_when_nobody_subscribes(tmp_path: Path, children, domain_id: int,
+                                           wait: str) -> None:
+    """After the wait for subscribers (with no wait: one second into the playback) the
+    player names what plays to nobody, and still plays to the end (exit 0)."""
+    make_bag(tmp_path / "src", imu_hz=50, seconds=2.0)
+    play = children([BEAM_COMFORT, "play", str(tmp_path / "src"), "--quiet",
+                     "--wait-for-subscribers", wait], ros_env(domain_id), "play")
+    assert play.wait(60) == 0, play.stderr
+    lines = [ln for ln in play.stderr.splitlines() if "warning" in ln]
+    assert lines == ["beam-comfort play: warning: nobody subscribes after "
+                     f"{max(float(wait), 1.0):g} s; playing anyway (the messages are lost)"]
+
+
+def test_record_stopped_by_sigterm_exits_0(tmp_path: Path, children, domain_id: int) -> None:
+    import signal
+
+    rec = children([BEAM_COMFORT, "record", str(tmp_path / "rec"), "--quiet"],
+                   ros_env(domain_id), "record")
+    time.sleep(2.0)
+    assert rec.stop(signal.SIGTERM) == 0, rec.stderr
+    assert (tmp_path / "rec" / "metadata.yaml").exists()  # closed cleanly
+    assert "Traceback" not in rec.stderr

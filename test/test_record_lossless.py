@@ -129,7 +129,7 @@ def test_record_2x1khz_for_60s_loses_nothing(tmp_path: Path, children) -> None:
     sent = json.loads(sent_path.read_text())
     assert sent["acked"] is True
     time.sleep(1.0)
-    assert rec.stop() == 0, rec.stderr
+    assert rec.stop() == 130, rec.stderr  # SIGINT: interrupted
     assert "Traceback" not in rec.stderr
     stamps, reader = recorded_stamps(bag)
     n = int(60 * RATE_HZ)

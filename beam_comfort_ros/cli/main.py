@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from collections.abc import Sequence
 
@@ -24,12 +25,44 @@ SUBCOMMANDS = ("study", "figures", "synth", "replay", "play", "record", "monitor
 EXIT_OK, EXIT_DATA, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+_ROLE = re.compile(r":[a-z]+:`([^`]*)`")
+
+
+def plain_text(doc: str) -> str:
+    """reST of a docstring as a terminal shows it: ````x```` -> x, :role:`~a.b` -> b,
+    :role:`text <target>` -> text, :role:`a.b` -> a.b."""
+    def role(m: re.Match[str]) -> str:
+        inner = m.group(1)
+        if "<" in inner:
+            return inner.split("<", 1)[0].strip()
+        return inner[1:].rsplit(".", 1)[-1] if inner.startswith("~") else inner
+
+    return _ROLE.sub(role, doc).replace("``", "")
+
+
+def doc_summary(doc: str | None) -> str:
+    """The first paragraph of a module docstring, as plain text for ``--help``."""
+    return plain_text((doc or "").split("\n\n")[0]).strip()
+
+
+def package_version() -> str:
+    """The installed package's version (from its metadata)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("beam_comfort_ros")
+    except PackageNotFoundError:  # pragma: no cover - running from a bare source tree
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="beam-comfort",
         description="Ride-comfort estimation for railway cars: model studies, synthetic "
         "recordings, offline replay and the live ROS 2 node.",
     )
+    parser.add_argument("--version", action="version",
+                        version=f"beam-comfort (beam_comfort_ros) {package_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in SUBCOMMANDS:
         module = importlib.import_module(f"{__package__}.{name}")

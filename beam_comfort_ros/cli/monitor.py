@@ -6,7 +6,9 @@ the measured PSD), A_v with its 95 % interval, speed, segments, and every diagno
 the node (level and message). On a terminal the view is redrawn in place; otherwise a block is
 appended for every new profile (at most one per ``--period`` seconds). ``--once`` prints the
 first complete view (profile, estimate and diagnostics all received) and exits: 0 when it
-came, 1 after ``--timeout`` without it.
+came, 1 after ``--timeout`` without it. A topic not received yet is shown as waiting, with
+"(no publisher)" when the graph has none (a node without ``/diagnostics``, say); appended
+blocks then come without the diagnostics.
 """
 
 from __future__ import annotations
@@ -18,14 +20,21 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
+from .main import doc_summary
+
 CLEAR = "\x1b[H\x1b[2J"
 #: Endings of the node's diagnostic status names ("<node name>: inputs", ...).
 CONCERNS = (": inputs", ": speed", ": fit", ": comfort")
+#: the topics the monitor reads, in the root namespace
+DEFAULT_TOPICS = {"profile": "/comfort/profile", "estimate": "/track/estimate",
+                  "diagnostics": "/diagnostics"}
+#: how often the monitor looks at the graph for the publishers of its topics, s
+GRAPH_PERIOD_S = 1.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("monitor", help="live terminal view of the node's outputs",
-                       description=__doc__.split("\n\n")[0])
+                       description=doc_summary(__doc__))
     p.add_argument("--once", action="store_true",
                    help="print the first complete view and exit")
     p.add_argument("--timeout", type=float, metavar="S",
@@ -55,10 +64,26 @@ class MonitorState:
     statuses: dict[str, Any] = field(default_factory=dict)
     diagnostics_stamp_s: float | None = None
     profiles_received: int = 0
+    #: publishers seen on each input topic (``"profile"``, ``"estimate"``, ``"diagnostics"``
+    #: -> count); missing until the graph was looked at
+    publishers: dict[str, int] = field(default_factory=dict)
+    topics: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_TOPICS))
 
     @property
     def complete(self) -> bool:
         return self.profile is not None and self.estimate is not None and bool(self.statuses)
+
+
+def waiting(state: MonitorState, key: str) -> str:
+    """``waiting for TOPIC`` and why: no publisher, or a publisher but nothing yet."""
+    topic = state.topics[key]
+    n = state.publishers.get(key)
+    if n is None:
+        return f"waiting for {topic}"
+    if n == 0:
+        return f"waiting for {topic} ... (no publisher)"
+    extra = " of this node" if key == "diagnostics" else ""
+    return f"waiting for {topic} ... ({n} publisher{'s' if n > 1 else ''}, nothing{extra} yet)"
 
 
 def _fmt(value: float, spec: str = ".4g") -> str:
@@ -89,7 +114,7 @@ def render(state: MonitorState) -> str:
         lines.append(f"  segments {_fmt(segments, '.0f')}   fit residual (rms log10) "
                      f"{_fmt(e.values.get('fit_residual', math.nan), '.3f')}")
     else:
-        lines.append("track estimate: waiting")
+        lines.append("track estimate: " + waiting(state, "estimate"))
     lines.append("")
     if p is not None:
         lines.append(f"comfort profile @ {p.stamp_s:.3f} s")
@@ -100,7 +125,7 @@ def render(state: MonitorState) -> str:
             lines.append(f"  {x:8.3f}  {_fmt(ci, '.3f'):>11}  {_label(ci):<20}  "
                          f"{_fmt(cm, '.3f'):>12}  {_label(cm):<20}")
     else:
-        lines.append("comfort profile: waiting")
+        lines.append("comfort profile: " + waiting(state, "profile"))
     lines.append("")
     if state.statuses:
         lines.append("diagnostics" + (f" @ {state.diagnostics_stamp_s:.3f} s"
@@ -109,7 +134,7 @@ def render(state: MonitorState) -> str:
             r = state.statuses[name]
             lines.append(f"  {r.level_name:<5}  {name}: {r.message}")
     else:
-        lines.append("diagnostics: waiting")
+        lines.append("diagnostics: " + waiting(state, "diagnostics"))
     return "\n".join(lines)
 
 
@@ -123,6 +148,12 @@ class Monitor:
         self.state = MonitorState()
         self._dirty = False
         self._new_profile = False
+
+    def _showable(self) -> bool:
+        """A block is worth appending: everything came, or the profile came and nobody
+        publishes /diagnostics (the block says so instead of never appearing)."""
+        st = self.state
+        return st.complete or (st.profile is not None and st.publishers.get("diagnostics") == 0)
 
     def run(self) -> int:
         from ..ros.session import tool_session
@@ -164,9 +195,13 @@ class Monitor:
             self._dirty = True
 
         qos = output_qos()
-        node.create_subscription(JointState, _topic(ns, "comfort/profile"), on_profile, qos)
-        node.create_subscription(JointState, _topic(ns, "track/estimate"), on_estimate, qos)
-        node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, qos)
+        topics = {"profile": _topic(ns, "comfort/profile"),
+                  "estimate": _topic(ns, "track/estimate"), "diagnostics": "/diagnostics"}
+        self.state.topics = topics
+        node.create_subscription(JointState, topics["profile"], on_profile, qos)
+        node.create_subscription(JointState, topics["estimate"], on_estimate, qos)
+        node.create_subscription(DiagnosticArray, topics["diagnostics"], on_diagnostics, qos)
+        next_graph = time.monotonic() + GRAPH_PERIOD_S  # discovery needs a moment first
         timeout = self.args.timeout
         if timeout is None and self.args.once:
             timeout = 30.0
@@ -177,6 +212,12 @@ class Monitor:
         while True:
             executor.spin_once(timeout_sec=0.1)
             now = time.monotonic()
+            if now >= next_graph:
+                counts = {k: node.count_publishers(t) for k, t in topics.items()}
+                if counts != self.state.publishers:
+                    self.state.publishers = counts
+                    self._dirty = True
+                next_graph = now + GRAPH_PERIOD_S
             if self.args.once and self.state.complete:
                 self.out.write(render(self.state) + "\n")
                 self.out.flush()
@@ -185,8 +226,11 @@ class Monitor:
                 missing = [n for n, v in (("comfort/profile", self.state.profile),
                                           ("track/estimate", self.state.estimate),
                                           ("/diagnostics", self.state.statuses)) if not v]
+                silent = [t for k, t in topics.items() if self.state.publishers.get(k) == 0]
                 print(f"beam-comfort monitor: nothing complete after {timeout:g} s "
-                      f"(missing: {', '.join(missing)})", file=sys.stderr)
+                      f"(missing: {', '.join(missing)}"
+                      + (f"; no publisher on {', '.join(silent)}" if silent else "") + ")",
+                      file=sys.stderr)
                 code = 1
                 break
             if self.args.once:
@@ -196,7 +240,7 @@ class Monitor:
                 self.out.flush()
                 last_draw = now
                 self._dirty = False
-            elif (not self.tty and self._new_profile and self.state.complete
+            elif (not self.tty and self._new_profile and self._showable()
                   and now - last_block >= self.args.period):
                 self.out.write(render(self.state) + "\n\n")
                 self.out.flush()

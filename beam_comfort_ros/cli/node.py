@@ -3,8 +3,8 @@
 Everything after ``--ros-args`` goes to rclpy untouched (``-p NAME:=VALUE``,
 ``--params-file FILE``, ``-r FROM:=TO``, ``-r __ns:=/train1``). ``--params FILE`` and
 ``--set NAME=VALUE`` are shorthands for ``--ros-args --params-file FILE`` and
-``--ros-args -p NAME:=VALUE``. Runs until SIGINT or SIGTERM; exit code 0 after a clean
-shutdown, 2 for invalid parameters.
+``--ros-args -p NAME:=VALUE``. Runs until SIGINT or SIGTERM; exit code 130 after SIGINT
+(interrupted), 0 after SIGTERM, 2 for invalid parameters; the shutdown is clean in each case.
 """
 
 from __future__ import annotations

@@ -7,8 +7,10 @@ their log time divided by ``--rate``. With ``--clock``, ``/clock`` (``rosgraph_m
 carries the bag time of the play head, about ``--clock-hz`` times a second and before every
 message, so nodes with ``use_sim_time:=true`` follow the recording. Before the first message
 the player waits up to ``--wait-for-subscribers`` seconds for every topic to have a
-subscriber, so the start of the recording is not lost. Exit code 0 at the end of the bag, 130
-when interrupted (SIGINT/SIGTERM), 1 for a bag it cannot read.
+subscriber, so the start of the recording is not lost, and warns about the topics that still
+have none (with no wait: one second into the playback). Exit code 0 at the end of the bag, 130
+when interrupted (SIGINT/SIGTERM), 1 for a bag it cannot read or a ``--topics`` name it does
+not hold.
 """
 
 from __future__ import annotations
@@ -18,11 +20,16 @@ import sys
 import time
 
 from ..ros.session import absolute_topic
+from .main import doc_summary
+
+#: with ``--wait-for-subscribers 0``, topics without a subscriber are named this long into
+#: the playback, s
+NO_WAIT_CHECK_S = 1.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("play", help="publish a recording on DDS (like ros2 bag play)",
-                       description=__doc__.split("\n\n")[0])
+                       description=doc_summary(__doc__))
     p.add_argument("bag", metavar="BAG", help="rosbag2 directory or .mcap file")
     p.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
     p.add_argument("--loop", action="store_true", help="start again at the end")
@@ -94,9 +101,15 @@ class Player:
                        if wanted is None or absolute_topic(name) in wanted}
         if wanted is not None:
             missing = wanted - {absolute_topic(t) for t in self.topics}
-            for name in sorted(missing):
-                print(f"beam-comfort play: topic {name} is not in the bag", file=sys.stderr)
+            if missing:
+                from ..core.errors import BagError
+
+                listed = ", ".join(sorted(self.reader.topics)) or "none"
+                raise BagError(f"{args.bag}: no topic {', '.join(sorted(missing))} in the "
+                               f"recording (topics: {listed})")
         self._reported = 0
+        self._warned = False
+        self._publishers_by_topic: dict[str, object] = {}
         self._report_problems()
 
     def _report_problems(self) -> None:
@@ -114,6 +127,9 @@ class Player:
         try:
             with tool_session("beam_comfort_player") as (node, _executor):
                 publishers = self._publishers(node)
+                self._publishers_by_topic = {
+                    self.remaps.get(absolute_topic(n), absolute_topic(n)): p
+                    for n, p in publishers.items()}
                 if not publishers:
                     print("beam-comfort play: nothing to play", file=sys.stderr)
                     return EXIT_OK
@@ -162,6 +178,25 @@ class Player:
                 time.sleep(1.0)  # discovery of the other side completes
                 return
             time.sleep(0.02)
+        if self.args.wait_for_subscribers > 0:
+            self.warn_unsubscribed()
+
+    def warn_unsubscribed(self) -> list[str]:
+        """Warn (once) about the topics nobody subscribes to; returns them."""
+        if self._warned:
+            return []
+        self._warned = True
+        alone = [name for name, pub in self._publishers_by_topic.items()
+                 if pub.get_subscription_count() == 0]
+        if alone:
+            who = "nobody subscribes" if len(alone) == len(self._publishers_by_topic) \
+                else "no subscriber on " + ", ".join(sorted(alone))
+            print(f"beam-comfort play: warning: {who} after {self._waited_s():g} s; "
+                  "playing anyway (the messages are lost)", file=sys.stderr)
+        return alone
+
+    def _waited_s(self) -> float:
+        return max(self.args.wait_for_subscribers, NO_WAIT_CHECK_S)
 
     def _play_once(self, publishers: dict[str, object], clock_pub) -> None:
         from builtin_interfaces.msg import Time
@@ -208,6 +243,8 @@ class Player:
                 if clock_pub is not None:
                     publish_clock(msg.log_time_ns)
                 publishers[msg.topic].publish(bytes(msg.data))
+                if not self._warned and time.monotonic() - t0 >= NO_WAIT_CHECK_S:
+                    self.warn_unsubscribed()  # with --wait-for-subscribers 0
                 if len(self.reader.problems) != self._reported:
                     self._report_problems()
                 if not quiet:

@@ -7,18 +7,21 @@ are taken raw (CDR bytes, no decoding) by subscriptions that match the publisher
 (reliable when they all are, a deep queue), handed to a writer thread and written with their
 receive time as log time; the bag records the publishers' offered QoS and their type. SIGINT
 or SIGTERM (or ``--duration`` / ``--max-messages``) stops the recording and closes the bag
-(summary, ``metadata.yaml``). Exit code 0 after a clean stop.
+(summary, ``metadata.yaml``). Exit code 130 after SIGINT (interrupted), 0 after SIGTERM,
+``--duration`` or ``--max-messages``; the bag is closed the same way in every case.
 """
 
 from __future__ import annotations
 
 import argparse
 import queue
+import signal
 import sys
 import threading
 import time
 
 from ..ros.session import absolute_topic
+from .main import EXIT_INTERRUPTED, EXIT_OK, doc_summary
 
 EXCLUDED_BY_DEFAULT = ("/rosout", "/parameter_events")
 
@@ -28,9 +31,12 @@ RECORD_DEPTH = 5000
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("record", help="record topics into an MCAP bag (like ros2 bag record)",
-                       description=__doc__.split("\n\n")[0])
+                       description=doc_summary(__doc__))
     p.add_argument("out", metavar="OUT", help="bag directory to create")
-    p.add_argument("topics", nargs="*", metavar="TOPIC", help="topics (default: all)")
+    # default=[]: without it argparse lists TOPIC as required when OUT is missing
+    p.add_argument("topics", nargs="*", default=[], metavar="TOPIC",
+                   help="topics to record (default: every topic the graph shows, found again "
+                   "every --discovery-period s; /rosout and /parameter_events only when named)")
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop after S seconds of wall time")
     p.add_argument("--max-messages", type=int, metavar="N",
@@ -105,11 +111,16 @@ class Recorder:
         from ..ros.session import tool_session
 
         stop = threading.Event()
+        signals: list[int] = []
+
+        def on_signal(signum: int, frame: object) -> None:
+            signals.append(signum)
+            stop.set()
+
         writer = _WriterThread(self.args.out)
         writer.start()
         try:
-            with tool_session("beam_comfort_recorder",
-                              on_signal=lambda signum, frame: stop.set()) as (node, executor):
+            with tool_session("beam_comfort_recorder", on_signal=on_signal) as (node, executor):
                 try:
                     self._record(node, executor, writer, stop)
                 finally:
@@ -124,7 +135,7 @@ class Recorder:
         topics = sum(1 for s in self.subscriptions.values() if s is not None)
         print(f"beam-comfort record: {writer.written} messages on {topics} topics -> "
               f"{self.args.out}", file=sys.stderr)
-        return 0
+        return EXIT_INTERRUPTED if signal.SIGINT in signals else EXIT_OK
 
     def _record(self, node, executor, writer: _WriterThread, stop: threading.Event) -> None:
         from .progress import Progress

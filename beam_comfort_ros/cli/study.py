@@ -20,7 +20,13 @@ from pathlib import Path
 from typing import TextIO
 
 from ..core.errors import ParameterError
-from ..core.params import PARAMETERS, Settings, parse_assignment
+from ..core.params import (
+    PARAMETERS,
+    Settings,
+    UnknownParameterError,
+    default_positions_m,
+    parse_assignment,
+)
 
 NUMERIC_KINDS = ("float", "int")
 MAX_VALUES = 100_000
@@ -37,22 +43,46 @@ NO_EFFECT = {
 
 @dataclass(frozen=True)
 class StudyResult:
-    """One sweep: c_I per position (inner) per value (outer)."""
+    """One sweep: c_I per position (inner) per value (outer).
+
+    ``positions_m`` holds the positions of each value (inner) per value (outer): they differ
+    from value to value when the sweep over ``car.length_m`` moves positions left at their
+    default (9 points from 0 to l) with each length. A position beyond a shorter car has c_I
+    NaN there.
+    """
 
     parameter: str
     values: tuple[float, ...]
-    positions_m: tuple[float, ...]
+    positions_m: tuple[tuple[float, ...], ...]
     comfort_index: tuple[tuple[float, ...], ...]
     settings: Settings
 
+    @property
+    def positions_vary(self) -> bool:
+        """Whether the positions differ between values (they follow the car length)."""
+        return any(p != self.positions_m[0] for p in self.positions_m)
+
+    @property
+    def relative_positions(self) -> tuple[float, ...]:
+        """x / l of the positions (the same for every value when they follow the length)."""
+        length = float(self.values[0]) if self.parameter == "car.length_m" \
+            else self.settings.car.length_m
+        return tuple(round(x / length, 12) for x in self.positions_m[0])
+
     def to_json(self) -> dict:
-        return {
+        doc = {
             "parameter": self.parameter,
             "values": list(self.values),
-            "positions_m": list(self.positions_m),
-            "comfort_index": [list(row) for row in self.comfort_index],
+            "positions_m": [list(p) for p in self.positions_m] if self.positions_vary
+            else list(self.positions_m[0]),
+            "comfort_index": [[c if math.isfinite(c) else None for c in row]
+                              for row in self.comfort_index],
             "settings": self.settings.to_flat(),
         }
+        if self.positions_vary:
+            doc["positions_relative"] = list(self.relative_positions)
+            doc["positions_follow_length"] = True
+        return doc
 
 
 def numeric_parameters() -> list[str]:
@@ -81,8 +111,7 @@ def sweep_values(parameter: str, start: float, stop: float, step: float) -> list
     """START, START + STEP, ... up to STOP inclusive (to 1e-9 of a step)."""
     spec = PARAMETERS.get(parameter)
     if spec is None:
-        raise ParameterError("PARAM", parameter, "unknown parameter; numeric ones: "
-                             + ", ".join(numeric_parameters()))
+        raise UnknownParameterError(parameter, numeric_parameters())
     if spec.kind not in NUMERIC_KINDS:
         raise ParameterError("PARAM", parameter, f"is a {spec.kind} parameter, not numeric, "
                              "and cannot be swept; numeric ones: "
@@ -112,31 +141,57 @@ def run_study(settings: Settings, parameter: str, values: list[float],
     """c_I at ``settings.comfort.positions_m`` for each value of ``parameter``.
 
     Every value is validated through :meth:`Settings.replace` (a bad value raises
-    :class:`ParameterError` naming it).
+    :class:`ParameterError` naming it). Sweeping ``car.length_m``: positions left at their
+    default follow each length; explicit positions beyond a length get c_I NaN at it.
     """
     from ..core.model import comfort_profile
     from .progress import Progress
 
-    rows = []
+    rows, positions = [], []
+    explicit = tuple(settings.comfort.positions_m)
+    follow = parameter == "car.length_m" and \
+        explicit == default_positions_m(settings.car.length_m)
     with Progress(len(values), f"study {parameter}", stream=progress_stream) as bar:
         for i, value in enumerate(values):
-            swept = settings.replace({parameter: value})
-            rows.append(tuple(comfort_profile(swept).comfort_index))
+            if parameter == "car.length_m" and not follow:
+                inside = tuple(x for x in explicit if x <= float(value))
+                row = dict.fromkeys(explicit, math.nan)
+                if inside:
+                    swept = settings.replace({parameter: value, "comfort.positions_m": inside})
+                    row.update(zip(inside, comfort_profile(swept).comfort_index, strict=True))
+                else:
+                    settings.replace({parameter: value, "comfort.positions_m": (0.0,)})
+                rows.append(tuple(float(row[x]) for x in explicit))
+                positions.append(explicit)
+            else:
+                swept = settings.replace({parameter: value})
+                rows.append(tuple(comfort_profile(swept).comfort_index))
+                positions.append(tuple(swept.comfort.positions_m))
             bar.update(i + 1)
-    return StudyResult(parameter, tuple(values), tuple(settings.comfort.positions_m),
-                       tuple(rows), settings)
+    return StudyResult(parameter, tuple(values), tuple(positions), tuple(rows), settings)
 
 
 def format_table(result: StudyResult) -> str:
-    """Fixed-width text table: the value, then c_I at each position."""
+    """Fixed-width text table: the value, then c_I at each position (n/a beyond the car).
+
+    Positions that follow the car length are labelled by x / l, with a line saying so."""
     unit = PARAMETERS[result.parameter].unit
     head = f"{result.parameter}" + (f" [{unit}]" if unit else "")
-    cols = [f"x={x:g}m" for x in result.positions_m]
+    if result.positions_vary:
+        cols = [f"x/l={r:g}" for r in result.relative_positions]
+    else:
+        cols = [f"x={x:g}m" for x in result.positions_m[0]]
     width = max(12, len(head))
-    lines = ["c_I (6 x rms W_b-weighted acceleration, m/s^2) per position",
-             head.ljust(width) + " " + " ".join(c.rjust(9) for c in cols)]
+    cw = max(9, *(len(c) for c in cols))
+    lines = ["c_I (6 x rms W_b-weighted acceleration, m/s^2) per position"]
+    if result.positions_vary:
+        lines.append("positions follow car.length_m: x = (x/l) * l, e.g. x/l=0.5 is "
+                     + ", ".join(f"{0.5 * v:g} m at l = {v:g} m" for v in
+                                 (result.values[0], result.values[-1])))
+    lines.append(head.ljust(width) + " " + " ".join(c.rjust(cw) for c in cols))
     for value, row in zip(result.values, result.comfort_index, strict=True):
-        lines.append(f"{value:<{width}.6g} " + " ".join(f"{c:9.4f}" for c in row))
+        lines.append(f"{value:<{width}.6g} " + " ".join(
+            (f"{c:{cw}.4f}" if math.isfinite(c) else "n/a".rjust(cw)) for c in row))
     return "\n".join(lines)
 
 
@@ -149,13 +204,15 @@ def plot_study(result: StudyResult, path: Path) -> None:
 
     unit = PARAMETERS[result.parameter].unit
     fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=110)
-    for j, x in enumerate(result.positions_m):
-        ax.plot(result.values, [row[j] for row in result.comfort_index], label=f"x = {x:g} m")
+    labels = [f"x/l = {r:g}" for r in result.relative_positions] if result.positions_vary \
+        else [f"x = {x:g} m" for x in result.positions_m[0]]
+    for j, label in enumerate(labels):
+        ax.plot(result.values, [row[j] for row in result.comfort_index], label=label)
     ax.set_xlabel(result.parameter + (f" [{unit}]" if unit else " [-]"))
     ax.set_ylabel("comfort index c_I [m/s²]")
     ax.set_title(f"c_I versus {result.parameter}")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, ncol=2 if len(result.positions_m) > 5 else 1)
+    ax.legend(fontsize=8, ncol=2 if len(labels) > 5 else 1)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -174,11 +231,21 @@ def run(args: argparse.Namespace) -> int:
     for text in args.set or []:
         name, value = parse_assignment(text)
         changes[name] = value
+    values = sweep_values(args.parameter, args.start, args.stop, args.step)
     if args.positions is not None:
         changes["comfort.positions_m"] = _positions(args.positions)
+        if args.parameter == "car.length_m":
+            # positions up to the longest car of the sweep (n/a where a car is shorter)
+            changes["car.length_m"] = max(float(v) for v in values)
     settings = Settings().replace(changes)
-    values = sweep_values(args.parameter, args.start, args.stop, args.step)
-    settings.replace({args.parameter: values[0]})  # fail fast on a bad first value
+    first: dict[str, object] = {args.parameter: values[0]}
+    if args.parameter == "car.length_m" and args.positions is not None:
+        first["comfort.positions_m"] = (0.0,)  # positions beyond a shorter car are n/a
+    settings.replace(first)  # fail fast on a bad first value
+    if "car.length_m" in changes and args.positions is not None and \
+            min(values) < max(settings.comfort.positions_m):
+        print("beam-comfort study: note: positions beyond a car shorter than them have no "
+              "c_I (n/a in the table, null in the JSON)", file=sys.stderr)
     note = no_effect_note(args.parameter)
     if note is not None:
         print(f"beam-comfort study: note: {note}", file=sys.stderr)

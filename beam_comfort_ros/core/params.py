@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -445,12 +445,34 @@ class Settings:
         return names
 
 
+class UnknownParameterError(ParameterError):
+    """A parameter name the package does not have; the message suggests the closest names
+    (of ``known``, default every parameter)."""
+
+    def __init__(self, name: str, known: Sequence[str] | None = None) -> None:
+        import difflib
+
+        names = list(PARAMETERS if known is None else known)
+        close = difflib.get_close_matches(name, names, n=3, cutoff=0.6)
+        if close:
+            hint = "did you mean " + " or ".join(close) + "?"
+        else:
+            close = difflib.get_close_matches(name, names, n=3, cutoff=0.0)
+            hint = "closest names: " + ", ".join(close) + " (all in config/comfort.yaml)"
+        super().__init__(name, None, hint)
+        self.suggestions = tuple(close)
+        self.message = f"unknown parameter '{name}'; {hint}"
+        self.args = (self.message,)
+
+    def __str__(self) -> str:
+        return self.message
+
+
 def _lookup(name: str) -> ParameterSpec:
     try:
         return PARAMETERS[name]
     except KeyError:
-        raise ParameterError(name, None, "unknown parameter; known: "
-                             + ", ".join(PARAMETERS)) from None
+        raise UnknownParameterError(name) from None
 
 
 def parse_assignment(text: str) -> tuple[str, str]:
@@ -488,8 +510,11 @@ def load_params_file(path: str | Path, node_name: str = "beam_comfort") -> dict[
     path = Path(path)
     try:
         doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
+    except OSError as exc:
         raise ParameterError("--params", str(path), f"cannot read params file: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise ParameterError("--params", str(path),
+                             f"cannot read params file: {_yaml_problem(exc)}") from None
     if not isinstance(doc, Mapping):
         raise ParameterError("--params", str(path), "not a ROS 2 params file (no mapping)")
     out: dict[str, Any] = {}
@@ -500,6 +525,18 @@ def load_params_file(path: str | Path, node_name: str = "beam_comfort") -> dict[
             raise ParameterError("--params", str(path), f"'{key}' has no ros__parameters")
         out.update(flatten_ros_parameters(body["ros__parameters"]))
     return out
+
+
+def _yaml_problem(exc: Exception) -> str:
+    """One line for a YAML parse error: where (line, column, 1-based) and what."""
+    mark = getattr(exc, "problem_mark", None)
+    problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    context = getattr(exc, "context", None)
+    cmark = getattr(exc, "context_mark", None)
+    if context and cmark is not None:
+        problem += f" ({context} at line {cmark.line + 1}, column {cmark.column + 1})"
+    return f"not valid YAML, {where}{problem}"
 
 
 def settings_from_params_file(path: str | Path) -> Settings:

@@ -590,9 +590,21 @@ def main(args: Sequence[str] | None = None) -> int:
 
     ``args`` is the full command line (program name first), as ``sys.argv``; ROS arguments
     (``--ros-args -p NAME:=VALUE --params-file FILE -r FROM:=TO``) are handled by rclpy.
+    Exit code 130 after SIGINT (interrupted), 0 after SIGTERM or an external shutdown, 2 for
+    invalid parameters; the shutdown is the same clean one in every case.
     """
     argv = list(sys.argv if args is None else args)
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    # rclpy's own SIGINT handler (installed by rclpy.init) shuts the context down and then
+    # calls the handler found before it: this one, which notes the signal for the exit code
+    # and interrupts as Python's default handler does.
+    interrupted: list[int] = []
+
+    def on_sigint(signum: int, frame: object) -> None:
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
+    previous_int = signal.signal(signal.SIGINT, on_sigint)
     node: ComfortNode | None = None
     code = 0
     try:
@@ -626,7 +638,8 @@ def main(args: Sequence[str] | None = None) -> int:
                 node.destroy_node()
         rclpy.try_shutdown()
         signal.signal(signal.SIGTERM, previous)
-    return code
+        signal.signal(signal.SIGINT, previous_int)
+    return 130 if interrupted and code == 0 else code
 
 
 if __name__ == "__main__":
