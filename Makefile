@@ -19,6 +19,7 @@ $(STAMP): requirements.lock setup.py setup.cfg
 setup: $(STAMP)
 
 test: setup
+	sh .ci/install-browser
 	ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-61} $(PY) -m pytest -q -p no:cacheprovider test
 
 demo: setup

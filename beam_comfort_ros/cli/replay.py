@@ -16,7 +16,14 @@ equal the node's for the same recording. Written to ``DIR``:
     A rosbag2 bag of ``/comfort/profile`` and ``/track/estimate`` (JointState), log time =
     the output's data stamp.
 ``comfort_heatmap.png``, ``a_v.png``
-    c_I along the car over time; A_v over time with its 95 % interval.
+    c_I along the car over time and distance; A_v over time with its 95 % interval.
+``report.html``
+    One self-contained page of the run, its results and figures (:mod:`.report`); with
+    ``--baseline RUN_DIR`` the run beside an earlier one.
+
+summary.json also holds ``spectrum`` (the last window's measured spatial spectrum and its ORE
+fit) and ``bag.first_stamp_s`` (the first journal-box stamp: times in the plots and the report
+count from it).
 """
 
 from __future__ import annotations
@@ -66,7 +73,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"rear journal-box Imu topic (default {DEFAULT_REAR_TOPIC})")
     p.add_argument("--speed-topic", default=DEFAULT_SPEED_TOPIC, metavar="T",
                    help=f"TwistStamped speed topic (default {DEFAULT_SPEED_TOPIC})")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-plots", action="store_true",
+                   help="skip the PNG plots (and the figures of report.html)")
+    p.add_argument("--no-report", action="store_true", help="skip report.html")
+    p.add_argument("--baseline", metavar="RUN_DIR",
+                   help="an earlier replay (its directory) to set beside this one in "
+                   "report.html, e.g. the run without the --set of a what-if")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="1: one process; 2: read and decode in a second process (default: 2 "
                    "on a multi-core machine; same outputs)")
@@ -279,7 +291,8 @@ def default_jobs() -> int:
 def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
            front_topic: str = DEFAULT_FRONT_TOPIC, rear_topic: str = DEFAULT_REAR_TOPIC,
            speed_topic: str = DEFAULT_SPEED_TOPIC, plots: bool = True,
-           on_progress: Any = None, jobs: int | None = None) -> ReplayResult:
+           on_progress: Any = None, jobs: int | None = None, report_html: bool = True,
+           baseline: str | Path | None = None) -> ReplayResult:
     """Replay ``bag`` through the pipeline and write the outputs to ``out_dir``.
 
     ``on_progress(done_messages, total_messages, outputs)`` is called after every group of
@@ -346,7 +359,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
         source = decoded_batches(reader, expected_types)
     try:
         return _run_replay(reader, source, producer, inputs, notes, out, settings, bag,
-                           t_start, plots, on_progress)
+                           t_start, plots, on_progress, report_html, baseline)
     finally:
         close = getattr(source, "close", None)
         if close is not None:
@@ -355,12 +368,13 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Any, *,
 
 def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                 inputs: dict[str, _Input], notes: list[str], out: Path, settings: Any,
-                bag: str | Path, t_start: float, plots: bool, on_progress: Any
-                ) -> ReplayResult:
+                bag: str | Path, t_start: float, plots: bool, on_progress: Any,
+                write_html: bool = True, baseline: str | Path | None = None) -> ReplayResult:
     import numpy as np
 
     from ..bag.writer import BagWriter
     from ..ros import conversions
+    from . import report
 
     pipeline = make_pipeline(settings)
     outputs: list[Any] = []
@@ -389,6 +403,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                 if t in reader.topics and reader.topics[t].msgtype == inputs[t].expected_type
                 and (inputs[t].channel != "speed" or settings.speed.source == "topic")}
     heads: dict[str, float] = {}
+    firsts: dict[str, float] = {}
     block = None
 
     def maybe_emit() -> None:
@@ -426,6 +441,9 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
             inp.decoded += int(stamps_ns.size)
             stamps_s = stamps_ns.astype(np.float64) / 1e9  # as the node: ns, then / 1e9
             heads[batch.topic] = max(heads.get(batch.topic, -math.inf), float(stamps_s.max()))
+            if inp.channel != "speed":  # the recording's start on the data clock
+                firsts[batch.topic] = min(firsts.get(batch.topic, math.inf),
+                                          float(stamps_s.min()))
             if inp.channel == "speed":
                 pipeline.push_speed(stamps_s, values)
             else:
@@ -498,19 +516,40 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         "parameters": settings.to_flat(),
         "bag": {"path": str(bag), "files": [str(f) for f in reader.files],
                 "messages": reader.message_count, "duration_s": data_s,
-                "start_time_ns": reader.start_time_ns},
+                "start_time_ns": reader.start_time_ns,
+                "first_stamp_s": min(firsts.values()) if firsts else None},
         "notes": notes,
     }
+    if outputs:
+        summary["spectrum"] = spectrum_json(outputs[-1])
     try:
         (out / "summary.json").write_text(json.dumps(_finite(summary), indent=2,
                                                      allow_nan=False) + "\n")
     except OSError as exc:
         raise BagError(f"{out / 'summary.json'}: cannot write: {exc}") from None
+    written = _finite(summary)
     if plots and outputs:
-        write_plots(out, outputs)
+        report.write_plots(out, written)
+    if write_html:
+        report.write_report(out, written, baseline_dir=baseline, figures=plots)
     wall = time.perf_counter() - t_start
     return ReplayResult(summary=summary, messages=done, wall_s=wall, data_s=data_s,
                         outputs=len(outputs), processes=2 if producer is not None else 1)
+
+
+def spectrum_json(output: Any) -> dict[str, Any]:
+    """summary.json ``spectrum``: the measured spatial spectrum of an output's window on the
+    estimator's grid and the ORE fit there (m²/(rad/m)), with what the fit used."""
+    import numpy as np
+
+    est = output.estimate
+    omega = np.asarray(est.omega_rad_m, dtype=float)
+    return {"stamp_s": output.stamp_s, "omega_rad_m": omega.tolist(),
+            "measured_m2_per_rad_m": np.asarray(est.spatial_psd, dtype=float).tolist(),
+            "ore_fit_m2_per_rad_m": np.asarray(est.spatial_psd_function(omega),
+                                               dtype=float).tolist(),
+            "a_v_m_rad": est.a_v_m_rad, "omega_c_rad_m": est.omega_c_rad_m,
+            "omega_r_rad_m": est.omega_r_rad_m, "speed_mps": est.speed_mps}
 
 
 def no_output_note(settings: Any, reason: str | None) -> str:
@@ -528,52 +567,16 @@ def no_output_note(settings: Any, reason: str | None) -> str:
     return text + (f"; last reason: {reason}" if reason else "")
 
 
-def write_plots(out: Path, outputs: list[Any]) -> None:
-    """``comfort_heatmap.png`` (c_I over position and time) and ``a_v.png`` (A_v, 95 %)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    t0 = outputs[0].stamp_s
-    t = np.array([o.stamp_s - t0 for o in outputs])
-    x = np.asarray(outputs[-1].positions_m, dtype=float)
-    ci = np.array([np.asarray(o.comfort_index, dtype=float) for o in outputs])
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    if len(t) > 1 and len(x) > 1:
-        mesh = ax.pcolormesh(t, x, ci.T, shading="nearest", cmap="viridis")
-    else:
-        mesh = ax.scatter(np.repeat(t, len(x)), np.tile(x, len(t)), c=ci.ravel(),
-                          cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label="comfort index c_I (ORE fit)")
-    ax.set_xlabel(f"data time since {t0:.3f} s [s]")
-    ax.set_ylabel("position along the car x [m]")
-    ax.set_title("Predicted comfort index along the car")
-    fig.tight_layout()
-    fig.savefig(out / "comfort_heatmap.png", dpi=110)
-    plt.close(fig)
-
-    a_v = np.array([o.estimate.a_v_m_rad for o in outputs], dtype=float)
-    lo = np.array([o.estimate.a_v_ci95[0] for o in outputs], dtype=float)
-    hi = np.array([o.estimate.a_v_ci95[1] for o in outputs], dtype=float)
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.fill_between(t, lo, hi, alpha=0.3, label="95 % interval")
-    ax.plot(t, a_v, label="A_v estimate")
-    ax.set_xlabel(f"data time since {t0:.3f} s [s]")
-    ax.set_ylabel("A_v [m rad]")
-    ax.set_title("Track irregularity level A_v (ORE B176)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "a_v.png", dpi=110)
-    plt.close(fig)
-
-
 def run(args: argparse.Namespace) -> int:
     from .progress import Progress
+    from .report import load_summary, results_text
 
     settings = load_settings(args.params, args.assignments)
     check_out_dir(args.out, args.overwrite)
+    if args.baseline is not None:
+        load_summary(args.baseline)  # a clear error before the work
+        if Path(args.baseline).resolve() == Path(args.out).resolve():
+            raise ParameterError("--baseline", args.baseline, "is the output directory itself")
     bars: list[Progress] = []
 
     def on_progress(done: int, total: int, outputs: int) -> None:
@@ -584,7 +587,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = replay(args.bag, args.out, settings, front_topic=args.front_topic,
                         rear_topic=args.rear_topic, speed_topic=args.speed_topic,
-                        plots=not args.no_plots, on_progress=on_progress, jobs=args.jobs)
+                        plots=not args.no_plots, on_progress=on_progress, jobs=args.jobs,
+                        report_html=not args.no_report, baseline=args.baseline)
     finally:
         for bar in bars:
             bar.__exit__(None, None, None)
@@ -595,6 +599,7 @@ def run(args: argparse.Namespace) -> int:
           f"{'es' if result.processes > 1 else ''}): {result.messages_per_s:,.0f} messages/s, "
           f"{result.real_time_factor:,.1f}x real time; {result.outputs} outputs -> "
           f"{args.out}")
+    print(results_text(_finite(result.summary)))
     if result.outputs == 0:
         print(f"beam-comfort replay: error: {args.bag}: no output could be computed "
               "(see the notes above)", file=sys.stderr)

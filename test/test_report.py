@@ -1,0 +1,159 @@
+"""The replay report without a browser: elapsed time and distance, settings changes, the
+printed results, the spectrum in summary.json, a self-contained page, the baseline and the
+car-body section."""
+
+from __future__ import annotations
+
+import copy
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from beam_comfort_ros.cli import report
+from beam_comfort_ros.cli.main import main
+from beam_comfort_ros.core.params import Settings
+from beam_comfort_ros.core.track_spectrum import ore_shape
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, Path]:
+    """A synthetic recording replayed twice: as it is, and as a what-if against it."""
+    tmp = tmp_path_factory.mktemp("report")
+    assert main(["synth", str(tmp / "bag"), "--seconds", "30", "--rate-hz", "200",
+                 "--seed", "4", "--speed-mps", "50"]) == 0
+    sets = ["--set", "estimation.window_s=12", "--set", "estimation.segment_s=2"]
+    assert main(["replay", str(tmp / "bag"), "--out", str(tmp / "base"), *sets]) == 0
+    assert main(["replay", str(tmp / "bag"), "--out", str(tmp / "whatif"), *sets,
+                 "--set", "structure.loss_factor=0.05", "--baseline", str(tmp / "base")]) == 0
+    return {"bag": tmp / "bag", "base": tmp / "base", "whatif": tmp / "whatif"}
+
+
+def _summary(run: Path) -> dict:
+    return json.loads((run / "summary.json").read_text())
+
+
+def test_elapsed_and_distance_at_constant_speed(runs) -> None:
+    s = _summary(runs["base"])
+    t = report.elapsed_s(s)
+    # the synthetic recording starts at its first journal-box sample
+    assert s["bag"]["first_stamp_s"] == pytest.approx(s["bag"]["start_time_ns"] / 1e9)
+    assert t[0] == pytest.approx(s["timeline"][0]["stamp_s"] - s["bag"]["first_stamp_s"])
+    assert all(b > a for a, b in zip(t, t[1:], strict=False))
+    d = report.distances_m(s)
+    v = [e["speed_mps"] for e in s["timeline"]]
+    assert np.allclose(v, 50.0, rtol=1e-3)
+    np.testing.assert_allclose(d, np.asarray(t) * 50.0, rtol=1e-3)  # d = v t
+
+
+def test_distance_prefers_distance_m_when_every_entry_has_it(runs) -> None:
+    s = copy.deepcopy(_summary(runs["base"]))
+    for i, e in enumerate(s["timeline"]):
+        e["distance_m"] = 1000.0 + i
+    assert report.distances_m(s) == [1000.0 + i for i in range(len(s["timeline"]))]
+    s["timeline"][0].pop("distance_m")
+    assert report.distances_m(s)[0] != 1000.0  # not all: integrated
+
+
+def test_distance_holds_a_missing_speed() -> None:
+    s = {"bag": {"first_stamp_s": 0.0},
+         "timeline": [{"stamp_s": 2.0, "speed_mps": 10.0}, {"stamp_s": 3.0, "speed_mps": None},
+                      {"stamp_s": 4.0, "speed_mps": 20.0}]}
+    assert report.distances_m(s) == [20.0, 30.0, 45.0]
+
+
+def test_changed_settings() -> None:
+    flat = Settings().replace({"structure.loss_factor": 0.05, "car.length_m": 20}).to_flat()
+    changes = report.changed_settings(flat)
+    # positions that followed the length are not a change of their own
+    assert [c[0] for c in changes] == ["car.length_m", "structure.loss_factor"]
+    assert report.changes_text(changes) == \
+        "car.length_m=20 (default 13), structure.loss_factor=0.05 (default 0.01)"
+    assert report.changed_settings(Settings().to_flat()) == []
+
+
+def test_spectrum_in_summary_is_the_last_window_and_its_ore_fit(runs) -> None:
+    s = _summary(runs["base"])
+    spec = s["spectrum"]
+    assert spec["stamp_s"] == s["final"]["stamp_s"]
+    assert spec["a_v_m_rad"] == s["final"]["a_v_m_rad"]
+    om = np.asarray(spec["omega_rad_m"])
+    assert om.size > 10 and np.all(np.diff(om) > 0)
+    np.testing.assert_allclose(spec["ore_fit_m2_per_rad_m"], spec["a_v_m_rad"] * ore_shape(
+        om, spec["omega_c_rad_m"], spec["omega_r_rad_m"]), rtol=1e-12)
+    meas = np.asarray(spec["measured_m2_per_rad_m"])
+    assert meas.shape == om.shape and np.all(meas > 0)
+
+
+def test_replay_prints_the_results(runs, capsys) -> None:
+    out = runs["base"].parent / "printed"
+    assert main(["replay", str(runs["bag"]), "--out", str(out), "--no-plots",
+                 "--set", "estimation.window_s=12", "--set", "estimation.segment_s=2"]) == 0
+    text = capsys.readouterr().out
+    s = _summary(out)
+    lines = text.splitlines()
+    assert "messages/s" in lines[0] and lines[1].startswith("results at the last output")
+    lo, hi = s["final"]["a_v_ci95"]
+    assert f"A_v       {s['final']['a_v_m_rad']:.4g} m rad   95 % interval " \
+           f"[{lo:.4g}, {hi:.4g}]" in text
+    for x, ci, cm in zip(s["positions_m"], s["final"]["comfort_index"],
+                         s["final"]["comfort_index_measured_psd"], strict=True):
+        row = next(ln for ln in lines if ln.strip().startswith(f"{x:.3f} "))
+        assert f"{ci:.3f}" in row and report.comfort_label(ci) in row
+        assert f"{cm:.3f}" in row
+    # with sigma_D1 in final (the headline-spectrum work adds it), it is printed too
+    s["final"]["sigma_d1_mm"], s["final"]["sigma_d1_ci95"] = 0.912, [0.85, 0.99]
+    assert "sigma_D1  0.912 mm       95 % interval [0.85, 0.99]" in report.results_text(s)
+
+
+def test_page_is_self_contained(runs) -> None:
+    page = (runs["whatif"] / "report.html").read_text()
+    assert page.startswith("<!DOCTYPE html>")
+    assert "<script" not in page and "<link" not in page
+    assert not re.search(r"(src|href)=\"(?!data:)", page)  # nothing fetched
+    assert "http://" not in page and "https://" not in page
+    assert page.count('<img alt="') == 4  # profile, heat map, spectrum, A_v
+    assert page.count("data:image/png;base64,") == 4
+
+
+def test_whatif_page_names_its_change_and_its_baseline(runs) -> None:
+    page = (runs["whatif"] / "report.html").read_text()
+    assert "structure.loss_factor=0.05 (default 0.01)" in page
+    assert "structure.loss_factor=0.05 (baseline 0.01)" in page
+    assert str(runs["base"]) in page
+    base = _summary(runs["base"])
+    for ci in base["final"]["comfort_index"]:
+        assert f"{ci:.3f}" in page
+    assert "(another recording" not in page
+
+
+def test_baseline_must_be_a_replay(runs, tmp_path: Path, capsys) -> None:
+    rc = main(["replay", str(runs["bag"]), "--out", str(tmp_path / "o"), "--baseline",
+               str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--baseline" in err and "summary.json" in err and "\n" not in err
+    assert not (tmp_path / "o").exists()  # refused before any work
+
+
+def test_car_body_section_renders_with_measured_comfort(runs, tmp_path: Path) -> None:
+    s = _summary(runs["base"])
+    page = report.render_report(s, runs["base"])
+    assert 'id="car-body-none"' in page
+    s["parameters"]["car_body.positions_m"] = [1.0, 6.5]
+    s["final"]["comfort_index_measured"] = [2.1, 1.7]
+    s["final"]["n_mv_vertical_measured"] = [2.4, 1.9]
+    s["final"]["n_mv_vertical_predicted"] = [2.5, 2.0]
+    page = report.render_report(s, runs["base"])
+    assert 'id="car-body"' in page and 'id="fig-car-body"' in page
+    assert 'data-key="final.comfort_index_measured.1" data-value="1.7"' in page
+    predicted = np.interp(6.5, s["positions_m"], s["final"]["comfort_index"])
+    assert f"{predicted:.3f}" in page
+
+
+def test_no_output_run_still_gets_a_page(tmp_path: Path) -> None:
+    assert main(["synth", str(tmp_path / "bag"), "--seconds", "5", "--rate-hz", "200"]) == 0
+    assert main(["replay", str(tmp_path / "bag"), "--out", str(tmp_path / "o")]) == 1
+    page = (tmp_path / "o" / "report.html").read_text()
+    assert "No output" in page and "3 Welch segments" in page
