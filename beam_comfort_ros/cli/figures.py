@@ -241,12 +241,45 @@ FIGURES: dict[int, Callable[[], FigureData]] = {
 }
 
 
+#: how the fixed settings of a figure are written: contract name -> (symbol, unit, scale)
+FIXED_SYMBOLS = {
+    "track.a_v_m_rad": ("A_v", "µm rad", 1e6), "speed.fixed_mps": ("v", "km/h", 3.6),
+    "car.length_m": ("l", "m", 1.0), "car.mass_kg": ("m", "kg", 1.0),
+    "suspension.bounce_frequency_hz": ("f_b", "Hz", 1.0),
+    "suspension.damping_ratio": ("ξ_b", "", 1.0),
+    "structure.first_bending_frequency_hz": ("f3", "Hz", 1.0),
+    "structure.loss_factor": ("η", "", 1.0), "structure.storage_modulus_pa": ("E_r", "GPa", 1e-9),
+}
+
+
+def fixed_settings_line(parameters: dict[str, Any]) -> str:
+    """The settings a figure holds fixed (all of Table 1 but the swept one), in one line."""
+    swept = parameters.get("swept")
+    parts = []
+    for name, (symbol, unit, scale) in FIXED_SYMBOLS.items():
+        if name == swept or name not in parameters:
+            continue
+        value = parameters[name]
+        parts.append(f"{symbol} = {float(value) * scale:.4g}" + (f" {unit}" if unit else ""))
+    if "structure.rigid" in parameters and swept != "structure.rigid":
+        if parameters["structure.rigid"]:
+            parts.append("rigid body")
+        elif "structure.damping_model" in parameters:
+            parts.append(f"{parameters['structure.damping_model']} damping")
+    return "fixed: " + ", ".join(parts) if parts else ""
+
+
 def plot_figure(data: FigureData, path: Path) -> None:
-    """Render one figure to PNG."""
+    """Render one figure to PNG: its fixed settings under the title; heat maps with the
+    EN 12299 class limits as contours labelled with the classes they separate."""
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from .report import CLASS_CAPTION, LIMIT_LABELS
 
     fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=110)
     if data.kind == "lines":
@@ -265,14 +298,18 @@ def plot_figure(data: FigureData, path: Path) -> None:
     else:
         z = np.asarray(data.z)
         mesh = ax.pcolormesh(data.x, data.y, z, shading="nearest", cmap="viridis")
-        cs = ax.contour(data.x, data.y, z, levels=[1.5, 2.5, 3.5, 4.5], colors="white",
-                        linewidths=0.7)
-        ax.clabel(cs, fmt="%.1f", fontsize=7)
+        levels = [v for v in LIMIT_LABELS if np.nanmin(z) < v < np.nanmax(z)]
+        if levels:
+            cs = ax.contour(data.x, data.y, z, levels=levels, colors="white", linewidths=0.7)
+            ax.clabel(cs, fmt=LIMIT_LABELS, fontsize=6)
         fig.colorbar(mesh, ax=ax, label=data.z_label)
+        fig.text(0.01, 0.01, "white contours: " + CLASS_CAPTION, fontsize=6)
     ax.set_xlabel(data.x_label)
     ax.set_ylabel(data.y_label)
-    ax.set_title(f"Figure {data.number}. {data.title}", fontsize=10)
-    fig.tight_layout()
+    fixed = textwrap.fill(fixed_settings_line(data.parameters), 110)
+    ax.set_title(f"Figure {data.number}. {data.title}" + (f"\n{fixed}" if fixed else ""),
+                 fontsize=8 if fixed else 10)
+    fig.tight_layout(rect=(0, 0.03, 1, 1) if data.kind != "lines" else (0, 0, 1, 1))
     fig.savefig(path)
     plt.close(fig)
 

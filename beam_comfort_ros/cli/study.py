@@ -210,7 +210,13 @@ def plot_study(result: StudyResult, path: Path) -> None:
         ax.plot(result.values, [row[j] for row in result.comfort_index], label=label)
     ax.set_xlabel(result.parameter + (f" [{unit}]" if unit else " [-]"))
     ax.set_ylabel("comfort index c_I [m/s²]")
-    ax.set_title(f"c_I versus {result.parameter}")
+    import textwrap
+
+    from .figures import fixed_settings_line
+
+    flat = dict(result.settings.to_flat(), swept=result.parameter)
+    fixed = textwrap.fill(fixed_settings_line(flat), 110)
+    ax.set_title(f"c_I versus {result.parameter}\n{fixed}", fontsize=8)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, ncol=2 if len(labels) > 5 else 1)
     fig.tight_layout()
