@@ -60,6 +60,30 @@ def test_render_shows_everything(outputs: list) -> None:
     assert "waiting" in render(MonitorState())
 
 
+def test_elapsed_time_and_distance(outputs: list) -> None:
+    """Time counts from the first estimate received; km from the speeds integrated, or from
+    the estimates' distance_m when they carry it."""
+    from beam_comfort_ros.ros.conversions import EstimateReading
+
+    state = MonitorState()
+    for t, v in ((100.0, 50.0), (101.0, 50.0), (103.0, 70.0)):
+        state.add_estimate(EstimateReading(stamp_s=t, stamp_ns=int(t * 1e9), frame_id="",
+                                           values={"speed_mps": v}))
+    assert state.elapsed_s(103.0) == 3.0
+    assert state.distance_m == pytest.approx(50.0 + 2 * 60.0)  # trapezoids
+    text = render(state)
+    assert "track estimate @ 103.000 s: +3.0 s, 0.170 km since the first output received, " \
+           "speed integrated" in text
+    with_d = MonitorState()
+    for t, d_m in ((10.0, 500.0), (11.0, 580.0)):
+        with_d.add_estimate(EstimateReading(stamp_s=t, stamp_ns=int(t * 1e9), frame_id="",
+                                            values={"speed_mps": 1.0, "distance_m": d_m}))
+    assert with_d.distance_m == 80.0 and with_d.distance_source.startswith("distance_m")
+    # the profile line carries the elapsed time too
+    with_d.profile = conversions.profile_from_msg(conversions.comfort_profile_msg(outputs[0]))
+    assert f"comfort profile @ {outputs[0].stamp_s:.3f} s (+" in render(with_d)
+
+
 def test_render_says_when_a_topic_has_no_publisher() -> None:
     state = MonitorState(publishers={"profile": 1, "estimate": 1, "diagnostics": 0})
     text = render(state)

@@ -157,3 +157,22 @@ def test_no_output_run_still_gets_a_page(tmp_path: Path) -> None:
     assert main(["replay", str(tmp_path / "bag"), "--out", str(tmp_path / "o")]) == 1
     page = (tmp_path / "o" / "report.html").read_text()
     assert "No output" in page and "3 Welch segments" in page
+
+
+def test_figures_state_their_fixed_settings() -> None:
+    from beam_comfort_ros.cli.figures import FIGURES, fixed_settings_line
+
+    line = fixed_settings_line(FIGURES[13]().parameters)  # swept: the speed
+    assert line.startswith("fixed: A_v = 0.6 µm rad, l = 13 m") and ", v = " not in line
+    assert "η = 0.01" in line and "complex damping" in line
+    rigid = fixed_settings_line(FIGURES[5]().parameters)  # rigid car, f_b swept
+    assert "rigid body" in rigid and "f_b" not in rigid and "v = 300 km/h" in rigid
+
+
+def test_replay_figure_subtitle_names_a_whatif_change(runs) -> None:
+    s = _summary(runs["whatif"])
+    sub = report._subtitle(s)
+    assert "f3 = 8 Hz, η = 0.05 (complex)" in sub
+    assert "changed from the defaults: " in sub
+    assert "structure.loss_factor=0.05 (default 0.01)" in " ".join(sub.split())
+    assert "loss_factor" not in report._subtitle(_summary(runs["base"]))

@@ -64,10 +64,44 @@ class MonitorState:
     statuses: dict[str, Any] = field(default_factory=dict)
     diagnostics_stamp_s: float | None = None
     profiles_received: int = 0
+    _first_distance: float | None = None
     #: publishers seen on each input topic (``"profile"``, ``"estimate"``, ``"diagnostics"``
     #: -> count); missing until the graph was looked at
     publishers: dict[str, int] = field(default_factory=dict)
     topics: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_TOPICS))
+
+    #: stamp of the first estimate received, s (time in the view counts from it)
+    first_stamp_s: float | None = None
+    #: metres run since then: ``distance_m`` of the estimates when they carry it (minus the
+    #: first one's), else their speeds integrated over their stamps
+    distance_m: float = 0.0
+    distance_source: str = ""
+    _last: tuple[float, float] | None = None
+
+    def add_estimate(self, estimate: Any) -> None:
+        """Keep the latest estimate and advance the elapsed time and the distance run."""
+        t = float(estimate.stamp_s)
+        v = float(estimate.values.get("speed_mps", math.nan))
+        d = estimate.values.get("distance_m")
+        if self.first_stamp_s is None:
+            self.first_stamp_s = t
+            self._first_distance = d
+        if d is not None and math.isfinite(d) and self._first_distance is not None:
+            self.distance_m = float(d) - float(self._first_distance)
+            self.distance_source = "distance_m of track/estimate"
+        elif self._last is not None and t > self._last[0]:
+            t0, v0 = self._last
+            v1 = v if math.isfinite(v) else v0
+            v0 = v0 if math.isfinite(v0) else v1
+            if math.isfinite(v0):
+                self.distance_m += 0.5 * (v0 + v1) * (t - t0)
+            self.distance_source = "speed integrated"
+        if self._last is None or t > self._last[0]:
+            self._last = (t, v if math.isfinite(v) else (self._last or (0.0, math.nan))[1])
+        self.estimate = estimate
+
+    def elapsed_s(self, stamp_s: float) -> float:
+        return stamp_s - (self.first_stamp_s if self.first_stamp_s is not None else stamp_s)
 
     @property
     def complete(self) -> bool:
@@ -84,6 +118,13 @@ def waiting(state: MonitorState, key: str) -> str:
         return f"waiting for {topic} ... (no publisher)"
     extra = " of this node" if key == "diagnostics" else ""
     return f"waiting for {topic} ... ({n} publisher{'s' if n > 1 else ''}, nothing{extra} yet)"
+
+
+def _place(state: MonitorState, stamp_s: float) -> str:
+    """``"<stamp> s: +<elapsed> s, <km> km since the first output received (how)"``."""
+    how = f", {state.distance_source}" if state.distance_source else ""
+    return (f"{stamp_s:.3f} s: +{_fmt(state.elapsed_s(stamp_s), '.1f')} s, "
+            f"{_fmt(state.distance_m / 1e3, '.3f')} km since the first output received{how}")
 
 
 def _fmt(value: float, spec: str = ".4g") -> str:
@@ -105,7 +146,7 @@ def render(state: MonitorState) -> str:
     p, e = state.profile, state.estimate
     if e is not None:
         lo, hi = e.a_v_ci95
-        lines.append(f"track estimate @ {e.stamp_s:.3f} s")
+        lines.append(f"track estimate @ {_place(state, e.stamp_s)}")
         lines.append(f"  A_v      {_fmt(e.a_v_m_rad)} m rad   95 % [{_fmt(lo)}, {_fmt(hi)}]")
         speed = e.speed_mps
         kmh = speed * 3.6 if math.isfinite(speed) else math.nan
@@ -117,7 +158,8 @@ def render(state: MonitorState) -> str:
         lines.append("track estimate: " + waiting(state, "estimate"))
     lines.append("")
     if p is not None:
-        lines.append(f"comfort profile @ {p.stamp_s:.3f} s")
+        elapsed = _fmt(state.elapsed_s(p.stamp_s), ".1f")
+        lines.append(f"comfort profile @ {p.stamp_s:.3f} s (+{elapsed} s)")
         lines.append(f"  {'x [m]':>8}  {'c_I ORE fit':>11}  {'class':<20}  "
                      f"{'c_I measured':>12}  {'class':<20}")
         for x, ci, cm in zip(p.positions_m, p.comfort_index, p.comfort_index_measured_psd,
@@ -181,7 +223,7 @@ class Monitor:
             self._dirty = self._new_profile = True
 
         def on_estimate(msg) -> None:
-            self.state.estimate = conversions.estimate_from_msg(msg)
+            self.state.add_estimate(conversions.estimate_from_msg(msg))
             self._dirty = True
 
         def on_diagnostics(msg) -> None:

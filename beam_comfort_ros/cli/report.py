@@ -256,7 +256,7 @@ def _subtitle(summary: dict[str, Any], width: int = 120) -> str:
     changes = changed_settings(summary.get("parameters") or {})
     lines = textwrap.wrap(settings_line(summary.get("parameters") or {}), width)
     if changes:
-        lines += textwrap.wrap("what-if, changed: " + changes_text(changes), width)
+        lines += textwrap.wrap("changed from the defaults: " + changes_text(changes), width)
     return "\n".join(lines)
 
 
