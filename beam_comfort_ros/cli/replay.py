@@ -185,6 +185,8 @@ class ReplayResult:
     outputs: int
     #: 2 when a second process read and decoded the recording, else 1
     processes: int = 1
+    #: wall time spent on the plots and report.html after the replay itself (not in wall_s)
+    figures_s: float = 0.0
 
     @property
     def messages_per_s(self) -> float:
@@ -527,14 +529,15 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                                                      allow_nan=False) + "\n")
     except OSError as exc:
         raise BagError(f"{out / 'summary.json'}: cannot write: {exc}") from None
+    wall = time.perf_counter() - t_start
     written = _finite(summary)
     if plots and outputs:
         report.write_plots(out, written)
     if write_html:
         report.write_report(out, written, baseline_dir=baseline, figures=plots)
-    wall = time.perf_counter() - t_start
     return ReplayResult(summary=summary, messages=done, wall_s=wall, data_s=data_s,
-                        outputs=len(outputs), processes=2 if producer is not None else 1)
+                        outputs=len(outputs), processes=2 if producer is not None else 1,
+                        figures_s=time.perf_counter() - t_start - wall)
 
 
 def spectrum_json(output: Any) -> dict[str, Any]:
@@ -598,7 +601,7 @@ def run(args: argparse.Namespace) -> int:
           f"{result.wall_s:.2f} s ({result.processes} process"
           f"{'es' if result.processes > 1 else ''}): {result.messages_per_s:,.0f} messages/s, "
           f"{result.real_time_factor:,.1f}x real time; {result.outputs} outputs -> "
-          f"{args.out}")
+          f"{args.out} (plots and report {result.figures_s:.1f} s)")
     print(results_text(_finite(result.summary)))
     if result.outputs == 0:
         print(f"beam-comfort replay: error: {args.bag}: no output could be computed "

@@ -459,10 +459,11 @@ def write_plots(out: Path, summary: dict[str, Any]) -> None:
 # -- the page ------------------------------------------------------------------------------------
 CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",Helvetica,Arial,sans-serif;margin:1.5em auto;
-max-width:70em;padding:0 1em;color:#222;line-height:1.4}
+max-width:80em;padding:0 1em;color:#222;line-height:1.4}
 h1{font-size:1.5em;margin-bottom:.2em}h2{font-size:1.15em;margin-top:1.6em;border-bottom:1px solid
-#ccc}table{border-collapse:collapse;margin:.5em 0}th,td{border:1px solid #ccc;padding:.25em .6em;
-text-align:left}td.num{text-align:right;font-variant-numeric:tabular-nums}th{background:#f3f3f3}
+#ccc}table{border-collapse:collapse;margin:.5em 0;font-size:.95em}
+th,td{border:1px solid #ccc;padding:.25em .6em;text-align:left}
+td.num{text-align:right;font-variant-numeric:tabular-nums}th{background:#f3f3f3}
 td.num,td.c0,td.c1,td.c2,td.c3,td.c4,#comfort th{white-space:nowrap}
 .c0{background:#d9f0d3}.c1{background:#eef7e0}.c2{background:#fff6d5}.c3{background:#fde0cf}
 .c4{background:#f8c9c4}figure{margin:1em 0}figure img{max-width:100%;height:auto;
@@ -475,6 +476,18 @@ CLASS_INDEX = {"very comfortable": 0, "comfortable": 1, "medium": 2, "uncomforta
 
 def _e(text: Any) -> str:
     return html.escape(str(text), quote=True)
+
+
+_SYMBOLS = (("c_I", "c<sub>I</sub>"), ("A_v", "A<sub>v</sub>"), ("σ_D1", "σ<sub>D1</sub>"),
+            ("N_MV", "N<sub>MV</sub>"), ("W_b", "W<sub>b</sub>"))
+
+
+def _sym(text: Any) -> str:
+    """Escaped text with the symbols' subscripts set as HTML."""
+    out = _e(text)
+    for plain, marked in _SYMBOLS:
+        out = out.replace(plain, marked)
+    return out
 
 
 def _cell(value: Any, spec: str, key: str | None = None) -> str:
@@ -541,29 +554,28 @@ def _results_section(summary: dict[str, Any], baseline: dict[str, Any] | None) -
     lo, hi = (final.get("a_v_ci95") or [None, None])[:2]
     track = ["<tr><th>quantity</th><th>value</th><th>95 % interval low</th>"
              "<th>95 % interval high</th><th>unit</th></tr>",
-             "<tr><td>A_v (ORE B176 level)</td>"
+             "<tr><td>A<sub>v</sub> (ORE B176 level)</td>"
              + _cell(final.get("a_v_m_rad"), ".4g", "final.a_v_m_rad")
              + _cell(lo, ".4g", "final.a_v_ci95.0") + _cell(hi, ".4g", "final.a_v_ci95.1")
              + "<td>m rad</td></tr>"]
     if final.get("sigma_d1_mm") is not None:
         ci = final.get("sigma_d1_ci95") or [None, None]
-        track.append("<tr><td>σ_D1 (EN 13848-5, 3-25 m)</td>"
+        track.append("<tr><td>σ<sub>D1</sub> (EN 13848-5, 3-25 m)</td>"
                      + _cell(final.get("sigma_d1_mm"), ".3g", "final.sigma_d1_mm")
                      + _cell(ci[0], ".3g", "final.sigma_d1_ci95.0")
                      + _cell(ci[1], ".3g", "final.sigma_d1_ci95.1") + "<td>mm</td></tr>")
     else:
-        track.append('<tr><td>σ_D1 (EN 13848-5)</td><td colspan="4" class="note">not in this '
-                     "summary.json</td></tr>")
+        track.append('<tr><td>σ<sub>D1</sub> (EN 13848-5)</td><td colspan="4" class="note">'
+                     "not in this summary.json</td></tr>")
     parts.append(f'<table id="track">{"".join(track)}</table>')
     cols = columns(final)
-    head = f"<tr><th>x [m]</th><th>{_e(cols.main_label)}</th><th>EN 12299 class</th>"
+    head = f"<tr><th>x [m]</th><th>{_sym(cols.main_label)}</th><th>EN 12299 class</th>"
     if cols.other_key:
-        head += f"<th>{_e(cols.other_label)}</th><th>EN 12299 class</th>"
+        head += f"<th>{_sym(cols.other_label)}</th><th>EN 12299 class</th>"
     bmain: list[Any] = []
     if baseline is not None:
         bmain = (baseline.get("final") or {}).get(cols.main_key) or []
-        head += (f"<th>{_e(cols.main_label)}, baseline</th><th>EN 12299 class</th>"
-                 "<th>change</th>")
+        head += "<th>baseline c<sub>I</sub></th><th>EN 12299 class</th><th>change</th>"
     rows = [head + "</tr>"]
     main = final.get(cols.main_key) or []
     other = (final.get(cols.other_key) or []) if cols.other_key else []
@@ -582,9 +594,9 @@ def _results_section(summary: dict[str, Any], baseline: dict[str, Any] | None) -
             row += _cell(_num(a) - _num(c), "+.3f", None)
         rows.append(f"<tr>{row}</tr>")
     parts.append(f'<table id="comfort">{"".join(rows)}</table>')
-    parts.append(f'<p class="note">c_I = 6 × rms of the W_b-weighted vertical acceleration '
-                 f"(m/s²), predicted by the car-body model; classes on the {_e(CLASS_CAPTION)}."
-                 "</p>")
+    parts.append('<p class="note">c<sub>I</sub> = 6 × rms of the W<sub>b</sub>-weighted '
+                 "vertical acceleration (m/s²), predicted by the car-body model; classes on the "
+                 f"{_e(CLASS_CAPTION)}.</p>")
     return "".join(parts)
 
 
