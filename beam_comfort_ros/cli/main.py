@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from ..core.errors import BeamComfortError, ParameterError
 
 SUBCOMMANDS = ("study", "figures", "synth", "replay", "play", "record", "monitor", "node",
-               "demo")
+               "demo", "param")
 
 EXIT_OK, EXIT_DATA, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
