@@ -16,11 +16,18 @@ equal the node's for the same recording. Written to ``DIR``:
     A rosbag2 bag of ``/comfort/profile`` and ``/track/estimate`` (JointState), log time =
     the output's data stamp.
 ``comfort_heatmap.png``, ``a_v.png``
-    c_I along the car over time; A_v over time with its 95 % interval.
+    c_I along the car over time and distance; A_v over time with its 95 % interval.
 ``sections.csv``, ``sections.geojson``, ``along_line.png``
     One row per ``sections.length_m`` of distance; a LineString per section when the
     recording has a ``/fix`` topic (sensor_msgs/NavSatFix); c_I and sigma_D1 against km
     (:mod:`.along_line_files`).
+``report.html``
+    One self-contained page of the run, its results and figures (:mod:`.report`); with
+    ``--baseline RUN_DIR`` the run beside an earlier one.
+
+summary.json also holds ``spectrum`` (the last window's measured spatial spectrum and its ORE
+fit) and ``bag.first_stamp_s`` (the first journal-box stamp: times in the plots and the report
+count from it).
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..core import streams as registry
 from ..core.errors import BagError, ParameterError
-from ..core.jsonsafe import json_safe
+from ..core.jsonsafe import json_safe_dict
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..core.params import Settings
@@ -61,14 +68,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--params", metavar="FILE", help="ROS 2 params file (config/comfort.yaml)")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    dest="assignments", help="override one parameter (repeatable)")
-    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="output directory (new or empty, unless --overwrite)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="write into a directory that holds files already (the outputs of "
+                   "an earlier replay are replaced)")
     p.add_argument("--front-topic", default=DEFAULT_FRONT_TOPIC, metavar="T",
                    help=f"front journal-box Imu topic (default {DEFAULT_FRONT_TOPIC})")
     p.add_argument("--rear-topic", default=DEFAULT_REAR_TOPIC, metavar="T",
                    help=f"rear journal-box Imu topic (default {DEFAULT_REAR_TOPIC})")
     p.add_argument("--speed-topic", default=DEFAULT_SPEED_TOPIC, metavar="T",
                    help=f"TwistStamped speed topic (default {DEFAULT_SPEED_TOPIC})")
-    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-plots", action="store_true",
+                   help="skip the PNG plots (and the figures of report.html)")
+    p.add_argument("--no-report", action="store_true", help="skip report.html")
+    p.add_argument("--baseline", metavar="RUN_DIR",
+                   help="an earlier replay (its directory) to set beside this one in "
+                   "report.html, e.g. the run without the --set of a what-if")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="1: one process; 2: read and decode in a second process (default: 2 "
                    "on a multi-core machine for a bag of 120000 messages or more; same "
@@ -84,6 +100,42 @@ def load_settings(params: str | None, assignments: list[str]) -> Settings:
     if assignments:
         settings = settings.replace(dict(parse_assignment(a) for a in assignments))
     return settings
+
+
+#: what replay writes into its output directory (removed first by ``--overwrite``)
+OUTPUT_NAMES = ("summary.json", "comfort", "comfort_heatmap.png", "a_v.png", "report.html",
+                "sections.csv", "sections.geojson", "along_line.png")
+
+
+def check_out_dir(out: str | Path, overwrite: bool) -> None:
+    """Refuse an output directory that holds files unless ``overwrite``; with it, remove the
+    outputs of an earlier replay (:data:`OUTPUT_NAMES`) so that none is left stale.
+
+    Raises
+    ------
+    ParameterError
+        ``--out`` names a file, or a directory in use without ``overwrite``.
+    """
+    import shutil
+
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ParameterError("--out", str(path), "is a file, not a directory")
+    if not path.is_dir():
+        return
+    entries = sorted(e.name for e in path.iterdir())
+    if not entries:
+        return
+    if not overwrite:
+        shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
+        raise ParameterError("--out", str(path), f"directory is in use (holds {shown}); "
+                             "choose a new one or pass --overwrite")
+    for name in OUTPUT_NAMES:
+        target = path / name
+        if target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
+        elif target.exists() or target.is_symlink():
+            target.unlink()
 
 
 def make_pipeline(settings: Settings) -> ComfortPipeline:
@@ -118,6 +170,8 @@ class ReplayResult:
     outputs: int
     #: 2 when a second process read and decoded the recording, else 1
     processes: int = 1
+    #: wall time spent on the plots and report.html after the replay itself (not in wall_s)
+    figures_s: float = 0.0
 
     @property
     def messages_per_s(self) -> float:
@@ -261,8 +315,8 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
            speed_topic: str = DEFAULT_SPEED_TOPIC, plots: bool = True,
            on_progress: Callable[[int, int, int], None] | None = None,
            jobs: int | None = None,
-           pipeline_factory: Callable[[Settings], ComfortPipeline] = make_pipeline
-           ) -> ReplayResult:
+           pipeline_factory: Callable[[Settings], ComfortPipeline] = make_pipeline,
+           report_html: bool = True, baseline: str | Path | None = None) -> ReplayResult:
     """Replay ``bag`` through the pipeline and write the outputs to ``out_dir``.
 
     ``on_progress(done_messages, total_messages, outputs)`` is called after every group of
@@ -340,7 +394,8 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
         source = decoded_batches(reader, expected_types)
     try:
         return _run_replay(reader, source, producer, inputs, notes, out, settings, bag,
-                           t_start, plots, on_progress, pipeline_factory)
+                           t_start, plots, on_progress, pipeline_factory, report_html,
+                           baseline)
     finally:
         close = getattr(source, "close", None)
         if close is not None:
@@ -351,13 +406,14 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                 inputs: dict[str, _Input], notes: list[str], out: Path, settings: Settings,
                 bag: str | Path, t_start: float, plots: bool,
                 on_progress: Callable[[int, int, int], None] | None,
-                pipeline_factory: Callable[[Settings], ComfortPipeline]) -> ReplayResult:
+                pipeline_factory: Callable[[Settings], ComfortPipeline],
+                write_html: bool = True, baseline: str | Path | None = None) -> ReplayResult:
     import numpy as np
 
     from ..bag.writer import BagWriter
     from ..core.stamps import seconds
     from ..ros import conversions
-    from . import along_line_files
+    from . import along_line_files, report
 
     pipeline = pipeline_factory(settings)
     outputs: list[ComfortOutput] = []
@@ -384,6 +440,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     expected = {t: reader.topics[t].message_count for t in inputs
                 if t in reader.topics and reader.topics[t].msgtype == inputs[t].expected_type
                 and inputs[t].channel != "fix"}
+    firsts: dict[str, float] = {}
     block = None
 
     def maybe_emit() -> None:
@@ -415,11 +472,15 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
             if stamps_ns.size == 0:
                 continue
             inp.decoded += int(stamps_ns.size)
+            stamps_s = seconds(stamps_ns)
+            if registry.stream(inp.channel).role is registry.Role.SETTLES:
+                # the recording's start on the data clock: its first journal-box sample
+                firsts[batch.topic] = min(firsts.get(batch.topic, math.inf),
+                                          float(stamps_s.min()))
             if inp.channel == "fix":
-                pipeline.push_fix(seconds(stamps_ns), values[:, 0], values[:, 1],
-                                  values[:, 2] > 0)
+                pipeline.push_fix(stamps_s, values[:, 0], values[:, 1], values[:, 2] > 0)
             else:
-                pipeline.push(inp.channel, seconds(stamps_ns), values)
+                pipeline.push(inp.channel, stamps_s, values)
         emit()
     finally:
         writer.close()
@@ -457,10 +518,10 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         if inp.dropped:
             notes.append(f"topic {topic}: messages dropped: " + ", ".join(
                 f"{n} {reason}" for reason, n in sorted(inp.dropped.items())))
+    for note in dict.fromkeys(o.estimate.band_note for o in outputs if o.estimate.band_note):
+        notes.append(note)
     if not outputs:
-        notes.append("no output: the data never completed an estimation window "
-                     f"(estimation.window_s={settings.estimation.window_s:g} s) with usable "
-                     "speed")
+        notes.append(no_output_note(settings, pipeline.status().reason))
 
     positions = list(settings.comfort.positions_m)
     final: dict[str, Any]
@@ -497,69 +558,69 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         "parameters": settings.to_flat(),
         "bag": {"path": str(bag), "files": [str(f) for f in reader.files],
                 "messages": reader.message_count, "duration_s": data_s,
-                "start_time_ns": reader.start_time_ns},
+                "start_time_ns": reader.start_time_ns,
+                "first_stamp_s": min(firsts.values()) if firsts else None},
         "notes": notes,
     }
+    if outputs:
+        summary["spectrum"] = spectrum_json(outputs[-1])
+    written = json_safe_dict(summary)
     try:
-        (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2,
+        (out / "summary.json").write_text(json.dumps(written, indent=2,
                                                      allow_nan=False) + "\n")
     except OSError as exc:
         raise BagError(f"{out / 'summary.json'}: cannot write: {exc}") from None
-    if plots and outputs:
-        write_plots(out, outputs)
-    along_line_files.write_files(out, outputs, settings.sections.length_m, plots)
     wall = time.perf_counter() - t_start
+    if plots and outputs:
+        report.write_plots(out, written)
+    along_line_files.write_files(out, outputs, settings.sections.length_m, plots)
+    if write_html:
+        report.write_report(out, written, baseline_dir=baseline, figures=plots)
     return ReplayResult(summary=summary, messages=done, wall_s=wall, data_s=data_s,
-                        outputs=len(outputs), processes=2 if producer is not None else 1)
+                        outputs=len(outputs), processes=2 if producer is not None else 1,
+                        figures_s=time.perf_counter() - t_start - wall)
 
 
-def write_plots(out: Path, outputs: list[ComfortOutput]) -> None:
-    """``comfort_heatmap.png`` (c_I over position and time) and ``a_v.png`` (A_v, 95 %)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def spectrum_json(output: Any) -> dict[str, Any]:
+    """summary.json ``spectrum``: the measured spatial spectrum of an output's window on the
+    estimator's grid and the ORE fit there (m²/(rad/m)), with what the fit used."""
     import numpy as np
-    from matplotlib.cm import ScalarMappable
 
-    t0 = outputs[0].stamp_s
-    t = np.array([o.stamp_s - t0 for o in outputs])
-    x = np.asarray(outputs[-1].positions_m, dtype=float)
-    ci = np.array([np.asarray(o.comfort_index, dtype=float) for o in outputs])
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    mesh: ScalarMappable
-    if len(t) > 1 and len(x) > 1:
-        mesh = ax.pcolormesh(t, x, ci.T, shading="nearest", cmap="viridis")
-    else:
-        mesh = ax.scatter(np.repeat(t, len(x)), np.tile(x, len(t)), c=ci.ravel(),
-                          cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label="comfort index c_I (headline)")
-    ax.set_xlabel(f"data time since {t0:.3f} s [s]")
-    ax.set_ylabel("position along the car x [m]")
-    ax.set_title("Predicted comfort index along the car")
-    fig.tight_layout()
-    fig.savefig(out / "comfort_heatmap.png", dpi=110)
-    plt.close(fig)
+    est = output.estimate
+    omega = np.asarray(est.omega_rad_m, dtype=float)
+    return {"stamp_s": output.stamp_s, "omega_rad_m": omega.tolist(),
+            "measured_m2_per_rad_m": np.asarray(est.spatial_psd, dtype=float).tolist(),
+            "ore_fit_m2_per_rad_m": np.asarray(est.spatial_psd_function(omega),
+                                               dtype=float).tolist(),
+            "a_v_m_rad": est.a_v_m_rad, "omega_c_rad_m": est.omega_c_rad_m,
+            "omega_r_rad_m": est.omega_r_rad_m, "speed_mps": est.speed_mps}
 
-    a_v = np.array([o.estimate.a_v_m_rad for o in outputs], dtype=float)
-    lo = np.array([o.estimate.a_v_ci95[0] for o in outputs], dtype=float)
-    hi = np.array([o.estimate.a_v_ci95[1] for o in outputs], dtype=float)
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.fill_between(t, lo, hi, alpha=0.3, label="95 % interval")
-    ax.plot(t, a_v, label="A_v estimate")
-    ax.set_xlabel(f"data time since {t0:.3f} s [s]")
-    ax.set_ylabel("A_v [m rad]")
-    ax.set_title("Track irregularity level A_v (ORE B176)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "a_v.png", dpi=110)
-    plt.close(fig)
+
+def no_output_note(settings: Any, reason: str | None) -> str:
+    """Why a replay gave no output: the pipeline's last reason and what an estimate needs
+    (:data:`~beam_comfort_ros.core.estimator.MIN_SEGMENTS` Welch segments of the two journal
+    boxes together, each with a usable speed)."""
+    from ..core.estimator import MIN_SEGMENTS
+
+    est = settings.estimation
+    per_box = math.ceil(MIN_SEGMENTS / 2)
+    need_s = est.segment_s + (per_box - 1) * est.hop_s
+    text = (f"no output: an estimate needs {MIN_SEGMENTS} Welch segments of the two journal "
+            f"boxes together with a usable speed (estimation.segment_s={est.segment_s:g} s, "
+            f"one every {est.hop_s:g} s: at least {need_s:g} s of data from both boxes)")
+    return text + (f"; last reason: {reason}" if reason else "")
 
 
 def run(args: argparse.Namespace) -> int:
     from .progress import Progress
+    from .report import load_summary, results_text
 
     settings = load_settings(args.params, args.assignments)
+    check_out_dir(args.out, args.overwrite)
+    if args.baseline is not None:
+        load_summary(args.baseline)  # a clear error before the work
+        if Path(args.baseline).resolve() == Path(args.out).resolve():
+            raise ParameterError("--baseline", args.baseline, "is the output directory itself")
     bars: list[Progress] = []
 
     def on_progress(done: int, total: int, outputs: int) -> None:
@@ -570,7 +631,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = replay(args.bag, args.out, settings, front_topic=args.front_topic,
                         rear_topic=args.rear_topic, speed_topic=args.speed_topic,
-                        plots=not args.no_plots, on_progress=on_progress, jobs=args.jobs)
+                        plots=not args.no_plots, on_progress=on_progress, jobs=args.jobs,
+                        report_html=not args.no_report, baseline=args.baseline)
     finally:
         for bar in bars:
             bar.__exit__(None, None, None)
@@ -580,7 +642,8 @@ def run(args: argparse.Namespace) -> int:
           f"{result.wall_s:.2f} s ({result.processes} process"
           f"{'es' if result.processes > 1 else ''}): {result.messages_per_s:,.0f} messages/s, "
           f"{result.real_time_factor:,.1f}x real time; {result.outputs} outputs -> "
-          f"{args.out}")
+          f"{args.out} (plots and report {result.figures_s:.1f} s)")
+    print(results_text(json_safe_dict(result.summary)))
     if result.outputs == 0:
         print(f"beam-comfort replay: error: {args.bag}: no output could be computed "
               "(see the notes above)", file=sys.stderr)

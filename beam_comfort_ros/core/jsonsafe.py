@@ -21,6 +21,11 @@ def finite_or_none(value: object) -> float | None:
     return number if math.isfinite(number) else None
 
 
+def json_safe_dict(value: Mapping[str, object]) -> dict[str, JsonValue]:
+    """:func:`json_safe` of a mapping, typed as the dict it gives."""
+    return {str(k): json_safe(v) for k, v in value.items()}
+
+
 def json_safe(value: object) -> JsonValue:
     """``value`` for ``json.dumps(..., allow_nan=False)``: NaN/inf -> None, numpy arrays and
     scalars -> lists and Python numbers, mappings and sequences recursively, anything else

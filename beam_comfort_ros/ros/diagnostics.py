@@ -21,12 +21,13 @@ Concerns and levels
     :data:`~beam_comfort_ros.core.params.MAX_SPEED_MPS` (segments are not used).
 ``<node>: fit``
     STALE before any data; WARN while data comes in without an estimate yet, with too few
-    segments in the window or a poor fit
-    (log10-domain residual above :data:`FIT_RESIDUAL_WARN`), or when the ORE shape does not fit
-    the measured spectrum (the best shape fit is not ORE and the ORE fit departs from it by more
-    than :data:`~beam_comfort_ros.core.shape_fit.ORE_MISFIT_WARN` rms log10); OK otherwise,
-    with A_v and its 95 % interval, the shape fits, sigma_D1/D2 and a note where they are not
-    covered at the current speed.
+    segments in the window, a poor fit
+    (log10-domain residual above :data:`FIT_RESIDUAL_WARN`), a fit band clipped to the
+    journal boxes' sample rate (:func:`~beam_comfort_ros.core.band.usable_band`), or when the
+    ORE shape does not fit the measured spectrum (the best shape fit is not ORE and the ORE fit
+    departs from it by more than :data:`~beam_comfort_ros.core.shape_fit.ORE_MISFIT_WARN` rms
+    log10); OK otherwise, with A_v and its 95 % interval, the shape fits, sigma_D1/D2 and a note
+    where they are not covered at the current speed.
 ``<node>: comfort``
     STALE before the first output; OK with the headline c_I and its EN 12299 class per
     position; WARN when the headline and the ORE-fit c_I disagree by more than
@@ -142,6 +143,8 @@ class FitSnapshot:
     sigma_d2_mm: float | None = None
     #: why a sigma band is not covered
     notes: tuple[str, ...] = ()
+    #: how ``estimation.band_hz`` was clipped to the sample rate (empty: used as configured)
+    band_note: str = ""
 
 
 @dataclass(frozen=True)
@@ -278,6 +281,8 @@ def fit_status(prefix: str, fit: FitSnapshot, inputs_active: bool = True) -> Sta
             values.append((key, f"{sigma:.3f} mm" if math.isfinite(sigma) else "not covered"))
     for note in fit.notes:
         values.append(("note", note))
+    if fit.band_note:
+        values.append(("fit band", fit.band_note))
     needed = max(2, math.ceil(0.5 * fit.segments_full))
     if fit.segments < needed:
         return StatusReport(name, WARN, f"too few segments: {fit.segments} of "
@@ -287,6 +292,9 @@ def fit_status(prefix: str, fit: FitSnapshot, inputs_active: bool = True) -> Sta
                                          or fit.fit_residual > FIT_RESIDUAL_WARN):
         return StatusReport(name, WARN, f"poor ORE fit: residual {fit.fit_residual:.3f} > "
                             f"{FIT_RESIDUAL_WARN:g}", tuple(values))
+    if fit.band_note:
+        return StatusReport(name, WARN, f"A_v = {fit.a_v_m_rad:.4g} m rad; {fit.band_note}",
+                            tuple(values))
     if (fit.shape_best not in (None, "ore") and fit.ore_misfit is not None
             and fit.ore_misfit > ORE_MISFIT_WARN):
         return StatusReport(name, WARN, f"ORE shape does not fit the measured spectrum: best "
