@@ -16,7 +16,8 @@ Issue 11 regenerated them once on purpose: the headline c_I (``comfort_index``),
 the stamp (``speed_mps``) and the new fields (ORE-fit c_I, intervals, sigma, distance, shape
 fits, sections notes) changed; before writing them, every field it does not change (stamps,
 A_v, its interval, segments, inputs) was checked bit-identical to the files of the
-restructuring.
+restructuring. The report added two keys (``spectrum``, ``bag.first_stamp_s``): regenerated
+after checking that they were the only difference in all cases.
 
 Regenerate (only from code whose outputs are known right):
 ``.venv/bin/python test/golden_cases.py``.
