@@ -99,13 +99,13 @@ def test_replay_prints_the_results(runs, capsys) -> None:
     assert f"A_v       {s['final']['a_v_m_rad']:.4g} m rad   95 % interval " \
            f"[{lo:.4g}, {hi:.4g}]" in text
     for x, ci, cm in zip(s["positions_m"], s["final"]["comfort_index"],
-                         s["final"]["comfort_index_measured_psd"], strict=True):
+                         s["final"]["comfort_index_ore_fit"], strict=True):
         row = next(ln for ln in lines if ln.strip().startswith(f"{x:.3f} "))
         assert f"{ci:.3f}" in row and report.comfort_label(ci) in row
         assert f"{cm:.3f}" in row
     # with sigma_D1 in final (the headline-spectrum work adds it), it is printed too
     s["final"]["sigma_d1_mm"], s["final"]["sigma_d1_ci95"] = 0.912, [0.85, 0.99]
-    assert "sigma_D1  0.912 mm       95 % interval [0.85, 0.99]" in report.results_text(s)
+    assert "sigma_D1  0.912 mm       95 % interval [0.850, 0.990]" in report.results_text(s)
 
 
 def test_page_is_self_contained(runs) -> None:

@@ -473,7 +473,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                 continue
             inp.decoded += int(stamps_ns.size)
             stamps_s = seconds(stamps_ns)
-            if registry.stream(inp.channel).role is registry.Role.SETTLES:
+            if inp.channel != "fix" and registry.stream(inp.channel).kind == "journal_box":
                 # the recording's start on the data clock: its first journal-box sample
                 firsts[batch.topic] = min(firsts.get(batch.topic, math.inf),
                                           float(stamps_s.min()))

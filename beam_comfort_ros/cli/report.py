@@ -217,8 +217,8 @@ def results_text(summary: dict[str, Any]) -> str:
                  f"[{_fmt(lo, '.4g')}, {_fmt(hi, '.4g')}]")
     if final.get("sigma_d1_mm") is not None:
         ci = final.get("sigma_d1_ci95") or [None, None]
-        lines.append(f"  sigma_D1  {_fmt(final['sigma_d1_mm'], '.3g')} mm       95 % interval "
-                     f"[{_fmt(ci[0], '.3g')}, {_fmt(ci[1], '.3g')}]")
+        lines.append(f"  sigma_D1  {_fmt(final['sigma_d1_mm'], '.3f')} mm       95 % interval "
+                     f"[{_fmt(ci[0], '.3f')}, {_fmt(ci[1], '.3f')}]")
     cols = columns(final)
     head = f"  {'x [m]':>7}  {cols.main_label:>16}  {'class':<18}"
     if cols.other_key:
@@ -566,12 +566,12 @@ def _results_section(summary: dict[str, Any], baseline: dict[str, Any] | None) -
     if final.get("sigma_d1_mm") is not None:
         ci = final.get("sigma_d1_ci95") or [None, None]
         track.append("<tr><td>σ<sub>D1</sub> (EN 13848-5, 3-25 m)</td>"
-                     + _cell(final.get("sigma_d1_mm"), ".3g", "final.sigma_d1_mm")
-                     + _cell(ci[0], ".3g", "final.sigma_d1_ci95.0")
-                     + _cell(ci[1], ".3g", "final.sigma_d1_ci95.1") + "<td>mm</td></tr>")
+                     + _cell(final.get("sigma_d1_mm"), ".3f", "final.sigma_d1_mm")
+                     + _cell(ci[0], ".3f", "final.sigma_d1_ci95.0")
+                     + _cell(ci[1], ".3f", "final.sigma_d1_ci95.1") + "<td>mm</td></tr>")
     else:
         track.append('<tr><td>σ<sub>D1</sub> (EN 13848-5)</td><td colspan="4" class="note">'
-                     "not in this summary.json</td></tr>")
+                     "not covered at this speed (see the notes)</td></tr>")
     parts.append(f'<table id="track">{"".join(track)}</table>')
     cols = columns(final)
     head = f"<tr><th>x [m]</th><th>{_sym(cols.main_label)}</th><th>EN 12299 class</th>"
