@@ -32,7 +32,8 @@ def test_version(capsys) -> None:
 def test_unknown_parameter_suggests_the_closest(command, capsys) -> None:
     assert main([*command, "--set", "car.lenght_m=13"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.endswith("unknown parameter 'car.lenght_m'; did you mean car.length_m or sections.length_m?")
+    assert err.endswith("unknown parameter 'car.lenght_m'; "
+                        "did you mean car.length_m or sections.length_m?")
     assert "\n" not in err and "=None" not in err
 
 
