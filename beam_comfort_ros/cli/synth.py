@@ -34,6 +34,26 @@ def _dropout(text: str) -> tuple[float, float]:
     return out
 
 
+def _positions(text: str) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected positions X,... in metres, got {text!r}")\
+            from None
+    if not out:
+        raise argparse.ArgumentTypeError(f"expected at least one position, got {text!r}")
+    return out
+
+
+#: parameter groups synth takes from --set: the car the car-body channels are computed with
+CAR_GROUPS = ("car", "suspension", "structure")
+
+
+def body_topic(index: int) -> str:
+    """Topic of the car-body accelerometer ``index``."""
+    return f"/car_body/imu_{index}"
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "synth", help="write a synthetic recording of a known ORE track",
@@ -67,6 +87,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "(s from the start); repeatable")
     p.add_argument("--start-stamp", type=float, default=None, metavar="S",
                    help="stamp of the first sample, s since the epoch (default 1.7e9)")
+    p.add_argument("--body-positions", type=_positions, default=None, metavar="X,...",
+                   help="add car-body accelerometers car_body/imu_<i> at these positions "
+                   "(m from the front support), computed from the car-body model")
+    p.add_argument("--body-noise", type=float, default=None, metavar="X",
+                   help="white noise of the car-body channels, m/s^2 rms (default: --noise)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                   help="car parameter of the car-body channels (car.*, suspension.*, "
+                   "structure.*); repeatable; needs --body-positions")
     p.add_argument("--bare-mcap", action="store_true",
                    help="write a single .mcap file instead of a bag directory")
     p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
@@ -74,9 +102,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
-              overwrite: bool = False) -> Path:
+              overwrite: bool = False, body: Any = None) -> Path:
     """Write a :class:`~beam_comfort_ros.core.synth.SynthRecording` as a bag; return its
-    path."""
+    path. ``body`` (a :class:`~beam_comfort_ros.core.car_body_synth.CarBodyChannels`) adds
+    the car-body accelerometers ``/car_body/imu_<i>`` (frame ids ``car_body_<i>``)."""
     import numpy as np
 
     from ..bag.cdr import encode_imu_batch, encode_twist_stamped_batch
@@ -90,7 +119,12 @@ def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
         (SPEED_TOPIC, spd_ns, encode_twist_stamped_batch(spd_ns, FRAMES[SPEED_TOPIC],
                                                          rec.speed_mps)),
     ]
-    # one time-ordered sequence over the three topics (stable: front, rear, speed at a tie)
+    if body is not None:
+        body_ns = np.asarray(body.stamps_ns, dtype=np.int64)
+        for i in range(len(body.positions_m)):
+            streams.append((body_topic(i), body_ns,
+                            encode_imu_batch(body_ns, f"car_body_{i}", body.accel_mps2[i])))
+    # one time-ordered sequence over the topics (stable: front, rear, speed, body at a tie)
     times = np.concatenate([s[1] for s in streams])
     which = np.concatenate([np.full(s[1].size, i) for i, s in enumerate(streams)])
     index = np.concatenate([np.arange(s[1].size) for s in streams])
@@ -99,6 +133,8 @@ def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
         bag.add_topic(FRONT_TOPIC, "sensor_msgs/msg/Imu")
         bag.add_topic(REAR_TOPIC, "sensor_msgs/msg/Imu")
         bag.add_topic(SPEED_TOPIC, "geometry_msgs/msg/TwistStamped")
+        for name, _, _ in streams[3:]:
+            bag.add_topic(name, "sensor_msgs/msg/Imu")
         names = [s[0] for s in streams]
         datas = [s[2] for s in streams]
         write = bag.write
@@ -116,16 +152,56 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.monotonic()
     profile = load_speed_profile(args.speed_profile) if args.speed_profile else None
-    rec = synthesize(
+    kwargs: dict[str, Any] = dict(
         a_v_m_rad=args.a_v, seconds=args.seconds, rate_hz=args.rate_hz,
         speed_mps=83.333 if args.speed_mps is None else args.speed_mps,
         speed_profile=profile, noise_mps2=args.noise, seed=args.seed,
         car_length_m=args.car_length_m, feature_wavelength_m=args.feature_wavelength_m,
         feature_amplitude_m=args.feature_amplitude_m, dropouts=args.dropout,
         start_stamp_s=DEFAULT_START_STAMP_S if args.start_stamp is None else args.start_stamp)
-    out = write_bag(rec, Path(args.out), bare_mcap=args.bare_mcap, overwrite=args.overwrite)
+    body = None
+    if args.body_positions is None:
+        if args.sets or args.body_noise is not None:
+            from ..core.errors import ParameterError
+
+            raise ParameterError("--set", args.sets or args.body_noise,
+                                 "car parameters and --body-noise need --body-positions")
+        rec = synthesize(**kwargs)
+    else:
+        rec, body = _with_body(args, kwargs)
+    out = write_bag(rec, Path(args.out), bare_mcap=args.bare_mcap, overwrite=args.overwrite,
+                    body=body)
     n = rec.imu_stamps_s.size
+    if body is not None:
+        print(f"beam-comfort synth: car-body channels at x = "
+              f"{', '.join(f'{x:g}' for x in body.positions_m)} m "
+              f"(pre-roll {body.preroll_s:g} s)", file=sys.stderr)
     print(f"beam-comfort synth: wrote {out} ({n} samples x 2 journal boxes at "
           f"{rec.rate_hz:g} Hz, {rec.speed_mps.size} speed samples, A_v = {rec.a_v_m_rad:g} "
           f"m rad, seed {rec.seed}) in {time.monotonic() - t0:.1f} s", file=sys.stderr)
     return 0
+
+
+def _with_body(args: argparse.Namespace, kwargs: dict[str, Any]) -> tuple[Any, Any]:
+    """The recording and its car-body channels for ``--body-positions`` and ``--set``."""
+    from ..core.car_body_synth import synthesize_with_car_body
+    from ..core.errors import ParameterError
+    from ..core.params import Settings, parse_assignment
+
+    values: dict[str, str] = {}
+    for text in args.sets:
+        name, value = parse_assignment(text)
+        if name.split(".")[0] not in CAR_GROUPS:
+            raise ParameterError(name, value, "synth takes only car parameters ("
+                                 + ", ".join(g + ".*" for g in CAR_GROUPS) + ")")
+        values[name] = value
+    if "car.length_m" in values:
+        if args.car_length_m != 13.0 and float(values["car.length_m"]) != args.car_length_m:
+            raise ParameterError("car.length_m", values["car.length_m"],
+                                 f"disagrees with --car-length-m {args.car_length_m:g}")
+    else:
+        values["car.length_m"] = str(args.car_length_m)
+    settings = Settings().replace(values)
+    kwargs.pop("car_length_m")
+    return synthesize_with_car_body(settings, args.body_positions,
+                                    body_noise_mps2=args.body_noise, **kwargs)

@@ -317,6 +317,21 @@ class CarBodyModel:
         omega = 2.0 * np.pi * _check_freq(freq_hz)
         return self._k_modal[None, :] + 1j * omega[:, None] * self._c_modal[None, :]
 
+    def support_transfer_functions(self, freq_hz: ArrayLike
+                                   ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+        """Per-input transfer functions from each support's track input to the body.
+
+        ``(G0, Gl)``: body displacement at each position per unit displacement of the front
+        (x = 0) and of the rear (x = l) track input, shape (n_positions, n_freq) each. They do
+        not depend on the speed: ``H2 = G0 + exp(-i w l / v) Gl`` when the rear input is the
+        front one ``l / v`` later, and for any two inputs ``z1(t)``, ``z2(t)`` (changing
+        speed) the body moves by ``G0 * z1 + Gl * z2``.
+        """
+        f = _check_freq(freq_hz)
+        if f.shape == self.freq_hz.shape and np.array_equal(f, self.freq_hz):
+            return self._p0.copy(), self._pl.copy()
+        return self._responses(f)
+
     def transfer_function(self, freq_hz: ArrayLike, speed_mps: float
                           ) -> NDArray[np.complex128]:
         """H2(x, f) from the front input z1 to the body displacement at each position.
