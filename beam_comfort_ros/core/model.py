@@ -419,6 +419,24 @@ class CarBodyModel:
             speed_mps, lambda om: ore_psd(om, a_v_m_rad, omega_c_rad_m, omega_r_rad_m))
 
 
+class TransferModel(CarBodyModel):
+    """The car's transfer functions only: no comfort grid and no resonance search.
+
+    Cheap to build (for fits that evaluate many cars); :meth:`support_transfer_functions`
+    and :meth:`transfer_function` at given frequencies are those of :class:`CarBodyModel`.
+    The comfort methods need the integration grid and are not available.
+    """
+
+    def _resonances(self) -> tuple[Resonance, ...]:
+        return ()
+
+    def _grid(self) -> NDArray[np.float64]:
+        return np.array([self.f_max_hz])
+
+    def weighted_response_power(self, speed_mps: float) -> NDArray[np.float64]:
+        raise NotImplementedError("TransferModel has no comfort grid: use CarBodyModel")
+
+
 @lru_cache(maxsize=32)
 def _cached_model(car: CarParams, suspension: SuspensionParams, structure: StructureParams,
                   positions_m: tuple[float, ...], f_max_hz: float) -> CarBodyModel:
