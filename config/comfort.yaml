@@ -24,6 +24,7 @@ beam_comfort:
     comfort:
       positions_m: [0.0, 1.625, 3.25, 4.875, 6.5, 8.125, 9.75, 11.375, 13.0]  # Positions along the car (from the front support) where c_I is predicted [m]
       f_max_hz: 30.0  # Upper limit of the comfort integral [Hz]
+      n_mv_window_s: 300.0  # Window of the EN 12299 vertical N_MV (95th percentile of the 5 s rms values of the last n_mv_window_s) [s]
     estimation:
       segment_s: 4.0  # Welch segment length [s]
       overlap: 0.5  # Welch overlap fraction of consecutive segments
@@ -33,4 +34,8 @@ beam_comfort:
     speed:
       source: "topic"  # Where the speed comes from: the speed topic, speed.fixed_mps, or the front/rear delay
       fixed_mps: 83.333  # Speed when speed.source is fixed, and for studies [m/s]
+    car_body:
+      positions_m: []  # Positions (from the front support) of the car-body accelerometers car_body/imu_<i>; empty: none [m]
+      validation_tolerance: 0.2  # Predicted over measured c_I farther than this from 1 at a car-body position makes the validation WARN
+      use_identified: false  # Predict with the car identified from the car-body accelerometers instead of the configured one
     publish_period_s: 1.0  # Output period (data time) [s]

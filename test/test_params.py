@@ -31,6 +31,7 @@ SPEC_DEFAULTS = {
     "track.omega_r_rad_m": 0.0206,
     "comfort.positions_m": [0.0, 1.625, 3.25, 4.875, 6.5, 8.125, 9.75, 11.375, 13.0],
     "comfort.f_max_hz": 30.0,
+    "comfort.n_mv_window_s": 300.0,
     "estimation.segment_s": 4.0,
     "estimation.overlap": 0.5,
     "estimation.window_s": 60.0,
@@ -38,6 +39,9 @@ SPEC_DEFAULTS = {
     "estimation.min_speed_mps": 5.0,
     "speed.source": "topic",
     "speed.fixed_mps": 83.333,
+    "car_body.positions_m": [],
+    "car_body.validation_tolerance": 0.2,
+    "car_body.use_identified": False,
     "publish_period_s": 1.0,
 }
 

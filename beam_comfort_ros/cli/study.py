@@ -32,6 +32,8 @@ NO_EFFECT = {
     "structure.storage_modulus_pa": "the model takes the bending stiffness E_r I from "
     "structure.first_bending_frequency_hz and the mass, and the viscous term nu I from "
     "E_r I as well, so E_r cancels",
+    "comfort.n_mv_window_s": "it is the window of the EN 12299 N_MV of the car-body "
+    "accelerometers, not part of the c_I prediction",
 }
 
 

@@ -19,7 +19,8 @@ Predicted N_MV
     ``M = (1/T) int_0^T a^2 dt``, has mean ``E = int G df`` and variance
     ``V = (2 / T^2) int int R(t - s)^2 dt ds``. Writing the spectrum as lines ``s_i = G_i df_i``
     at ``f_i``: ``V = sum_ij s_i s_j [sinc^2((w_i - w_j) T / 2) + sinc^2((w_i + w_j) T / 2)]``
-    (``sinc x = sin x / x``; for long blocks ``V -> (1/T) int G^2 df``). ``M`` is a
+    (``sinc x = sin x / x``; for long blocks ``V -> (1/T) int G^2 df``), evaluated by FFT on a
+    grid of ``1 / (32 T)``. ``M`` is a
     positive quadratic form of Gaussians; it is approximated (Satterthwaite, Welch) by
     ``E chi2_nu / nu`` with ``nu = 2 E^2 / V`` degrees of freedom, so the p-quantile of the
     block rms is ``sqrt(E chi2_nu(p) / nu)`` (:func:`block_rms_quantile`). With ``K``
@@ -33,7 +34,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -217,7 +217,7 @@ class BlockRms:
         self.window_s = float(window_s)
         self.block_s = float(block_s)
         self._t = np.empty(0)
-        self._c = np.zeros(1)  # cumulative sum of y^2, one longer than _t
+        self._y2 = np.empty(0)  # squared weighted samples
         self.dt_s: float | None = None
 
     def push(self, stamps_s: ArrayLike, weighted: ArrayLike) -> None:
@@ -230,30 +230,35 @@ class BlockRms:
         if t.size == 0:
             return
         if self.dt_s is None and (self._t.size + t.size) >= 2:
-            both = np.concatenate([self._t[-1:], t])
+            both = np.concatenate([self._t, t])
             self.dt_s = float(np.median(np.diff(both[:65])))
-        self._c = np.concatenate([self._c, self._c[-1] + np.cumsum(y * y)])
+        self._y2 = np.concatenate([self._y2, y * y])
         self._t = np.concatenate([self._t, t])
         keep_from = self._t[-1] - self.window_s - 2.0 * self.block_s
         cut = int(np.searchsorted(self._t, keep_from))
         if cut > 4096:
             self._t = self._t[cut:]
-            self._c = self._c[cut:] - self._c[cut]
+            self._y2 = self._y2[cut:]
 
     def block_rms(self, end_s: float) -> NDArray[np.float64]:
         """Rms of each complete block ``(end - k T, end - (k - 1) T]`` in the window, newest
-        first; blocks missing more than 5 % of their samples (gaps, start) are left out."""
+        first; blocks missing more than 5 % of their samples (gaps, start) are left out.
+
+        The sums are taken over the stored squares at each call (not from a running sum),
+        so they do not depend on how the samples were chunked."""
         if self.dt_s is None or self._t.size < 2:
             return np.empty(0)
         n_blocks = int(math.floor(self.window_s / self.block_s + 1e-9))
         edges = end_s - self.block_s * np.arange(n_blocks + 1)
         idx = np.searchsorted(self._t, edges, side="right")  # samples with t <= edge
         counts = idx[:-1] - idx[1:]
-        sums = self._c[idx[:-1]] - self._c[idx[1:]]
         expected = self.block_s / self.dt_s
         first_ok = edges[1:] >= self._t[0] - 0.5 * self.dt_s
         ok = (counts >= MIN_BLOCK_FILL * expected) & first_ok
-        return np.sqrt(sums[ok] / counts[ok])
+        sums = np.array([float(np.sum(self._y2[b:a])) for a, b in zip(idx[:-1][ok],
+                                                                      idx[1:][ok],
+                                                                      strict=True)])
+        return np.sqrt(sums / counts[ok]) if sums.size else np.empty(0)
 
     def n_mv(self, end_s: float) -> NmvMeasurement:
         """EN 12299 vertical ``6 a_ZP95`` from the blocks ending at ``end_s``."""
@@ -319,21 +324,38 @@ def block_mean_square(freq_hz: ArrayLike, weights_hz: ArrayLike, psd: ArrayLike,
     mean = float(np.sum(lines))
     if mean <= 0.0:
         return BlockMeanSquare(0.0, 0.0, math.inf)
-    kernel = _block_kernel(f.tobytes(), float(block_s))
-    variance = float(lines @ kernel @ lines)
+    variance = _quadratic_form(f, lines, float(block_s))
     return BlockMeanSquare(mean, variance, 2.0 * mean * mean / variance)
 
 
-@lru_cache(maxsize=16)
-def _block_kernel(freq_bytes: bytes, block_s: float) -> NDArray[np.float64]:
-    """``sinc^2((w_i - w_j) T / 2) + sinc^2((w_i + w_j) T / 2)`` of a grid (cached: the
-    model's grid changes only with the car)."""
-    half_t = 0.5 * block_s * 2.0  # np.sinc(x) = sin(pi x) / (pi x): argument (w T / 2) / pi
-    f = np.frombuffer(freq_bytes, dtype=np.float64)
-    kernel = (np.sinc((f[:, None] - f[None, :]) * half_t) ** 2
-              + np.sinc((f[:, None] + f[None, :]) * half_t) ** 2)
-    kernel.setflags(write=False)
-    return kernel
+#: grid step of the variance's quadrature, in units of 1 / block_s
+_STEP_PER_LOBE = 1.0 / 32.0
+
+
+def _quadratic_form(f: NDArray[np.float64], lines: NDArray[np.float64], block_s: float
+                    ) -> float:
+    """``sum_ij s_i s_j [k(f_i - f_j) + k(f_i + f_j)]``, ``k(d) = sinc^2(d T)``.
+
+    The lines are split linearly onto a uniform grid ``n h`` (``h = 1 / (32 T)``); there
+    ``f_i - f_j`` and ``f_i + f_j`` are multiples of ``h`` and both sums are correlations
+    of the gridded lines, done by FFT: ``O(N log N)`` instead of a dense N x N kernel.
+    """
+    h = _STEP_PER_LOBE / block_s
+    pos = f / h
+    lo = np.floor(pos).astype(np.int64)
+    frac = pos - lo
+    n = int(lo.max()) + 2
+    grid = np.zeros(n)
+    np.add.at(grid, lo, lines * (1.0 - frac))
+    np.add.at(grid, lo + 1, lines * frac)
+    nfft = 1 << int(math.ceil(math.log2(2 * n)))
+    spec = np.fft.rfft(grid, nfft)
+    corr = np.fft.irfft(spec * np.conj(spec), nfft)  # lag m at index m (and nfft - m)
+    conv = np.fft.irfft(spec * spec, nfft)            # sum index n at index n
+    kern = np.sinc(np.arange(2 * n - 1) * h * block_s) ** 2
+    diff = corr[0] * kern[0] + 2.0 * float(np.dot(corr[1:n], kern[1:n]))
+    total = float(np.dot(conv[:2 * n - 1], kern))
+    return max(diff + total, 0.0)
 
 
 def sample_percentile_level(n_blocks: int, percentile: float = PERCENTILE) -> float:

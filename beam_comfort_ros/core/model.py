@@ -377,6 +377,11 @@ class CarBodyModel:
             self._power_cache.popitem(last=False)
         return kernel
 
+    @property
+    def weights_hz(self) -> NDArray[np.float64]:
+        """Quadrature weights of ``freq_hz`` (Hz): ``int G df ~ weights_hz @ G``."""
+        return self._weights_rad_s / (2.0 * np.pi)
+
     def spatial_frequencies_rad_m(self, speed_mps: float) -> NDArray[np.float64]:
         """The spatial frequencies ``Omega = 2 pi f / v`` (rad/m) the spectrum is sampled at."""
         return 2.0 * np.pi * self.freq_hz / _check_speed(speed_mps)

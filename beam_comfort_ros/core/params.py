@@ -188,6 +188,9 @@ PARAMETERS: dict[str, ParameterSpec] = {
               minimum=0.0, maximum=100.0, length=(1, 101)),
         _spec("comfort.f_max_hz", "float", 30.0, "Upper limit of the comfort integral",
               unit="Hz", minimum=1.0, maximum=100.0),
+        _spec("comfort.n_mv_window_s", "float", 300.0, "Window of the EN 12299 vertical N_MV "
+              "(95th percentile of the 5 s rms values of the last n_mv_window_s)", unit="s",
+              minimum=5.0, maximum=3600.0),
         _spec("estimation.segment_s", "float", 4.0, "Welch segment length", unit="s",
               minimum=0.25, maximum=120.0, read_only=True),
         _spec("estimation.overlap", "float", 0.5, "Welch overlap fraction of consecutive "
@@ -203,6 +206,14 @@ PARAMETERS: dict[str, ParameterSpec] = {
               "speed.fixed_mps, or the front/rear delay", choices=("topic", "fixed", "delay")),
         _spec("speed.fixed_mps", "float", 83.333, "Speed when speed.source is fixed, and for "
               "studies", unit="m/s", minimum=0.0, maximum=MAX_SPEED_MPS, exclusive_minimum=True),
+        _spec("car_body.positions_m", "float_array", (), "Positions (from the front "
+              "support) of the car-body accelerometers car_body/imu_<i>; empty: none",
+              unit="m", minimum=0.0, maximum=100.0, length=(0, 16)),
+        _spec("car_body.validation_tolerance", "float", 0.2, "Predicted over measured c_I "
+              "farther than this from 1 at a car-body position makes the validation WARN",
+              minimum=0.0, maximum=10.0, exclusive_minimum=True),
+        _spec("car_body.use_identified", "bool", False, "Predict with the car identified from "
+              "the car-body accelerometers instead of the configured one"),
         _spec("publish_period_s", "float", 1.0, "Output period (data time)", unit="s",
               minimum=0.05, maximum=60.0),
     )
@@ -309,6 +320,7 @@ class ComfortParams(_Group):
     _group = "comfort"
     positions_m: tuple[float, ...] = DEFAULT_POSITIONS_M
     f_max_hz: float = 30.0
+    n_mv_window_s: float = 300.0
 
 
 @dataclass(frozen=True)
@@ -349,6 +361,16 @@ class SpeedParams(_Group):
     fixed_mps: float = 83.333
 
 
+@dataclass(frozen=True)
+class CarBodyParams(_Group):
+    """Car-body accelerometers: where they are and what their measurements do."""
+
+    _group = "car_body"
+    positions_m: tuple[float, ...] = ()
+    validation_tolerance: float = 0.2
+    use_identified: bool = False
+
+
 _GROUPS: dict[str, type[_Group]] = {
     "car": CarParams,
     "suspension": SuspensionParams,
@@ -357,6 +379,7 @@ _GROUPS: dict[str, type[_Group]] = {
     "comfort": ComfortParams,
     "estimation": EstimationParams,
     "speed": SpeedParams,
+    "car_body": CarBodyParams,
 }
 
 
@@ -371,6 +394,7 @@ class Settings:
     comfort: ComfortParams = field(default_factory=ComfortParams)
     estimation: EstimationParams = field(default_factory=EstimationParams)
     speed: SpeedParams = field(default_factory=SpeedParams)
+    car_body: CarBodyParams = field(default_factory=CarBodyParams)
     publish_period_s: float = 1.0
 
     def __post_init__(self) -> None:
@@ -383,6 +407,12 @@ class Settings:
             if x > length:
                 raise ParameterError(
                     "comfort.positions_m", list(self.comfort.positions_m),
+                    f"position {x:g} m lies outside the car [0, car.length_m={length:g}] m",
+                )
+        for x in self.car_body.positions_m:
+            if x > length:
+                raise ParameterError(
+                    "car_body.positions_m", list(self.car_body.positions_m),
                     f"position {x:g} m lies outside the car [0, car.length_m={length:g}] m",
                 )
 
