@@ -24,6 +24,10 @@ Concerns and levels
     segments in the window or a poor fit
     (log10-domain residual above :data:`FIT_RESIDUAL_WARN`); OK otherwise, with A_v and its 95 %
     interval.
+``<node>: car body`` (with car-body accelerometers)
+    STALE before the first output; WARN where predicted over measured c_I departs from 1 by
+    more than ``car_body.validation_tolerance``; values: measured and predicted c_I and N_MV
+    per position, the identified car with its intervals or why not identifiable.
 ``<node>: comfort``
     STALE before the first output; OK with c_I and its EN 12299 class per position; WARN when
     the ORE fit and the measured PSD disagree by more than :data:`PSD_DISAGREEMENT_WARN`
@@ -35,6 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from ..core.params import MAX_SPEED_MPS
 from ..core.weighting import comfort_class
@@ -270,6 +275,49 @@ def comfort_status(prefix: str, comfort: ComfortSnapshot) -> StatusReport:
                             f"than {PSD_DISAGREEMENT_WARN:.0%} at {', '.join(disagree)}",
                             tuple(values))
     return StatusReport(name, OK, summary, tuple(values))
+
+
+def car_body_status(prefix: str, out: Any, tolerance: float,
+                    reasons: Mapping[str, str] | None = None) -> StatusReport:
+    """Status of the car-body validation (a :class:`~..core.car_body.CarBodyOutput` or None).
+
+    OK when predicted over measured c_I is within ``1 +- tolerance`` at every car-body
+    position (``car_body.validation_tolerance``); WARN beyond it; STALE before the first
+    output. Values: measured and predicted c_I and N_MV per position, and each identified
+    parameter with its 95 % interval or why it is not identifiable.
+    """
+    name = f"{prefix}: car body"
+    if out is None:
+        return StatusReport(name, STALE, "no car-body output yet")
+    values: list[tuple[str, str]] = []
+    far: list[str] = []
+    ratios = out.ratio
+    for i, x in enumerate(out.positions_m):
+        r = float(ratios[i])
+        values.append((f"c_I at x={x:g} m", f"measured {out.comfort_index_measured[i]:.3f}, "
+                       f"predicted {out.comfort_index_predicted[i]:.3f} (ratio {r:.3f})"))
+        values.append((f"N_MV vertical at x={x:g} m",
+                       f"measured {out.n_mv_measured[i]:.3f} ({int(out.n_mv_blocks[i])} "
+                       f"blocks), predicted {out.n_mv_predicted[i]:.3f}"))
+        if math.isfinite(r) and abs(r - 1.0) > tolerance:
+            far.append(f"{x:g} m ({r:.2f})")
+    ident = out.identification
+    if ident is not None:
+        for v in ident.values:
+            shown = (f"{v.value:.4g} [{v.low:.4g}, {v.high:.4g}]" if math.isfinite(v.value)
+                     else f"not identifiable: {v.reason}")
+            values.append((f"identified {v.name}", shown))
+    for key, why in (reasons or {}).items():
+        values.append((key, why))
+    finite = [float(r) for r in ratios if math.isfinite(float(r))]
+    if not finite:
+        return StatusReport(name, WARN, "no predicted/measured c_I ratio yet at the car-body positions",
+                            tuple(values))
+    if far:
+        return StatusReport(name, WARN, f"predicted/measured c_I beyond 1 +- {tolerance:g} at "
+                            + ", ".join(far), tuple(values))
+    return StatusReport(name, OK, f"predicted/measured c_I {min(finite):.2f} to "
+                        f"{max(finite):.2f}", tuple(values))
 
 
 def _label(c_i: float) -> str:
