@@ -1,0 +1,125 @@
+"""What replay writes about the car-body accelerometers: summary entries, topics, plot.
+
+``summary.json``
+    ``final``: ``comfort_index_measured``, ``comfort_index_predicted_car_body``,
+    ``n_mv_vertical_measured``, ``n_mv_vertical_predicted`` (lists in the order of
+    ``car_body.positions_m``), ``car_body_positions_m``, ``validation_ratio``; top level
+    ``identified``: ``{NAME: {"value": v, "ci95": [lo, hi], "reason": why}}`` for the four
+    identified parameters (null value and interval for one that is not identifiable, with the
+    reason); each ``timeline`` entry also ``comfort_index_measured`` and
+    ``comfort_index_predicted_car_body``.
+``comfort/`` bag
+    ``/comfort/validation`` and ``/car/identified`` (see :mod:`..ros.car_body_msgs`).
+``validation.png``
+    Measured and predicted c_I over time at every car-body position.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from ..core.identification import IDENTIFIED, Identification
+
+VALIDATION_BAG_TOPIC = "/comfort/validation"
+IDENTIFIED_BAG_TOPIC = "/car/identified"
+
+
+def _list(values: Any) -> list[float | None]:
+    out: list[float | None] = []
+    for v in values:
+        f = float(v)
+        out.append(f if math.isfinite(f) else None)
+    return out
+
+
+def final_entries(car_body: Any, positions_m: Any) -> dict[str, Any]:
+    """The car-body entries of ``final`` from the last output's ``car_body`` (None: no
+    output, or no car-body channel)."""
+    n = len(positions_m)
+    if car_body is None:
+        none: list[float | None] = [None] * n
+        return {"car_body_positions_m": [float(x) for x in positions_m],
+                "comfort_index_measured": none, "comfort_index_predicted_car_body": none,
+                "n_mv_vertical_measured": none, "n_mv_vertical_predicted": none,
+                "validation_ratio": none}
+    return {"car_body_positions_m": [float(x) for x in car_body.positions_m],
+            "comfort_index_measured": _list(car_body.comfort_index_measured),
+            "comfort_index_predicted_car_body": _list(car_body.comfort_index_predicted),
+            "n_mv_vertical_measured": _list(car_body.n_mv_measured),
+            "n_mv_vertical_predicted": _list(car_body.n_mv_predicted),
+            "validation_ratio": _list(car_body.ratio)}
+
+
+def timeline_entries(car_body: Any) -> dict[str, Any]:
+    """The car-body entries of one ``timeline`` item."""
+    if car_body is None:
+        return {}
+    return {"comfort_index_measured": _list(car_body.comfort_index_measured),
+            "comfort_index_predicted_car_body": _list(car_body.comfort_index_predicted)}
+
+
+def identified_entry(ident: Identification | None) -> dict[str, Any]:
+    """Top-level ``identified`` of ``summary.json``."""
+    out: dict[str, Any] = {}
+    for name in IDENTIFIED:
+        out[name] = {"value": None, "ci95": [None, None],
+                     "reason": "no car-body channels or no fit yet"}
+    if ident is not None:
+        for v in ident.values:
+            finite = math.isfinite(v.value)
+            out[v.name] = {"value": v.value if finite else None,
+                           "ci95": [v.low, v.high] if finite else [None, None],
+                           "reason": v.reason}
+    return out
+
+
+def notes(car_body: Any, tolerance: float) -> list[str]:
+    """Notes of the summary: positions where the prediction is off by more than the
+    tolerance, parameters that are not identifiable."""
+    out: list[str] = []
+    if car_body is None:
+        return out
+    far = [f"{x:g} m ({r:.2f})" for x, r in zip(car_body.positions_m, car_body.ratio,
+                                                 strict=True)
+           if math.isfinite(float(r)) and abs(float(r) - 1.0) > tolerance]
+    if far:
+        out.append(f"predicted/measured c_I beyond 1 +- {tolerance:g} at " + ", ".join(far))
+    ident = car_body.identification
+    if ident is not None:
+        for v in ident.values:
+            if not math.isfinite(v.value):
+                out.append(f"{v.name} not identified: {v.reason}")
+    return out
+
+
+def write_validation_plot(out: Path, outputs: list[Any]) -> bool:
+    """``validation.png``: measured (solid) and predicted (dashed) c_I per car-body position
+    over time. False (nothing written) without car-body outputs."""
+    rows = [o for o in outputs if getattr(o, "car_body", None) is not None]
+    if not rows:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    t0 = rows[0].stamp_s
+    t = np.array([o.stamp_s - t0 for o in rows])
+    measured = np.array([o.car_body.comfort_index_measured for o in rows], dtype=float)
+    predicted = np.array([o.car_body.comfort_index_predicted for o in rows], dtype=float)
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for i, x in enumerate(rows[-1].car_body.positions_m):
+        line, = ax.plot(t, measured[:, i], label=f"x={x:g} m measured")
+        ax.plot(t, predicted[:, i], "--", color=line.get_color(),
+                label=f"x={x:g} m predicted")
+    ax.set_xlabel(f"data time since {t0:.3f} s [s]")
+    ax.set_ylabel("comfort index c_I [m/s^2]")
+    ax.set_title("Car body: measured and predicted c_I")
+    ax.legend(fontsize="small", ncol=2)
+    fig.tight_layout()
+    fig.savefig(out / "validation.png", dpi=110)
+    plt.close(fig)
+    return True
