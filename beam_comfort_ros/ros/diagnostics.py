@@ -311,8 +311,8 @@ def car_body_status(prefix: str, out: Any, tolerance: float,
         values.append((key, why))
     finite = [float(r) for r in ratios if math.isfinite(float(r))]
     if not finite:
-        return StatusReport(name, WARN, "no predicted/measured c_I ratio yet at the car-body positions",
-                            tuple(values))
+        return StatusReport(name, WARN, "no predicted/measured c_I ratio yet at the car-body "
+                            "positions", tuple(values))
     if far:
         return StatusReport(name, WARN, f"predicted/measured c_I beyond 1 +- {tolerance:g} at "
                             + ", ".join(far), tuple(values))
