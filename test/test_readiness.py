@@ -110,12 +110,20 @@ def test_registry_refuses_a_second_stream_of_a_name_or_topic() -> None:
 
 
 def test_package_registry_is_the_contract() -> None:
-    assert [s.name for s in reg.streams()] == ["front", "rear", "speed"]
+    body = [f"car_body/imu_{i}" for i in range(reg.MAX_CAR_BODY_CHANNELS)]
+    assert [s.name for s in reg.streams()] == ["front", "rear", "speed", *body]
     assert [s.topic for s in reg.streams()] == ["journal_box/front/imu",
-                                                "journal_box/rear/imu", "speed"]
+                                                "journal_box/rear/imu", "speed", *body]
     topic, fixed = Settings(), Settings().replace({"speed.source": "fixed"})
-    assert [s.role(topic) for s in reg.streams()] == [S, S, A]
-    assert [s.role(fixed) for s in reg.streams()] == [S, S, IGN]
+    n_body = reg.MAX_CAR_BODY_CHANNELS
+    assert [s.role(topic) for s in reg.streams()] == [S, S, A] + [IGN] * n_body
+    assert [s.role(fixed) for s in reg.streams()] == [S, S, IGN] + [IGN] * n_body
+    # car-body channels: awaited (outputs wait for them) up to car_body.positions_m, and
+    # only those are subscribed to / read
+    two = Settings().replace({"car_body.positions_m": [1.0, 6.5]})
+    assert [s.role(two) for s in reg.streams()][3:6] == [A, A, IGN]
+    assert [s.name for s in reg.active_streams(two)] == ["front", "rear", "speed", *body[:2]]
+    assert [s.name for s in reg.active_streams(topic)] == ["front", "rear", "speed"]
 
 
 def test_drain_takes_every_buffer_before_returning() -> None:

@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 from ..core import streams as registry
 from ..core.errors import BagError, ParameterError
 from ..core.jsonsafe import json_safe
+from . import car_body_report
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..core.params import Settings
@@ -253,7 +254,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
     reader = BagReader(bag)
     chosen = {"front": front_topic, "rear": rear_topic, "speed": speed_topic}
     inputs = {}
-    for spec in registry.streams():
+    for spec in registry.active_streams(settings):
         topic = chosen.get(spec.name, spec.bag_topic)
         inputs[topic] = _Input(topic, spec.msgtype, spec.name)
     notes = list(reader.problems)
@@ -313,6 +314,11 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     writer = BagWriter(out / "comfort", overwrite=True)
     writer.add_topic(PROFILE_TOPIC, "sensor_msgs/msg/JointState")
     writer.add_topic(ESTIMATE_TOPIC, "sensor_msgs/msg/JointState")
+    if settings.car_body.positions_m:
+        from ..ros import car_body_msgs
+
+        writer.add_topic(car_body_report.VALIDATION_BAG_TOPIC, "sensor_msgs/msg/JointState")
+        writer.add_topic(car_body_report.IDENTIFIED_BAG_TOPIC, "sensor_msgs/msg/JointState")
 
     def emit(more_to_come: Collection[str] = ()) -> None:
         for output in pipeline.pop_outputs(more_to_come):
@@ -323,6 +329,14 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                          log_ns)
             writer.write(ESTIMATE_TOPIC, conversions.track_estimate_fields(output).to_cdr(),
                          log_ns)
+            body = output.car_body
+            if body is not None:
+                writer.write(car_body_report.VALIDATION_BAG_TOPIC,
+                             car_body_msgs.validation_fields(body).to_cdr(), log_ns)
+                writer.write(car_body_report.IDENTIFIED_BAG_TOPIC,
+                             car_body_msgs.identified_fields(output.stamp_s,
+                                                             body.identification).to_cdr(),
+                             log_ns)
 
     total = sum(reader.topics[t].message_count for t in inputs if t in reader.topics)
     done = 0
@@ -423,7 +437,18 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                  "comfort_index_measured_psd": [None] * len(positions)}
     timeline = [{"stamp_s": o.stamp_s, "a_v_m_rad": o.estimate.a_v_m_rad,
                  "a_v_ci95": list(o.estimate.a_v_ci95), "speed_mps": o.estimate.speed_mps,
-                 "comfort_index": np.asarray(o.comfort_index).tolist()} for o in outputs]
+                 "comfort_index": np.asarray(o.comfort_index).tolist(),
+                 **car_body_report.timeline_entries(o.car_body)} for o in outputs]
+    identified = None
+    analysis = getattr(pipeline, "car_body", None)
+    if settings.car_body.positions_m:
+        last_body = outputs[-1].car_body if outputs else None
+        final.update(car_body_report.final_entries(last_body, settings.car_body.positions_m))
+        notes.extend(car_body_report.notes(last_body,
+                                           settings.car_body.validation_tolerance))
+        # the fit in progress is finished: the car identified from the whole recording
+        identified = car_body_report.identified_entry(
+            analysis.finish() if analysis is not None else None)
     data_s = reader.duration_ns * 1e-9
     summary = {
         "positions_m": positions,
@@ -431,6 +456,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         "timeline": timeline,
         "inputs": inputs_json,
         "parameters": settings.to_flat(),
+        **({"identified": identified} if identified is not None else {}),
         "bag": {"path": str(bag), "files": [str(f) for f in reader.files],
                 "messages": reader.message_count, "duration_s": data_s,
                 "start_time_ns": reader.start_time_ns},
@@ -443,6 +469,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         raise BagError(f"{out / 'summary.json'}: cannot write: {exc}") from None
     if plots and outputs:
         write_plots(out, outputs)
+        car_body_report.write_validation_plot(out, outputs)
     wall = time.perf_counter() - t_start
     return ReplayResult(summary=summary, messages=done, wall_s=wall, data_s=data_s,
                         outputs=len(outputs), processes=2 if producer is not None else 1)

@@ -170,6 +170,14 @@ class CarBodyAnalysis:
         self.skipped: dict[str, int] = {}
         self.fit_evaluations = 0
 
+    def keep_identification(self, old: CarBodyAnalysis) -> None:
+        """Carry over ``old``'s cross-spectra, fit in progress and identification (after a
+        restart of the streams: the car is the same)."""
+        self._cs, self._fit, self._fit_segments = old._cs, old._fit, old._fit_segments
+        self.identification = old.identification
+        self._fs = old._fs
+        self.skipped = dict(old.skipped)
+
     # -- input ---------------------------------------------------------------------------
     def push_body(self, index: int, stamps_s: ArrayLike, accel_mps2: ArrayLike) -> None:
         """Samples of car-body channel ``index`` (specific force, m/s^2)."""
@@ -369,6 +377,12 @@ class CarBodyAnalysis:
         front.drop_before(keep_from)
         for b in self._body:
             b.drop_before(keep_from - 1.0)
+
+    def speed_needed_from_s(self) -> float:
+        """Earliest stamp whose speed the next identification segment needs, s."""
+        if self._next_seg is not None:
+            return self._next_seg
+        return float(self._front.t[0]) if self._front.t.size else math.inf
 
     def _identify(self, t_k: float) -> None:
         self._cut_segments(t_k)

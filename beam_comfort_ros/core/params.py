@@ -211,7 +211,7 @@ PARAMETERS: dict[str, ParameterSpec] = {
               "studies", unit="m/s", minimum=0.0, maximum=MAX_SPEED_MPS, exclusive_minimum=True),
         _spec("car_body.positions_m", "float_array", (), "Positions (from the front "
               "support) of the car-body accelerometers car_body/imu_<i>; empty: none",
-              unit="m", minimum=0.0, maximum=100.0, length=(0, 16)),
+              unit="m", minimum=0.0, maximum=100.0, length=(0, 16), read_only=True),
         _spec("car_body.validation_tolerance", "float", 0.2, "Predicted over measured c_I "
               "farther than this from 1 at a car-body position makes the validation WARN",
               minimum=0.0, maximum=10.0, exclusive_minimum=True),

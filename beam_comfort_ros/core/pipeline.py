@@ -62,11 +62,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import readiness
+from .car_body import CarBodyAnalysis, CarBodyOutput
 from .errors import DataError, ParameterError
 from .estimator import CHANNELS, NoEstimate, TrackEstimate, TrackEstimator
 from .params import EstimationParams, Settings, TrackParams
 from .speed_estimation import DelayCache, DelayEstimate, estimate_delay
-from .streams import Role, StreamSpec, merge_counts, stream, streams
+from .streams import Role, StreamSpec, car_body_index, car_body_name, merge_counts, stream, streams
 from .welch import TIME_JUMP_S, StreamingWelch, WelchSegment
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -108,6 +109,9 @@ class ComfortOutput:
         c_I from the ORE fit at each position.
     comfort_index_measured_psd : ndarray
         c_I from the measured spatial PSD at each position.
+    car_body : CarBodyOutput or None
+        Measured and predicted comfort at the car-body accelerometers, and the identified
+        car (None without ``car_body.positions_m``).
     """
 
     stamp_s: float
@@ -115,6 +119,7 @@ class ComfortOutput:
     positions_m: NDArray[np.float64]
     comfort_index: NDArray[np.float64]
     comfort_index_measured_psd: NDArray[np.float64]
+    car_body: CarBodyOutput | None = None
 
 
 @dataclass(frozen=True)
@@ -211,6 +216,9 @@ class ComfortPipeline:
         self._stream_epoch = {s.name: 0 for s in streams()}
         #: latest stamp handed to :meth:`push` per stream (the offline hold-back)
         self._heads: dict[str, float] = {}
+        self._car_body: CarBodyAnalysis | None = None
+        self._body_welch: dict[str, StreamingWelch] = {}
+        self._new_car_body()
         #: boundaries settled by the grace rule before this stream ("front", "rear", "speed")
         #: reached them (silent, or more than GRACE_S behind the latest journal box): outputs
         #: that may differ from a run on the whole recording
@@ -237,6 +245,8 @@ class ComfortPipeline:
             self.push_speed(t, values)
         elif spec.kind == "journal_box":
             self.push_imu(name, t, values)
+        elif spec.kind == "car_body":
+            self.push_car_body(name, t, values)
         else:
             raise ParameterError("channel", name, f"the pipeline has no consumer for streams "
                                  f"of kind {spec.kind!r}")
@@ -269,6 +279,28 @@ class ComfortPipeline:
             return
         self._note_first(stamps_s)
         self._pending[channel].extend(segs)
+        if channel == "front" and self._car_body is not None:
+            self._car_body.push_front(stamps_s, accel_z_mps2)
+
+    def push_car_body(self, name: str, stamps_s: ArrayLike, accel_z_mps2: ArrayLike) -> None:
+        """Add car-body accelerometer samples (``car_body/imu_<i>``, specific force, m/s^2).
+
+        A channel beyond ``car_body.positions_m`` is not analysed (its samples are counted
+        as ``"not_configured"`` drops).
+        """
+        w = self._body_welch.get(name)
+        if w is None or self._car_body is None:
+            n = int(np.asarray(stamps_s).size)
+            d = self._seg_drops.setdefault(name, {})
+            d["not_configured"] = d.get("not_configured", 0) + n
+            return
+        index = car_body_index(name)
+        restarts = w.restarts
+        segs = w.push(stamps_s, accel_z_mps2)
+        if w.restarts > restarts:
+            self._stream_epoch[name] = self._epoch  # jumped back: joins the current time line
+        self._car_body.push_body(index, stamps_s, accel_z_mps2)
+        self._car_body.push_body_segments(index, segs)
 
     def push_speed(self, stamps_s: ArrayLike, speed_mps: ArrayLike) -> None:
         """Add speed samples (m/s). NaN, negative, duplicate and out-of-order samples are
@@ -368,14 +400,23 @@ class ComfortPipeline:
             elif spec.kind == "journal_box":
                 out[c] = merge_counts(self._old_drops[c], self._welch[c].drops,
                                       self._seg_drops[c], self._estimator.drops[c])
+            elif spec.kind == "car_body" and c in self._body_welch:
+                out[c] = merge_counts(self._old_drops.get(c, {}), self._body_welch[c].drops,
+                                      self._seg_drops.get(c, {}))
         return out
+
+    @property
+    def car_body(self) -> CarBodyAnalysis | None:
+        """The car-body analysis (None without ``car_body.positions_m``)."""
+        return self._car_body
 
     def status(self, now_s: float | None = None) -> PipelineStatus:
         """A snapshot; ages are relative to ``now_s`` (default: the latest data stamp)."""
         drops = self.drops
         chans = {}
-        for c in CHANNELS:
-            w = self._welch[c]
+        welches = {**self._welch, **self._body_welch}
+        for c in (*CHANNELS, *self._body_welch):
+            w = welches[c]
             flagged = merge_counts(self._old_flagged[c], w.samples_flagged)
             chans[c] = ChannelStatus(last_stamp_s=w.last_stamp_s, sample_rate_hz=w.fs_hz,
                                      samples_used=w.samples_used, samples_in=w.samples_in,
@@ -429,9 +470,16 @@ class ComfortPipeline:
                 self._old_drops[c] = merge_counts(self._old_drops[c], self._welch[c].drops)
                 self._old_flagged[c] = merge_counts(self._old_flagged[c],
                                                     self._welch[c].samples_flagged)
+            for c, w in self._body_welch.items():
+                self._old_drops[c] = merge_counts(self._old_drops.get(c, {}), w.drops)
+                self._old_flagged[c] = merge_counts(self._old_flagged.get(c, {}),
+                                                    w.samples_flagged)
             self._new_streams()
             self._pending = {c: [] for c in CHANNELS}
             self._estimator.clear()
+            self._new_car_body()
+        elif self._car_body is not None:
+            self._car_body.apply_settings(settings)
         self._estimator.configure(settings.estimation, settings.track, settings.car.length_m)
         if old.publish_period_s != settings.publish_period_s and self._settled_stamp is not None:
             self._next_k = readiness.boundary_after(self._settled_stamp,
@@ -441,6 +489,22 @@ class ComfortPipeline:
     def _new_streams(self) -> None:
         est = self._settings.estimation
         self._welch = {c: StreamingWelch(est.segment_s, est.overlap) for c in CHANNELS}
+
+    def _new_car_body(self) -> None:
+        """Car-body analysis and its channels' Welch streams (none without positions); an
+        identification already made is kept (the car has not changed)."""
+        s = self._settings
+        n = len(s.car_body.positions_m)
+        if n == 0:
+            self._car_body, self._body_welch = None, {}
+            return
+        old = self._car_body
+        self._car_body = CarBodyAnalysis(s, self._span_speed_now)
+        if old is not None:
+            self._car_body.keep_identification(old)
+        self._body_welch = {car_body_name(i): StreamingWelch(s.estimation.segment_s,
+                                                             s.estimation.overlap)
+                            for i in range(n)}
 
     def _restart_stream(self, stream: str, stamps_s: ArrayLike) -> None:
         """A stream's stamps jumped back. The first stream to do so starts a new time line:
@@ -457,6 +521,13 @@ class ComfortPipeline:
             self._next_k = None
             self._first_stamp = None
             self._settled_stamp = None
+            est = self._settings.estimation
+            for c in self._body_welch:
+                self._body_welch[c] = StreamingWelch(est.segment_s, est.overlap)
+            if self._car_body is not None:
+                old = self._car_body
+                self._car_body = CarBodyAnalysis(self._settings, self._span_speed_now)
+                self._car_body.keep_identification(old)
             self._fail("input stamps jumped back: estimation restarted")
         self._stream_epoch[stream] = self._epoch
         self._note_first(stamps_s)
@@ -486,6 +557,10 @@ class ComfortPipeline:
             return self._speed_last_t + SPEED_LOOKBACK_S
         if spec.kind == "journal_box":
             e = self._welch[spec.name].last_stamp_s
+            return -math.inf if e is None else e
+        if spec.kind == "car_body":
+            w = self._body_welch.get(spec.name)
+            e = None if w is None else w.last_stamp_s
             return -math.inf if e is None else e
         raise ParameterError("channel", spec.name, f"the pipeline has no consumer for streams "
                              f"of kind {spec.kind!r}")
@@ -518,6 +593,8 @@ class ComfortPipeline:
         for c in CHANNELS:
             if self._pending[c]:
                 oldest = min(oldest, self._pending[c][0].start_s - SPEED_STALE_S)
+        if self._car_body is not None:
+            oldest = min(oldest, self._car_body.speed_needed_from_s() - SPEED_STALE_S)
         i = int(np.searchsorted(self._speed_t, oldest)) - 1
         if i > 0:
             self._speed_t = self._speed_t[i:]
@@ -529,13 +606,26 @@ class ComfortPipeline:
         return self._speed_t[:n], self._speed_v[:n]
 
     def _segment_speed(self, seg: WelchSegment, t_k: float) -> float:
+        return self._span_speed(seg.start_s, seg.end_s, t_k)
+
+    def _span_speed_now(self, a: float, b: float) -> float:
+        """Mean speed over ``[a, b]`` as the boundary being settled sees it (the car-body
+        identification's segments); the delay speed of the window with ``speed.source =
+        delay``."""
+        if self._settled_stamp is None:
+            return math.nan
+        if self._settings.speed.source == "delay":
+            d = self._delay
+            return math.nan if d is None else float(d.speed_mps)
+        return self._span_speed(a, b, self._settled_stamp)
+
+    def _span_speed(self, a: float, b: float, t_k: float) -> float:
         s = self._settings.speed
         if s.source == "fixed":
             return float(s.fixed_mps)
         if s.source == "delay":
             return math.nan
         ts, vs = self._speed_samples(t_k)
-        a, b = seg.start_s, seg.end_s
         lo = int(np.searchsorted(ts, a - SPEED_STALE_S, side="left"))
         hi = int(np.searchsorted(ts, b + SPEED_STALE_S, side="right"))
         q = ts[lo:hi]
@@ -596,10 +686,16 @@ class ComfortPipeline:
         if isinstance(est, NoEstimate):
             self._fail(est.reason)
             return
-        model = self._model_for(settings)
+        car = settings if self._car_body is None else self._car_body.car_settings(settings)
+        model = self._model_for(car)
         v = round(est.speed_mps, 2)
         fit = model.comfort_index(v, est.spatial_psd_function)
         meas = model.comfort_index(v, est.measured_psd_function)
+        body = None
+        if self._car_body is not None:
+            # validated against the prediction from the measured track spectrum (the ORE fit
+            # outside the measured range): the estimate closest to the track under the car
+            body = self._car_body.boundary(t_k, car, v, est.measured_psd_function)
         self._latest = est
         self._reason = None
         self._last_output_stamp = t_k
@@ -607,7 +703,8 @@ class ComfortPipeline:
         self._outputs.append(ComfortOutput(
             stamp_s=t_k, estimate=est, positions_m=np.asarray(fit.positions_m, dtype=float),
             comfort_index=np.asarray(fit.comfort_index, dtype=float),
-            comfort_index_measured_psd=np.asarray(meas.comfort_index, dtype=float)))
+            comfort_index_measured_psd=np.asarray(meas.comfort_index, dtype=float),
+            car_body=body))
 
     def _fail(self, reason: str) -> None:
         self._reason = reason

@@ -1,6 +1,7 @@
 """The input streams of the pipeline: a registry of what each one is and how it is handled.
 
-Each input stream (``"front"``, ``"rear"``, ``"speed"``; issue 12 adds ``car_body/imu_<i>``)
+Each input stream (``"front"``, ``"rear"``, ``"speed"``, the car-body accelerometers
+``car_body/imu_<i>``)
 is one :class:`StreamSpec`: its name, its topic, its message type and the field its value
 comes from (the decoding), what it does for the readiness of an output boundary (its
 :class:`Role`, see :mod:`.readiness`), and in which unit its drops are counted. The live node
@@ -22,8 +23,9 @@ from typing import TypeVar
 from .errors import ParameterError
 from .params import Settings
 
-__all__ = ["IMU_TYPE", "REGISTRY", "TWIST_STAMPED_TYPE", "DropUnit", "Role", "StreamRegistry",
-           "StreamSpec", "drain", "merge_counts", "names", "register", "stream", "streams",
+__all__ = ["IMU_TYPE", "MAX_CAR_BODY_CHANNELS", "REGISTRY", "TWIST_STAMPED_TYPE", "DropUnit",
+           "Role", "StreamRegistry", "StreamSpec", "active_streams", "car_body_index",
+           "car_body_name", "drain", "merge_counts", "names", "register", "stream", "streams",
            "streams_of_kind"]
 
 IMU_TYPE = "sensor_msgs/msg/Imu"
@@ -70,8 +72,9 @@ class StreamSpec:
     name : str
         The pipeline's name of the stream (``"front"``); the key of every per-stream count.
     kind : str
-        What consumes it in the pipeline: ``"journal_box"`` (Welch segments, the track fit) or
-        ``"speed"`` (the speed of the segments).
+        What consumes it in the pipeline: ``"journal_box"`` (Welch segments, the track fit),
+        ``"speed"`` (the speed of the segments) or ``"car_body"`` (measured comfort and
+        identification, :mod:`.car_body`).
     topic : str
         Relative topic of the live node (``journal_box/front/imu``); replay reads it with a
         leading ``/`` by default.
@@ -172,6 +175,44 @@ for _name in ("front", "rear"):
 register(StreamSpec(name="speed", kind="speed", topic="speed", msgtype=TWIST_STAMPED_TYPE,
                     value_field="twist.linear.x", unit="m/s", role=_speed_role,
                     drop_unit=DropUnit.SAMPLES))
+
+
+#: car-body accelerometer streams registered (the length limit of car_body.positions_m)
+MAX_CAR_BODY_CHANNELS = 16
+
+
+def car_body_name(index: int) -> str:
+    """Name (and relative topic) of car-body accelerometer ``index``: ``car_body/imu_<i>``."""
+    return f"car_body/imu_{index}"
+
+
+def _car_body_role(index: int) -> Callable[[Settings], Role]:
+    def role_of(settings: Settings) -> Role:
+        # awaited: a boundary waits for the channel's samples (live = replay), but a silent
+        # channel settles nothing and cannot hold the outputs back beyond the boxes' grace
+        return Role.AWAITED if index < len(settings.car_body.positions_m) else Role.IGNORED
+
+    return role_of
+
+
+def car_body_index(name: str) -> int:
+    """The channel index of a car-body stream name (``car_body/imu_2`` -> 2)."""
+    return int(name.rsplit("_", 1)[1])
+
+
+for _i in range(MAX_CAR_BODY_CHANNELS):
+    register(StreamSpec(name=car_body_name(_i), kind="car_body", topic=car_body_name(_i),
+                        msgtype=IMU_TYPE, value_field="linear_acceleration.z", unit="m/s^2",
+                        role=_car_body_role(_i), drop_unit=DropUnit.SEGMENTS))
+
+
+def active_streams(settings: Settings,
+                   registry: StreamRegistry = REGISTRY) -> tuple[StreamSpec, ...]:
+    """The streams a node subscribes to and a replay reads under ``settings``: every
+    registered stream but the car-body channels beyond ``car_body.positions_m``."""
+    n = len(settings.car_body.positions_m)
+    return tuple(s for s in registry.streams()
+                 if s.kind != "car_body" or car_body_index(s.name) < n)
 
 
 def drain(take: Mapping[str, Callable[[], _T]],
