@@ -33,6 +33,7 @@ DOMAIN_IDS = {
     "test_node_e2e_sim_time": 37,
     "test_node_shutdown": 38,
     "spare": 39,
+    "test_car_body_node": 40,
     # nodes are created, but their callbacks are called directly
     "test_fast_paths": 53,
 }

@@ -65,3 +65,18 @@ def test_car_body_status_levels() -> None:
     assert warn.level == WARN and "6.5 m (1.50)" in warn.message
     nothing = car_body_status("n", _out([math.nan, math.nan]), 0.2)
     assert nothing.level == WARN
+
+
+def test_monitor_shows_measured_beside_predicted() -> None:
+    from beam_comfort_ros.cli.monitor import MonitorState, render
+
+    state = MonitorState()
+    f = validation_fields(_out([2.1, 1.5]))
+    state.validation = validation_from_msg(f.to_msg())
+    state.identified = identified_from_msg(identified_fields(1.0, _ident()).to_msg())
+    text = render(state)
+    assert "car body (accelerometers)" in text
+    row = next(line for line in text.splitlines() if line.strip().startswith("6.500"))
+    assert row.split()[1:] == ["1.000", "1.500", "1.500"]
+    assert "identified structure.first_bending_frequency_hz 9.4  95 % [9.3, 9.5]" in text
+    assert "waiting" not in render(state).split("car body")[1].split("diagnostics")[0]

@@ -20,7 +20,7 @@ from typing import Any, TextIO
 
 CLEAR = "\x1b[H\x1b[2J"
 #: Endings of the node's diagnostic status names ("<node name>: inputs", ...).
-CONCERNS = (": inputs", ": speed", ": fit", ": comfort")
+CONCERNS = (": inputs", ": speed", ": fit", ": comfort", ": car body")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -55,6 +55,9 @@ class MonitorState:
     statuses: dict[str, Any] = field(default_factory=dict)
     diagnostics_stamp_s: float | None = None
     profiles_received: int = 0
+    #: latest comfort/validation (positions, measured, predicted) and car/identified values
+    validation: Any = None
+    identified: dict[str, float] | None = None
 
     @property
     def complete(self) -> bool:
@@ -102,6 +105,9 @@ def render(state: MonitorState) -> str:
     else:
         lines.append("comfort profile: waiting")
     lines.append("")
+    if state.validation is not None:
+        lines.extend(_render_car_body(state))
+        lines.append("")
     if state.statuses:
         lines.append("diagnostics" + (f" @ {state.diagnostics_stamp_s:.3f} s"
                                       if state.diagnostics_stamp_s is not None else ""))
@@ -111,6 +117,22 @@ def render(state: MonitorState) -> str:
     else:
         lines.append("diagnostics: waiting")
     return "\n".join(lines)
+
+
+def _render_car_body(state: MonitorState) -> list[str]:
+    """Measured beside predicted c_I at the car-body accelerometers, and the identified car."""
+    xs, measured, predicted = state.validation
+    lines = ["car body (accelerometers)",
+             f"  {'x [m]':>8}  {'c_I measured':>12}  {'c_I predicted':>13}  {'ratio':>6}"]
+    for x, cm, cp in zip(xs, measured, predicted, strict=False):
+        ratio = cp / cm if math.isfinite(cm) and cm > 0 and math.isfinite(cp) else math.nan
+        lines.append(f"  {x:8.3f}  {_fmt(cm, '.3f'):>12}  {_fmt(cp, '.3f'):>13}  "
+                     f"{_fmt(ratio, '.3f'):>6}")
+    ident = state.identified or {}
+    for name in [n for n in ident if not n.endswith(("_low", "_high"))]:
+        lo, hi = ident.get(f"{name}_low", math.nan), ident.get(f"{name}_high", math.nan)
+        lines.append(f"  identified {name} {_fmt(ident[name])}  95 % [{_fmt(lo)}, {_fmt(hi)}]")
+    return lines
 
 
 class Monitor:
@@ -163,7 +185,21 @@ class Monitor:
             self.state.diagnostics_stamp_s = conversions.seconds_from_stamp(msg.header.stamp)
             self._dirty = True
 
+        from ..ros import car_body_msgs
+
+        def on_validation(msg) -> None:
+            self.state.validation = car_body_msgs.validation_from_msg(msg)
+            self._dirty = True
+
+        def on_identified(msg) -> None:
+            self.state.identified = car_body_msgs.identified_from_msg(msg)
+            self._dirty = True
+
         qos = output_qos()
+        node.create_subscription(JointState, _topic(ns, car_body_msgs.VALIDATION_TOPIC),
+                                 on_validation, qos)
+        node.create_subscription(JointState, _topic(ns, car_body_msgs.IDENTIFIED_TOPIC),
+                                 on_identified, qos)
         node.create_subscription(JointState, _topic(ns, "comfort/profile"), on_profile, qos)
         node.create_subscription(JointState, _topic(ns, "track/estimate"), on_estimate, qos)
         node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, qos)

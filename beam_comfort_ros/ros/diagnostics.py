@@ -179,6 +179,15 @@ def inputs_status(prefix: str, channels: Sequence[ChannelActivity],
         return StatusReport(name, ERROR, f"{' and '.join(quiet)} journal box silent "
                             f"(> {timeout_s:g} s): estimating from the other box only",
                             tuple(values))
+    boxes_long = any(c.streaming_for_s is not None and c.streaming_for_s > timeout_s
+                     for c in boxes)
+    body_quiet = [c.channel for c in channels if c.channel.startswith("car_body/")
+                  and ((c.silent_s is None and boxes_long)
+                       or (c.silent_s is not None and c.silent_s > timeout_s))]
+    if body_quiet:
+        return StatusReport(name, WARN, f"car-body channel {', '.join(body_quiet)} silent "
+                            f"(> {timeout_s:g} s or never heard): no measured comfort there",
+                            tuple(values))
     dropped = {f"{c.channel} {r}": n for c in channels for r, n in c.drops_in_period.items()
                if n}
     if dropped:

@@ -164,6 +164,8 @@ def warm_up_pipeline(settings: Settings) -> None:
         for out in trial.pop_outputs():
             conversions.comfort_profile_msg(out)
             conversions.track_estimate_msg(out)
+        if settings.car_body.positions_m:
+            import scipy.signal  # noqa: F401 (the car-body W_b filter's, ~1 s the first time)
     except Exception:  # noqa: BLE001 (best effort; the real pipeline reports its own errors)
         return
 
@@ -225,7 +227,7 @@ class ComfortNode(Node):
         self.worker_period_s = worker_period_s
         self.diagnostics_period_s = diagnostics_period_s
 
-        specs = registry.streams()
+        specs = registry.active_streams(settings)  # car_body.positions_m is read-only
         self._streams = {s.name: s for s in specs}
         self._buffers = {s.name: _Buffer() for s in specs}
         #: set by the callbacks when a journal-box sample reaches ``_wake_ns`` (the pipeline's
@@ -270,6 +272,14 @@ class ComfortNode(Node):
         qos_out = output_qos()
         self._pub_profile = self.create_publisher(JointState, TOPIC_PROFILE, qos_out)
         self._pub_estimate = self.create_publisher(JointState, TOPIC_ESTIMATE, qos_out)
+        self._pub_validation = self._pub_identified = None
+        if settings.car_body.positions_m:
+            from .car_body_msgs import IDENTIFIED_TOPIC, VALIDATION_TOPIC
+
+            self._pub_validation = self.create_publisher(JointState, VALIDATION_TOPIC,
+                                                         qos_out)
+            self._pub_identified = self.create_publisher(JointState, IDENTIFIED_TOPIC,
+                                                         qos_out)
         from diagnostic_msgs.msg import DiagnosticArray
 
         self._pub_diag = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, qos_out)
@@ -424,6 +434,13 @@ class ComfortNode(Node):
 
         self._pub_profile.publish(conversions.comfort_profile_msg(out))
         self._pub_estimate.publish(conversions.track_estimate_msg(out))
+        if out.car_body is not None and self._pub_validation is not None:
+            from .car_body_msgs import identified_fields, validation_fields
+
+            self._pub_validation.publish(validation_fields(out.car_body).to_msg())
+            assert self._pub_identified is not None
+            self._pub_identified.publish(
+                identified_fields(out.stamp_s, out.car_body.identification).to_msg())
         self._last_output = out
         self.outputs_published += 1
         for listener in self.output_listeners:
@@ -431,7 +448,8 @@ class ComfortNode(Node):
 
     # -- diagnostics -----------------------------------------------------------------------
     def diagnostic_reports(self) -> list[diag.StatusReport]:
-        """The four statuses (inputs, speed, fit, comfort) as of now."""
+        """The statuses (inputs, speed, fit, comfort; car body with car-body channels) as
+        of now."""
         with self._work_lock:
             return self._reports_locked(self._monotonic())
 
@@ -482,6 +500,11 @@ class ComfortNode(Node):
             diag.fit_status(prefix, _fit_snapshot(status, settings), imu_active),
             diag.comfort_status(prefix, _comfort_snapshot(self._last_output)),
         ]
+        if settings.car_body.positions_m:
+            last = self._last_output
+            reports.append(diag.car_body_status(
+                prefix, None if last is None else last.car_body,
+                settings.car_body.validation_tolerance))
         return reports
 
     # -- shutdown --------------------------------------------------------------------------
