@@ -58,6 +58,8 @@ REAR = "journal_box/rear/imu"
 SPEED = "speed"
 DEFAULT_DOMAIN = 51
 SPEED_RATE_HZ = 10.0
+#: positions of the car-body accelerometers with --car-body N (the first N), m
+BODY_POSITIONS_M = (1.5, 6.5, 11.5, 3.25, 9.75)
 #: a trial whose publisher fell behind its schedule by more than this fraction is invalid
 PUBLISHER_SLACK = 0.02
 
@@ -107,8 +109,13 @@ class PublisherReport:
     lateness_max_ms: float
 
 
+def body_topic(i: int) -> str:
+    return f"car_body/imu_{i}"
+
+
 def run_publisher(rate_hz: float, seconds: float, seed: int, match_timeout_s: float,
-                  speed_rate_hz: float = SPEED_RATE_HZ, speed_phase_ms: float = 37.0) -> int:
+                  speed_rate_hz: float = SPEED_RATE_HZ, speed_phase_ms: float = 37.0,
+                  car_body: int = 0) -> int:
     """Publish ``seconds`` of 2 x ``rate_hz`` Imu plus speed; print JSON lines.
 
     Speed samples are stamped ``speed_phase_ms`` after each multiple of their period (so the
@@ -124,7 +131,19 @@ def run_publisher(rate_hz: float, seconds: float, seed: int, match_timeout_s: fl
     from beam_comfort_ros.core.synth import synthesize
 
     n = int(round(rate_hz * seconds))
-    rec = synthesize(seconds=seconds + 1.0, rate_hz=rate_hz, seed=seed)
+    body_values = np.empty((0, n))
+    if car_body:
+        from beam_comfort_ros.core.car_body_synth import synthesize_with_car_body
+        from beam_comfort_ros.core.params import Settings
+
+        car = Settings().replace({"structure.first_bending_frequency_hz": 10.0,
+                                  "suspension.bounce_frequency_hz": 1.2})
+        rec, body = synthesize_with_car_body(car, BODY_POSITIONS_M[:car_body],
+                                             seconds=seconds + 1.0, rate_hz=rate_hz,
+                                             seed=seed)
+        body_values = np.asarray(body.accel_mps2, dtype=float)[:, :n]
+    else:
+        rec = synthesize(seconds=seconds + 1.0, rate_hz=rate_hz, seed=seed)
     front_values = np.asarray(rec.front_mps2, dtype=float)[:n]
     rear_values = np.asarray(rec.rear_mps2, dtype=float)[:n]
     speed_mps = float(np.mean(rec.speed_mps))
@@ -133,6 +152,9 @@ def run_publisher(rate_hz: float, seconds: float, seed: int, match_timeout_s: fl
     try:
         pubs = [node.create_publisher(Imu, FRONT, qos_profile_sensor_data),
                 node.create_publisher(Imu, REAR, qos_profile_sensor_data)]
+        body_pubs = [node.create_publisher(Imu, body_topic(i), qos_profile_sensor_data)
+                     for i in range(car_body)]
+        pubs = pubs + body_pubs
         pub_speed = node.create_publisher(TwistStamped, SPEED, qos_profile_sensor_data)
         deadline = time.monotonic() + match_timeout_s
         while time.monotonic() < deadline and not all(
@@ -163,6 +185,9 @@ def run_publisher(rate_hz: float, seconds: float, seed: int, match_timeout_s: fl
             hi = min(n, lo + chunk)
             fb = cdr.encode_imu_batch(stamps_ns[lo:hi], "journal_box_front", front_values[lo:hi])
             rb = cdr.encode_imu_batch(stamps_ns[lo:hi], "journal_box_rear", rear_values[lo:hi])
+            bb = [cdr.encode_imu_batch(stamps_ns[lo:hi], f"car_body_{i}", body_values[i, lo:hi])
+                  for i in range(car_body)]
+            body_pub = [p.publish for p in body_pubs]
             due = stamps_ns[lo:hi].tolist()
             for j in range(hi - lo):
                 wait_ns = due[j] - clock()
@@ -170,6 +195,8 @@ def run_publisher(rate_hz: float, seconds: float, seed: int, match_timeout_s: fl
                     sleep(wait_ns * 1e-9)
                 pub_f(fb[j])
                 pub_r(rb[j])
+                for i in range(car_body):
+                    body_pub[i](bb[i][j])
                 now = clock()
                 late_ns[lo + j] = now - due[j]
                 while k_speed < speed_n and speed_ns[k_speed] <= now:
@@ -212,7 +239,7 @@ def node_received(node) -> dict[str, int]:
     return {c: int(b.received) + len(b._items) for c, b in node._buffers.items()}
 
 
-def run_subscriber(kind: str) -> int:
+def run_subscriber(kind: str, car_body: int = 0) -> int:
     """Host the node or the bare subscriber; answer ``mark``/``count``/``quit`` on stdin."""
     import rclpy
     from geometry_msgs.msg import TwistStamped
@@ -222,9 +249,15 @@ def run_subscriber(kind: str) -> int:
 
     rclpy.init()
     if kind == "node":
+        from rclpy.parameter import Parameter
+
         from beam_comfort_ros.ros.node import ComfortNode
 
-        node = ComfortNode()
+        overrides = []
+        if car_body:
+            overrides = [Parameter("car_body.positions_m", Parameter.Type.DOUBLE_ARRAY,
+                                   list(BODY_POSITIONS_M[:car_body]))]
+        node = ComfortNode(parameter_overrides=overrides)
 
         def counts() -> dict[str, int]:
             return node_received(node)
@@ -236,6 +269,9 @@ def run_subscriber(kind: str) -> int:
         node.create_subscription(Imu, FRONT, counters["front"], qos, raw=raw)
         node.create_subscription(Imu, REAR, counters["rear"], qos, raw=raw)
         node.create_subscription(TwistStamped, SPEED, counters["speed"], qos)
+        for i in range(car_body):
+            counters[body_topic(i)] = _Counter()
+            node.create_subscription(Imu, body_topic(i), counters[body_topic(i)], qos, raw=raw)
 
         def counts() -> dict[str, int]:
             return {c: k.n for c, k in counters.items()}
@@ -248,12 +284,25 @@ def run_subscriber(kind: str) -> int:
             if cmd in ("mark", "count"):
                 print(json.dumps({"event": cmd, "received": counts(),
                                   "cpu_s": time.process_time(),
-                                  "wall_s": time.monotonic()}), flush=True)
+                                  "wall_s": time.monotonic(),
+                                  "identification": identification_costs(node)}), flush=True)
         os.kill(os.getpid(), signal.SIGINT)
 
     threading.Thread(target=answer, daemon=True).start()
     print(json.dumps({"event": "ready", "pid": os.getpid()}), flush=True)
     return spin_until_stopped(node)
+
+
+def identification_costs(node) -> dict[str, float] | None:
+    """Time the node's car-body identification took per output (ms: mean, max, outputs)."""
+    pipeline = getattr(node, "_pipeline", None)
+    analysis = getattr(pipeline, "car_body", None)
+    costs = getattr(analysis, "identify_seconds", None)
+    if not costs:
+        return None
+    ms = [1e3 * c for c in costs]
+    return {"outputs": len(ms), "mean_ms": sum(ms) / len(ms), "max_ms": max(ms),
+            "p95_ms": sorted(ms)[int(0.95 * (len(ms) - 1))]}
 
 
 def spin_until_stopped(node) -> int:
@@ -351,10 +400,13 @@ class Trial:
     publisher_rate_hz: float
     publisher_late_median_ms: float
     publisher_late_max_ms: float
+    received_body: tuple[int, ...] = ()
+    identification: dict | None = None
 
     @property
     def lost(self) -> int:
-        return 2 * self.sent_per_topic - self.received_front - self.received_rear
+        return ((2 + len(self.received_body)) * self.sent_per_topic - self.received_front
+                - self.received_rear - sum(self.received_body))
 
     @property
     def publisher_kept_up(self) -> bool:
@@ -372,23 +424,30 @@ class Trial:
     def line(self) -> str:
         verdict = "pass" if self.passed else ("publisher behind" if not self.publisher_kept_up
                                               else f"lost {self.lost}")
-        return (f"  {self.kind:4s} 2 x {self.rate_hz:6.0f} Hz for {self.seconds:4.0f} s: "
-                f"received {self.received_front}+{self.received_rear} of "
-                f"2 x {self.sent_per_topic}, CPU {100 * self.cpu_fraction:5.1f} %, "
+        streams = 2 + len(self.received_body)
+        body = "".join(f"+{n}" for n in self.received_body)
+        ident = ""
+        if self.identification:
+            ident = (f", identification {self.identification['mean_ms']:.1f} ms mean / "
+                     f"{self.identification['max_ms']:.1f} ms max per output")
+        return (f"  {self.kind:4s} {streams} x {self.rate_hz:6.0f} Hz for {self.seconds:4.0f} s: "
+                f"received {self.received_front}+{self.received_rear}{body} of "
+                f"{streams} x {self.sent_per_topic}, CPU {100 * self.cpu_fraction:5.1f} %{ident}, "
                 f"publisher {self.publisher_rate_hz:6.0f} Hz (late median "
                 f"{self.publisher_late_median_ms:.2f} ms) -> {verdict}")
 
 
 def run_trial(kind: str, rate_hz: float, seconds: float, env: dict[str, str],
-              seed: int = 1) -> Trial:
+              seed: int = 1, car_body: int = 0) -> Trial:
     """A fresh subscriber host and publisher; count what arrived."""
     me = [sys.executable, str(Path(__file__).resolve())]
-    sub = _Proc(me + ["--role", "subscriber", "--kind", kind], env, stdin=True)
+    body = ["--car-body", str(car_body)]
+    sub = _Proc(me + ["--role", "subscriber", "--kind", kind] + body, env, stdin=True)
     pub = None
     try:
         sub.event("ready", 60.0)
         pub = _Proc(me + ["--role", "publisher", "--rate-hz", f"{rate_hz:g}",
-                          "--seconds", f"{seconds:g}", "--seed", str(seed)], env)
+                          "--seconds", f"{seconds:g}", "--seed", str(seed)] + body, env)
         pub.event("start", 60.0)
         sub.send("mark")
         start = sub.event("mark", 10.0)
@@ -409,7 +468,10 @@ def run_trial(kind: str, rate_hz: float, seconds: float, env: dict[str, str],
         cpu_s=end["cpu_s"] - start["cpu_s"], wall_s=end["wall_s"] - start["wall_s"],
         publisher_rate_hz=float(done["achieved_rate_hz"]),
         publisher_late_median_ms=float(done["lateness_median_ms"]),
-        publisher_late_max_ms=float(done["lateness_max_ms"]))
+        publisher_late_max_ms=float(done["lateness_max_ms"]),
+        received_body=tuple(int(final["received"].get(body_topic(i), 0))
+                            for i in range(car_body)),
+        identification=final.get("identification"))
 
 
 @dataclass(frozen=True)
@@ -479,8 +541,8 @@ def _search_steps(kind: str, *, start_hz: float, step_hz: float, resolution_hz: 
                         confirmed == good, tuple(trials))
 
 
-def search_all(kinds: tuple[str, ...], env: dict[str, str], log, **options
-               ) -> dict[str, SearchResult]:
+def search_all(kinds: tuple[str, ...], env: dict[str, str], log, car_body: int = 0,
+               **options) -> dict[str, SearchResult]:
     """Highest loss-free per-topic rate of each kind (sweep, bisection, confirmation), the
     kinds' trials interleaved so that a change of the machine's load hits them alike."""
     steps = {k: _search_steps(k, **options) for k in kinds}
@@ -489,11 +551,11 @@ def search_all(kinds: tuple[str, ...], env: dict[str, str], log, **options
     while pending:
         for kind in list(pending):
             rate, seconds, retry = pending[kind]
-            t = run_trial(kind, rate, seconds, env)
+            t = run_trial(kind, rate, seconds, env, car_body=car_body)
             log(t.line())
             if retry and not t.passed and t.publisher_kept_up:
                 # the machine is shared: a rate fails only when it fails twice in a row
-                t = run_trial(kind, rate, seconds, env)
+                t = run_trial(kind, rate, seconds, env, car_body=car_body)
                 log(t.line() + " (second try)")
             try:
                 pending[kind] = steps[kind].send(t)
@@ -524,14 +586,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resolution-hz", type=float, default=250.0)
     p.add_argument("--max-hz", type=float, default=10000.0)
     p.add_argument("--skip-search", action="store_true", help="only the 2 x 1 kHz CPU trials")
-    p.add_argument("--out", default=str(ROOT / "docs" / "bench_input_rate.json"))
+    p.add_argument("--car-body", type=int, default=0, metavar="N",
+                   help="also N car-body accelerometer streams car_body/imu_<i> at the same "
+                   f"rate (the node configured with positions {list(BODY_POSITIONS_M)[:3]}...)"
+                   "; writes docs/bench_input_rate_car_body.json by default")
+    p.add_argument("--out", default=None)
     args = p.parse_args(argv)
+    if not 0 <= args.car_body <= len(BODY_POSITIONS_M):
+        p.error(f"--car-body must be in [0, {len(BODY_POSITIONS_M)}]")
+    if args.out is None:
+        args.out = str(ROOT / "docs" / ("bench_input_rate_car_body.json" if args.car_body
+                                        else "bench_input_rate.json"))
     if args.role == "publisher":
         return run_publisher(args.rate_hz, args.seconds, args.seed, match_timeout_s=30.0,
                              speed_rate_hz=args.speed_rate_hz,
-                             speed_phase_ms=args.speed_phase_ms)
+                             speed_phase_ms=args.speed_phase_ms, car_body=args.car_body)
     if args.role == "subscriber":
-        return run_subscriber(args.kind)
+        return run_subscriber(args.kind, args.car_body)
 
     domain = args.domain if args.domain is not None else int(
         os.environ.get("ROS_DOMAIN_ID", DEFAULT_DOMAIN))
@@ -547,14 +618,16 @@ def main(argv: list[str] | None = None) -> int:
         results = search_all(("bare", "node"), env, lambda s: print(s, flush=True),
                              start_hz=args.start_hz, step_hz=args.step_hz,
                              resolution_hz=args.resolution_hz, max_hz=args.max_hz,
-                             sweep_s=sweep_s, confirm_s=confirm_s)
-    print("CPU at 2 x 1 kHz", flush=True)
+                             sweep_s=sweep_s, confirm_s=confirm_s, car_body=args.car_body)
+    streams = 2 + args.car_body
+    print(f"CPU at {streams} x 1 kHz", flush=True)
     cpu = {}
     for kind in ("bare", "bare_raw", "node"):
-        cpu[kind] = run_trial(kind, 1000.0, confirm_s, env)
+        cpu[kind] = run_trial(kind, 1000.0, confirm_s, env, car_body=args.car_body)
         print(cpu[kind].line(), flush=True)
 
-    out: dict = {"machine": info, "domain_id": domain, "sweep_s": sweep_s,
+    out: dict = {"machine": info, "domain_id": domain, "car_body_streams": args.car_body,
+                 "sweep_s": sweep_s,
                  "confirm_s": confirm_s, "resolution_hz": args.resolution_hz,
                  "elapsed_s": time.monotonic() - t_begin,
                  "loadavg_end": " ".join(f"{x:.2f}" for x in os.getloadavg())}

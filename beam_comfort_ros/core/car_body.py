@@ -30,6 +30,8 @@ on how the data were chunked, as for the journal boxes.
 from __future__ import annotations
 
 import math
+import time
+from collections import deque
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 
@@ -141,9 +143,13 @@ class CarBodyAnalysis:
         car to start the identification from.
     speed_fn : callable
         ``speed_fn(start_s, end_s) -> float``: mean speed over a span (m/s), NaN if unknown.
+    clock : callable
+        Seconds of a monotonic clock, for :attr:`identify_seconds` only (the results never
+        depend on it).
     """
 
-    def __init__(self, settings: Settings, speed_fn: SpeedFn) -> None:
+    def __init__(self, settings: Settings, speed_fn: SpeedFn,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
         positions = tuple(settings.car_body.positions_m)
         if not positions:
             raise ParameterError("car_body.positions_m", [], "needs at least one position")
@@ -169,6 +175,9 @@ class CarBodyAnalysis:
         #: identification segments not used, by reason
         self.skipped: dict[str, int] = {}
         self.fit_evaluations = 0
+        self._clock = clock
+        #: time the identification took at each boundary, s (the last 10 000)
+        self.identify_seconds: deque[float] = deque(maxlen=10_000)
 
     def keep_identification(self, old: CarBodyAnalysis) -> None:
         """Carry over ``old``'s cross-spectra, fit in progress and identification (after a
@@ -290,7 +299,9 @@ class CarBodyAnalysis:
         pred_nmv = np.full(n, math.nan)
         if car is not None and spatial_psd is not None and math.isfinite(speed_mps):
             pred_ci, pred_nmv = self._predict(car, speed_mps, spatial_psd, blocks)
+        t0 = self._clock()
         self._identify(t_k)
+        self.identify_seconds.append(self._clock() - t0)
         return CarBodyOutput(t_k, np.asarray(self.positions_m, dtype=float), ci, pred_ci, nmv,
                              pred_nmv, blocks, nseg, self.identification)
 
