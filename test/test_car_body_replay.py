@@ -1,0 +1,78 @@
+"""Replay of a recording with car-body accelerometers: summary.json entries (SPEC 8.2), the
+validation and identified topics, the plot, and car_body.use_identified."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from beam_comfort_ros.cli.main import main
+
+CAR = ["structure.first_bending_frequency_hz=10.5", "structure.loss_factor=0.02",
+       "suspension.bounce_frequency_hz=1.1", "suspension.damping_ratio=0.08"]
+TRUTH = {s.split("=")[0]: float(s.split("=")[1]) for s in CAR}
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cb") / "run"
+    args = ["synth", str(out), "--seconds", "150", "--rate-hz", "500", "--seed", "4",
+            "--body-positions", "1.5,6.5"]
+    for s in CAR:
+        args += ["--set", s]
+    assert main(args) == 0
+    return out
+
+
+def _replay(bag, out, *sets) -> dict:
+    args = ["replay", str(bag), "--out", str(out), "--set", "car_body.positions_m=1.5,6.5"]
+    for s in sets:
+        args += ["--set", s]
+    assert main(args) == 0
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_replay_summary_topics_and_plot(bag, tmp_path) -> None:
+    from beam_comfort_ros.bag.reader import BagReader
+
+    out = tmp_path / "default"
+    summary = _replay(bag, out)
+    final = summary["final"]
+    for key in ("comfort_index_measured", "n_mv_vertical_measured", "n_mv_vertical_predicted",
+                "comfort_index_predicted_car_body", "validation_ratio"):
+        assert len(final[key]) == 2 and all(v > 0 for v in final[key]), key
+    assert final["car_body_positions_m"] == [1.5, 6.5]
+    # the default car is not this one: its prediction is far off (the ratio says so)
+    assert all(r > 1.2 for r in final["validation_ratio"])
+    assert any("beyond 1 +- 0.2" in n for n in summary["notes"])
+    ident = summary["identified"]
+    assert set(ident) == set(TRUTH)
+    for name, truth in TRUTH.items():
+        lo, hi = ident[name]["ci95"]
+        assert lo <= truth <= hi and abs(ident[name]["value"] / truth - 1) < 0.3, name
+    assert summary["inputs"]["/car_body/imu_1"]["messages"] == 75000
+    assert (out / "validation.png").stat().st_size > 1000
+    topics = BagReader(out / "comfort").topics
+    assert topics["/comfort/validation"].message_count == len(summary["timeline"])
+    assert topics["/car/identified"].message_count == len(summary["timeline"])
+    assert "comfort_index_measured" in summary["timeline"][-1]
+
+
+def test_use_identified_brings_the_prediction_to_the_measurement(bag, tmp_path) -> None:
+    summary = _replay(bag, tmp_path / "ident", "car_body.use_identified=true")
+    for r in summary["final"]["validation_ratio"]:
+        assert r == pytest.approx(1.0, abs=0.06)
+    for p, m in zip(summary["final"]["n_mv_vertical_predicted"],
+                    summary["final"]["n_mv_vertical_measured"], strict=True):
+        assert p == pytest.approx(m, rel=0.10)
+    assert not any("beyond" in n for n in summary["notes"])
+
+
+def test_no_car_body_parameters_no_car_body_entries(bag, tmp_path) -> None:
+    assert main(["replay", str(bag), "--out", str(tmp_path / "none"), "--no-plots"]) == 0
+    summary = json.loads((tmp_path / "none" / "summary.json").read_text())
+    assert "identified" not in summary and "comfort_index_measured" not in summary["final"]
+    assert "/car_body/imu_0" not in summary["inputs"]
+    assert not math.isnan(summary["final"]["a_v_m_rad"])
