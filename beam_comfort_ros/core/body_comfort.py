@@ -170,7 +170,7 @@ class WbFilter:
         if x.size == 0:
             return np.empty(0)
         if self._signal is None:
-            import scipy.signal  # only with car-body channels: keeps the replay import light
+            import scipy.signal  # type: ignore[import-untyped]  # only with car-body channels
 
             self._signal = scipy.signal
         if self._zi is None:
@@ -353,7 +353,7 @@ def _quadratic_form(f: NDArray[np.float64], lines: NDArray[np.float64], block_s:
     corr = np.fft.irfft(spec * np.conj(spec), nfft)  # lag m at index m (and nfft - m)
     conv = np.fft.irfft(spec * spec, nfft)            # sum index n at index n
     kern = np.sinc(np.arange(2 * n - 1) * h * block_s) ** 2
-    diff = corr[0] * kern[0] + 2.0 * float(np.dot(corr[1:n], kern[1:n]))
+    diff = float(corr[0] * kern[0]) + 2.0 * float(np.dot(corr[1:n], kern[1:n]))
     total = float(np.dot(conv[:2 * n - 1], kern))
     return max(diff + total, 0.0)
 

@@ -178,9 +178,10 @@ class CrossSpectra:
         # sum over segments of S_xx,seg at the offset frequencies, plain and times the
         # segment's delay factor exp(-i w l / v)
         self.kern_a = np.zeros(self.offset_hz.shape)
-        self.kern_b = np.zeros(self.offset_hz.shape, dtype=complex)
+        self.kern_b: NDArray[np.complex128] = np.zeros(self.offset_hz.shape,
+                                                       dtype=np.complex128)
         self.speeds_mps: list[float] = []
-        self.sxy = np.zeros((npos, nf), dtype=complex)
+        self.sxy: NDArray[np.complex128] = np.zeros((npos, nf), dtype=np.complex128)
         self.syy = np.zeros((npos, nf))
         self.sxx = np.zeros(nf)
 
@@ -212,7 +213,8 @@ class CrossSpectra:
     def h1(self) -> NDArray[np.complex128]:
         """H1 = S_xy / S_xx, (n_positions, n_freq)."""
         with np.errstate(invalid="ignore", divide="ignore"):
-            return self.sxy / self.sxx[None, :]
+            out: NDArray[np.complex128] = self.sxy / self.sxx[None, :]
+        return out
 
     def coherence(self) -> NDArray[np.float64]:
         """|S_xy|^2 / (S_xx S_yy), (n_positions, n_freq)."""
@@ -294,8 +296,9 @@ def _model_h1(problem: _Problem, theta: NDArray[np.float64]) -> NDArray[np.compl
     g0, gl = m.support_transfer_functions(problem.fine_hz)
     g0k = g0[:, problem.gather]                      # (n_pos, n_bins, n_off)
     glk = gl[:, problem.gather]
-    return (np.sum(g0k * problem.kern_a[None], axis=2)
-            + np.sum(glk * problem.kern_b[None], axis=2))
+    out: NDArray[np.complex128] = (np.sum(g0k * problem.kern_a[None], axis=2)
+                                   + np.sum(glk * problem.kern_b[None], axis=2))
+    return out
 
 
 def _residuals(problem: _Problem, theta: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -308,7 +311,7 @@ def _bin_correlation_sandwich(j: NDArray[np.float64], n_pos: int, n_bins: int
     """``J^T C J`` for residuals correlated between neighbouring bins (same position and
     part): ``C`` has 1 on the diagonal, 4/9 one bin apart, 1/36 two apart."""
     jr = j.reshape(n_pos, n_bins, 2, -1)
-    out = np.einsum("pbrk,pbrl->kl", jr, jr)
+    out: NDArray[np.float64] = np.einsum("pbrk,pbrl->kl", jr, jr)
     for lag, rho in ((1, _RHO_ADJACENT), (2, _RHO_SECOND)):
         cross = np.einsum("pbrk,pbrl->kl", jr[:, lag:], jr[:, :-lag])
         out += rho * (cross + cross.T)
