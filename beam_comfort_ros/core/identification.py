@@ -83,9 +83,12 @@ _OVERLAP_VARIANCE = 1.0 + 2.0 * (1.0 / 6.0) ** 2
 _Z95 = 1.959963984540054
 _JACOBIAN_STEP = 1e-4
 #: standard deviation (log scale) added to the random one for what the coherence does not
-#: see: the segment-mean speed of a changing speed, the smeared model, input noise
-#: (f3, eta, f_b, xi_b); from fits of synthetic recordings (test_identification)
-SYSTEMATIC_SD = np.array([0.002, 0.03, 0.002, 0.02])
+#: see: the segment-mean speed of a changing speed, the smeared model, noise on the front
+#: box, a recording made by other means than this model (f3, eta, f_b, xi_b). Fits of
+#: synthetic recordings (test_identification) err by up to 0.1 % on the frequencies, 14 %
+#: on eta and 1 % on xi_b; the allowance is four times the frequencies' and about half the
+#: dampings' worst error.
+SYSTEMATIC_SD = np.array([0.004, 0.05, 0.004, 0.03])
 
 
 @dataclass(frozen=True)
