@@ -123,3 +123,20 @@ def test_identification_over_boundaries(recording) -> None:
     car = ana.car_settings(on)
     assert car.structure.first_bending_frequency_hz == final.values[0].value
     assert ana.car_settings(s) is s
+
+
+def test_pipeline_status_and_drops_list_the_car_body_channels() -> None:
+    from beam_comfort_ros.core.pipeline import ComfortPipeline
+
+    p = ComfortPipeline(Settings().replace({"car_body.positions_m": [1.0]}))
+    t = 1000 + np.arange(4000) / 500
+    x = 9.8 + np.random.default_rng(1).standard_normal(4000)
+    x[100] = np.nan
+    p.push("front", t, x)
+    p.push("car_body/imu_0", t, x)
+    p.push("car_body/imu_1", t[:10], x[:10])  # beyond car_body.positions_m
+    st = p.status()
+    assert list(st.channels) == ["front", "rear", "car_body/imu_0"]
+    assert st.channels["car_body/imu_0"].samples_flagged == {"nan": 1}
+    assert p.drops["car_body/imu_0"] == p.drops["front"] == {"nan": 1}
+    assert "car_body/imu_1" not in p.drops

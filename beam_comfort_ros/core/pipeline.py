@@ -417,7 +417,7 @@ class ComfortPipeline:
         welches = {**self._welch, **self._body_welch}
         for c in (*CHANNELS, *self._body_welch):
             w = welches[c]
-            flagged = merge_counts(self._old_flagged[c], w.samples_flagged)
+            flagged = merge_counts(self._old_flagged.get(c, {}), w.samples_flagged)
             chans[c] = ChannelStatus(last_stamp_s=w.last_stamp_s, sample_rate_hz=w.fs_hz,
                                      samples_used=w.samples_used, samples_in=w.samples_in,
                                      segments=w.segments_out, drops=drops[c],
