@@ -116,3 +116,19 @@ def test_fit_as_steps_equals_the_fit_and_warm_start_continues() -> None:
     assert stop.value.value.values == direct.values and n > 10
     again = identify(cs, Settings(), start=direct.theta, max_iterations=3)
     assert again.values[0].value == pytest.approx(direct.values[0].value, rel=1e-4)
+
+
+@pytest.mark.parametrize("over", [{}, {"structure.damping_model": "viscous"},
+                                  {"structure.rigid": True}, {"structure.flexible_modes": 20}])
+def test_transfer_model_closed_form_equals_the_solved_model(over) -> None:
+    from beam_comfort_ros.core.model import TransferModel
+
+    s = Settings().replace(over)
+    f = np.concatenate([[0.0], np.linspace(0.01, 200.0, 4000)])  # f = 0: the solve fallback
+    a = CarBodyModel(s.car, s.suspension, s.structure, [0, 3.1, 6.5, 13], 30.0)
+    b = TransferModel(s.car, s.suspension, s.structure, [0, 3.1, 6.5, 13], 30.0)
+    for x, y in zip(a.support_transfer_functions(f), b.support_transfer_functions(f),
+                    strict=True):
+        np.testing.assert_allclose(y, x, rtol=1e-10, atol=0)
+    with pytest.raises(NotImplementedError):
+        b.weighted_response_power(80.0)

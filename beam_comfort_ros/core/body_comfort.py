@@ -345,9 +345,8 @@ def _quadratic_form(f: NDArray[np.float64], lines: NDArray[np.float64], block_s:
     lo = np.floor(pos).astype(np.int64)
     frac = pos - lo
     n = int(lo.max()) + 2
-    grid = np.zeros(n)
-    np.add.at(grid, lo, lines * (1.0 - frac))
-    np.add.at(grid, lo + 1, lines * frac)
+    grid = (np.bincount(lo, weights=lines * (1.0 - frac), minlength=n)
+            + np.bincount(lo + 1, weights=lines * frac, minlength=n))
     nfft = 1 << int(math.ceil(math.log2(2 * n)))
     spec = np.fft.rfft(grid, nfft)
     corr = np.fft.irfft(spec * np.conj(spec), nfft)  # lag m at index m (and nfft - m)

@@ -49,6 +49,7 @@ from collections.abc import Generator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import DataError, ParameterError
@@ -297,10 +298,12 @@ def _model_h1(problem: _Problem, theta: NDArray[np.float64]) -> NDArray[np.compl
     m = TransferModel(s.car, s.suspension, s.structure, problem.positions_m,
                       s.comfort.f_max_hz)
     g0, gl = m.support_transfer_functions(problem.fine_hz)
-    g0k = g0[:, problem.gather]                      # (n_pos, n_bins, n_off)
-    glk = gl[:, problem.gather]
-    out: NDArray[np.complex128] = (np.sum(g0k * problem.kern_a[None], axis=2)
-                                   + np.sum(glk * problem.kern_b[None], axis=2))
+    n_off = problem.kern_a.shape[1]
+    # windows of the fine grid around each bin (views, no copies): (n_pos, n_bins, n_off)
+    g0k = sliding_window_view(g0, n_off, axis=1)[:, ::_OFFSETS_PER_BIN]
+    glk = sliding_window_view(gl, n_off, axis=1)[:, ::_OFFSETS_PER_BIN]
+    out: NDArray[np.complex128] = (np.einsum("pkj,kj->pk", g0k, problem.kern_a)
+                                   + np.einsum("pkj,kj->pk", glk, problem.kern_b))
     return out
 
 

@@ -431,8 +431,10 @@ class CarBodyModel:
 class TransferModel(CarBodyModel):
     """The car's transfer functions only: no comfort grid and no resonance search.
 
-    Cheap to build (for fits that evaluate many cars); :meth:`support_transfer_functions`
-    and :meth:`transfer_function` at given frequencies are those of :class:`CarBodyModel`.
+    Cheap to build and to evaluate (for fits that evaluate many cars): no grid, and the
+    transfer functions in closed form (Sherman-Morrison) instead of a batched solve;
+    :meth:`support_transfer_functions` and :meth:`transfer_function` equal those of
+    :class:`CarBodyModel` to about 1e-11 relative.
     The comfort methods need the integration grid and are not available.
     """
 
@@ -444,6 +446,43 @@ class TransferModel(CarBodyModel):
 
     def weighted_response_power(self, speed_mps: float) -> NDArray[np.float64]:
         raise NotImplementedError("TransferModel has no comfort grid: use CarBodyModel")
+
+    def _responses(self, freq_hz: NDArray[np.float64]
+                   ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+        """:meth:`CarBodyModel._responses` in closed form (equal to about 1e-11 relative).
+
+        The modes are symmetric (``W(l) = W(0)``) or antisymmetric (``W(l) = -W(0)``) about
+        mid-car, and A couples only modes of one class, so D splits into two blocks. In a
+        block ``A = 2 w w^T`` (``w`` = the block's ``W0``) and the rest of D is diagonal
+        (``d_i``), so ``D^{-1} w = (w / d) / (1 + 2 (k + i w c) sum w_i^2 / d_i)``
+        (Sherman-Morrison), for every frequency at once; frequencies where a ``d_i`` vanishes
+        (a rigid mode at f = 0) are solved by ``numpy.linalg.solve`` instead.
+        """
+        omega = 2.0 * np.pi * freq_hz
+        n_pos = self.positions_m.size
+        p0 = np.zeros((n_pos, omega.size), dtype=complex)
+        pl = np.zeros_like(p0)
+        ks = self.k_n_m + 1j * omega * self.c_n_s_m
+        for idx, sign in ((self._sym, 1.0), (self._anti, -1.0)):
+            if idx.size == 0:
+                continue
+            w = self._w0[idx]
+            diag = (self._k_modal[None, idx] + 1j * omega[:, None] * self._c_modal[None, idx]
+                    - omega[:, None] ** 2 * self.masses[None, idx])  # (n_freq, n_block)
+            singular = np.any(diag == 0.0, axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                wd = w[None, :] / diag
+                g = wd / (1.0 + 2.0 * ks[:, None] * np.sum(w[None, :] * wd, axis=1,
+                                                            keepdims=True))
+            if np.any(singular):
+                d = self._block_matrices(omega[singular], idx)
+                rhs = np.broadcast_to(w.astype(complex)[None, :, None],
+                                      (int(np.sum(singular)), idx.size, 1))
+                g[singular] = np.linalg.solve(d, rhs)[:, :, 0]
+            part = self._shapes_c[:, idx] @ g.T  # (n_pos, n_freq)
+            p0 += part
+            pl += sign * part
+        return p0 * ks[None, :], pl * ks[None, :]
 
 
 @lru_cache(maxsize=32)
