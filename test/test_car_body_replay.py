@@ -76,3 +76,15 @@ def test_no_car_body_parameters_no_car_body_entries(bag, tmp_path) -> None:
     assert "identified" not in summary and "comfort_index_measured" not in summary["final"]
     assert "/car_body/imu_0" not in summary["inputs"]
     assert not math.isnan(summary["final"]["a_v_m_rad"])
+
+
+def test_demo_car_body_part_prints_measured_beside_predicted(tmp_path, capsys) -> None:
+    from beam_comfort_ros.cli.demo import run_car_body_demo
+
+    assert run_car_body_demo(tmp_path, seconds=100.0) == 0
+    text = capsys.readouterr().out
+    assert "measured beside predicted c_I" in text and "identified car" in text
+    rows = [line.split() for line in text.splitlines() if line.strip().startswith("6.50")]
+    measured, configured, identified = (float(v) for v in rows[0][1:4])
+    assert abs(identified / measured - 1) < 0.06 < abs(configured / measured - 1)
+    assert "identified structure.first_bending_frequency_hz = 10.5" in text

@@ -9,7 +9,12 @@ printed: the final A_v with its 95 % interval against the recording's true A_v, 
 table with EN 12299 classes. Logs go to ``DIR/live``.
 
 Model part: prints the predicted comfort profile (position, c_I, EN 12299 class) and writes
-the paper's figures to ``DIR/figures``. :func:`format_profile_table` and
+the paper's figures to ``DIR/figures``.
+
+Car-body part: a synthetic recording with car-body accelerometers of a car unlike the
+configured one is replayed twice (configured car, ``car_body.use_identified``); measured
+and predicted c_I and N_MV are printed side by side with the identified car
+(``DIR/car_body``). :func:`format_profile_table` and
 :func:`print_profile` are the reusable parts.
 """
 
@@ -82,6 +87,52 @@ def run_model_demo(out_dir: Path | None, stream: TextIO | None = None) -> int:
         fig_dir = Path(out_dir) / "figures"
         written = write_figures(fig_dir)
         print(f"wrote {len(written)} figures to {fig_dir}", file=stream or sys.stdout)
+    return 0
+
+
+#: The car of the car-body part: unlike the paper's (f3, eta, f_b, xi_b all changed).
+CAR_BODY_DEMO_CAR = {"structure.first_bending_frequency_hz": 10.5, "structure.loss_factor": 0.02,
+                     "suspension.bounce_frequency_hz": 1.1, "suspension.damping_ratio": 0.08}
+CAR_BODY_DEMO_POSITIONS_M = (1.5, 6.5, 11.5)
+
+
+def run_car_body_demo(out_dir: Path, stream: TextIO | None = None,
+                      seconds: float = 150.0) -> int:
+    """Car-body accelerometers: a synthetic recording of a car unlike the configured one,
+    replayed with the configured car and with ``car_body.use_identified``; prints measured
+    beside predicted c_I and the identified car against the truth."""
+    from ..core.car_body_synth import synthesize_with_car_body
+    from .replay import replay
+    from .synth import write_bag
+
+    out = stream if stream is not None else sys.stdout
+    truth = Settings().replace(CAR_BODY_DEMO_CAR)
+    rec, body = synthesize_with_car_body(truth, CAR_BODY_DEMO_POSITIONS_M, seconds=seconds,
+                                         rate_hz=500.0, seed=12)
+    bag = write_bag(rec, Path(out_dir) / "car_body_bag", overwrite=True, body=body)
+    base = Settings().replace({"car_body.positions_m": CAR_BODY_DEMO_POSITIONS_M})
+    runs = {}
+    for label, use in (("configured car", False), ("identified car", True)):
+        runs[label] = replay(bag, Path(out_dir) / f"car_body_{'ident' if use else 'config'}",
+                             base.replace({"car_body.use_identified": use}),
+                             plots=False).summary
+    final = runs["configured car"]["final"]
+    print("Car-body accelerometers: measured beside predicted c_I (synthetic car f3 = "
+          "10.5 Hz, eta = 0.02, f_b = 1.1 Hz, xi_b = 0.08; configured: the paper's)", file=out)
+    print(f"  {'x [m]':>6}  {'measured':>9}  {'configured car':>14}  {'identified car':>14}  "
+          f"{'N_MV measured':>13}  {'N_MV predicted':>14}", file=out)
+    ident_final = runs["identified car"]["final"]
+    for i, x in enumerate(CAR_BODY_DEMO_POSITIONS_M):
+        print(f"  {x:6.2f}  {final['comfort_index_measured'][i]:9.3f}  "
+              f"{final['comfort_index_predicted_car_body'][i]:14.3f}  "
+              f"{ident_final['comfort_index_predicted_car_body'][i]:14.3f}  "
+              f"{ident_final['n_mv_vertical_measured'][i]:13.3f}  "
+              f"{ident_final['n_mv_vertical_predicted'][i]:14.3f}", file=out)
+    for name, entry in runs["identified car"]["identified"].items():
+        lo, hi = entry["ci95"]
+        value = "not identified: " + entry["reason"] if entry["value"] is None else (
+            f"{entry['value']:.4g}  95 % [{lo:.4g}, {hi:.4g}]")
+        print(f"  identified {name} = {value}  (true {CAR_BODY_DEMO_CAR[name]:g})", file=out)
     return 0
 
 
@@ -278,7 +329,9 @@ def run(args: argparse.Namespace) -> int:
         code = run_live_demo(bag, out_dir / "live", args.rate, true_a_v)
         print()
     model_code = run_model_demo(None if args.no_figures else out_dir)
-    return code or model_code
+    print()
+    body_code = run_car_body_demo(out_dir / "car_body")
+    return code or model_code or body_code
 
 
 def register(sub: argparse._SubParsersAction) -> None:
