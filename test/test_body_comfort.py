@@ -38,9 +38,14 @@ def test_digital_wb_matches_the_analog_magnitude(fs: float, tol_band: float,
     np.testing.assert_allclose(np.abs(h), np.abs(wb([0.4, 1.0])), rtol=1e-4)
 
 
-def test_digital_wb_needs_a_rate_above_its_band_limit() -> None:
-    with pytest.raises(ParameterError, match="fs_hz=150.*above 200 Hz"):
-        weighting_sos(150.0)
+def test_digital_wb_at_low_rates_leaves_out_the_band_limit() -> None:
+    with pytest.raises(ParameterError, match="fs_hz=50.0.*above 64 Hz"):
+        weighting_sos(50.0)
+    sos = weighting_sos(200.0)  # f2 = 100 Hz = Nyquist: no band-limiting section
+    assert sos.shape == (3, 6) and weighting_sos(500.0).shape == (4, 6)
+    f = np.linspace(0.5, 30.0, 300)
+    ratio = np.abs(sos_response(sos, f, 200.0)) / np.abs(wb(f))
+    assert np.max(np.abs(ratio - 1.0)) < 0.05  # 4.5 % low at 30 Hz: warping of H_t
 
 
 def test_wb_filter_is_streaming_and_starts_without_a_gravity_transient() -> None:

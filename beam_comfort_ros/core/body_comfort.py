@@ -101,25 +101,31 @@ def weighting_sos(fs_hz: float, coeffs: WeightingCoefficients = WB) -> NDArray[n
 
     Each analog section of :func:`.weighting.weighting_response` is mapped by the bilinear
     transform prewarped at its own corner (f1, f2, f4, and sqrt(f5 f6) for the step), so
-    that the corners stay where they are; the gain K goes into the first section.
+    that the corners stay where they are; the gain K goes into the first section. At a
+    sample rate of at most twice the band limit f2 (100 Hz for W_b) the band-limiting
+    low-pass cannot be realised and is left out (the sampling limits the band instead; at
+    30 Hz it weighs 0.995).
 
     Raises
     ------
     ParameterError
-        If the sample rate does not exceed twice the highest corner frequency.
+        If the sample rate is not above four times the highest other corner frequency.
     """
-    if not (math.isfinite(fs_hz) and fs_hz > 2.0 * coeffs.f2_hz):
-        raise ParameterError("fs_hz", fs_hz, f"a digital W_b needs a sample rate above "
-                             f"{2.0 * coeffs.f2_hz:g} Hz (twice its {coeffs.f2_hz:g} Hz "
-                             "band limit)")
+    fs_hz = float(fs_hz)
+    top = max(coeffs.f1_hz, coeffs.f4_hz, coeffs.f6_hz or 0.0)
+    if not (math.isfinite(fs_hz) and fs_hz > 4.0 * top):
+        raise ParameterError("fs_hz", fs_hz, f"a digital weighting needs a sample rate above "
+                             f"{4.0 * top:g} Hz")
     w1, w2, w3, w4 = (2.0 * math.pi * v for v in (coeffs.f1_hz, coeffs.f2_hz, coeffs.f3_hz,
                                                    coeffs.f4_hz))
     sections = [
         _bilinear_section((1.0, 0.0, 0.0), (1.0, w1 / coeffs.q1, w1 * w1), w1, fs_hz),
-        _bilinear_section((0.0, 0.0, w2 * w2), (1.0, w2 / coeffs.q2, w2 * w2), w2, fs_hz),
         _bilinear_section((0.0, 1.0 / w3, 1.0), (1.0 / (w4 * w4), 1.0 / (coeffs.q4 * w4), 1.0),
                           w4, fs_hz),
     ]
+    if fs_hz > 2.0 * coeffs.f2_hz:
+        sections.insert(1, _bilinear_section((0.0, 0.0, w2 * w2), (1.0, w2 / coeffs.q2, w2 * w2),
+                                             w2, fs_hz))
     if coeffs.f5_hz is not None and coeffs.f6_hz is not None:
         w5, w6 = 2.0 * math.pi * coeffs.f5_hz, 2.0 * math.pi * coeffs.f6_hz
         assert coeffs.q5 is not None and coeffs.q6 is not None
@@ -151,7 +157,7 @@ class WbFilter:
     Parameters
     ----------
     fs_hz : float
-        Sample rate, Hz (> 200 Hz).
+        Sample rate, Hz (> 64 Hz; at most 200 Hz leaves out W_b's 100 Hz band limit).
     """
 
     def __init__(self, fs_hz: float) -> None:
