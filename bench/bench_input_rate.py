@@ -30,6 +30,13 @@ bounded by the publisher).
 Goals: node rate >= 90 % of the bare subscriber's; CPU at 2 x 1 kHz <= 1.2 x the bare
 subscriber's. Writes ``docs/bench_input_rate.json`` and prints a table.
 
+``--car-body N`` adds N car-body accelerometer streams (``car_body/imu_<i>``, synthetic
+channels of a car with f3 = 10 Hz, f_b = 1.2 Hz) at the journal boxes' rate: the publisher
+sends them, the bare subscriber subscribes to them too, the node is configured with their
+positions; the node also reports the car-body identification's time per output
+(``identify_seconds``). Goals: the same ratios on the 2 + N streams, identification <= 20 ms
+per output. Writes ``docs/bench_input_rate_car_body.json``.
+
 Run: ``ROS_DOMAIN_ID=51 .venv/bin/python bench/bench_input_rate.py`` (about 5 minutes;
 ``--quick`` for a 2-minute rough run).
 """
@@ -590,6 +597,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="also N car-body accelerometer streams car_body/imu_<i> at the same "
                    f"rate (the node configured with positions {list(BODY_POSITIONS_M)[:3]}...)"
                    "; writes docs/bench_input_rate_car_body.json by default")
+    p.add_argument("--cpu-seconds", type=float, default=None, metavar="T",
+                   help="length of the CPU trials (default: the confirmation length; with "
+                   "--car-body give 90 or more: the identification starts after 40 s of data)")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
     if not 0 <= args.car_body <= len(BODY_POSITIONS_M):
@@ -622,8 +632,9 @@ def main(argv: list[str] | None = None) -> int:
     streams = 2 + args.car_body
     print(f"CPU at {streams} x 1 kHz", flush=True)
     cpu = {}
+    cpu_s = confirm_s if args.cpu_seconds is None else args.cpu_seconds
     for kind in ("bare", "bare_raw", "node"):
-        cpu[kind] = run_trial(kind, 1000.0, confirm_s, env, car_body=args.car_body)
+        cpu[kind] = run_trial(kind, 1000.0, cpu_s, env, car_body=args.car_body)
         print(cpu[kind].line(), flush=True)
 
     out: dict = {"machine": info, "domain_id": domain, "car_body_streams": args.car_body,
@@ -646,7 +657,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{100 * ratio:.0f} % (goal >= 90 %: {'met' if ratio >= 0.9 else 'not met'})")
     cpu_ratio = cpu["node"].cpu_fraction / cpu["bare"].cpu_fraction
     out["cpu_ratio_2x1khz"] = cpu_ratio
-    print(f"  CPU at 2 x 1 kHz: node {100 * cpu['node'].cpu_fraction:.1f} %, bare "
+    ident = cpu["node"].identification
+    if ident:
+        out["identification_ms_per_output"] = ident
+        print(f"  identification per output (node, {ident['outputs']} outputs): mean "
+              f"{ident['mean_ms']:.1f} ms, p95 {ident['p95_ms']:.1f} ms, max "
+              f"{ident['max_ms']:.1f} ms (goal <= 20 ms)")
+    print(f"  CPU at {streams} x 1 kHz: node {100 * cpu['node'].cpu_fraction:.1f} %, bare "
           f"{100 * cpu['bare'].cpu_fraction:.1f} % of a core: {cpu_ratio:.2f} x "
           f"(goal <= 1.2 x: {'met' if cpu_ratio <= 1.2 else 'not met'})")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
