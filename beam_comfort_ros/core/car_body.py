@@ -257,7 +257,14 @@ class CarBodyAnalysis:
         """``settings`` with the identified car where identified and ``use_identified`` set."""
         if not settings.car_body.use_identified or self.identification is None:
             return settings
-        return settings.replace(self.identification.settings_values())
+        values = {}
+        for name, value in self.identification.settings_values().items():
+            try:
+                settings.replace({name: value})
+            except ParameterError:
+                continue  # outside the parameter's range: keep the configured value
+            values[name] = value
+        return settings.replace(values)
 
     def boundary(self, t_k: float, car: Settings | None = None, speed_mps: float = math.nan,
                  spatial_psd: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None
