@@ -38,6 +38,10 @@ def test_node_outputs_equal_pipeline_with_car_body(ros_context, recording) -> No
         Parameter("car_body.positions_m", Parameter.Type.DOUBLE_ARRAY, POSITIONS)])
     try:
         assert node._settings.car_body.positions_m == tuple(POSITIONS)
+        from rcl_interfaces.msg import ParameterType
+
+        described = node.describe_parameter("car_body.positions_m")
+        assert described.type == ParameterType.PARAMETER_DOUBLE_ARRAY and described.read_only
         subs = node.input_subscriptions
         assert {"car_body/imu_0", "car_body/imu_1"} <= set(subs)
         assert "car_body/imu_2" not in subs

@@ -33,7 +33,13 @@ def test_descriptors_follow_the_table(ros_context) -> None:
                  "float_array": ParameterType.PARAMETER_DOUBLE_ARRAY}
         for name, spec in PARAMETERS.items():
             d = node.describe_parameter(name)
-            assert d.type == types[spec.kind], name
+            if spec.kind == "float_array" and spec.default == ():
+                # rclpy infers the type of an empty list as a byte array (it has no way to
+                # declare an empty double array); car_body.positions_m is read-only, and a
+                # value given at start-up (-p, params file) declares it as double[]
+                assert d.type == ParameterType.PARAMETER_BYTE_ARRAY, name
+            else:
+                assert d.type == types[spec.kind], name
             assert d.description.startswith(spec.description), name
             if spec.unit:
                 assert f"[{spec.unit}]" in d.description, name

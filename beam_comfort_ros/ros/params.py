@@ -74,10 +74,6 @@ def descriptor_for(spec: ParameterSpec) -> ParameterDescriptor:
         description=f"{spec.description}{unit}",
         read_only=spec.read_only,
     )
-    if spec.kind == "float_array" and spec.length[0] == 0:
-        # an empty default ([] of car_body.positions_m) would be declared a byte array by
-        # rclpy's type inference; the values are checked against the table all the same
-        d.dynamic_typing = True
     lo, hi = spec.minimum, spec.maximum
     if spec.kind == "float" and lo is not None and hi is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
