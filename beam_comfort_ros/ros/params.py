@@ -146,7 +146,9 @@ def declare_all(node: Node, defaults: Settings | None = None) -> Settings:
     _widen_overrides(node)
     overrides = getattr(node, "_parameter_overrides", None)
     if isinstance(overrides, dict):
-        given = {name: p.value for name, p in overrides.items() if name in PARAMETERS}
+        # an empty list in a params file arrives without a type (value None): the default
+        given = {name: p.value for name, p in overrides.items()
+                 if name in PARAMETERS and p.value is not None}
         settings = defaults.replace(given)
         node.declare_parameters(
             "",
