@@ -224,6 +224,7 @@ class BlockRms:
         self.block_s = float(block_s)
         self._t = np.empty(0)
         self._y2 = np.empty(0)  # squared weighted samples
+        self._chunks: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
         self.dt_s: float | None = None
 
     def push(self, stamps_s: ArrayLike, weighted: ArrayLike) -> None:
@@ -238,13 +239,22 @@ class BlockRms:
         if self.dt_s is None and (self._t.size + t.size) >= 2:
             both = np.concatenate([self._t, t])
             self.dt_s = float(np.median(np.diff(both[:65])))
-        self._y2 = np.concatenate([self._y2, y * y])
-        self._t = np.concatenate([self._t, t])
-        keep_from = self._t[-1] - self.window_s - 2.0 * self.block_s
-        cut = int(np.searchsorted(self._t, keep_from))
-        if cut > 4096:
-            self._t = self._t[cut:]
-            self._y2 = self._y2[cut:]
+            self._t, self._y2 = both, np.concatenate([self._y2, y * y])
+            return
+        # chunks are joined when the blocks are asked for (once per output), not per push
+        self._chunks.append((t, y * y))
+
+    def _join(self) -> None:
+        if self._chunks:
+            self._t = np.concatenate([self._t, *(c[0] for c in self._chunks)])
+            self._y2 = np.concatenate([self._y2, *(c[1] for c in self._chunks)])
+            self._chunks = []
+        if self._t.size:
+            keep_from = self._t[-1] - self.window_s - 2.0 * self.block_s
+            cut = int(np.searchsorted(self._t, keep_from))
+            if cut > 4096:
+                self._t = self._t[cut:]
+                self._y2 = self._y2[cut:]
 
     def block_rms(self, end_s: float) -> NDArray[np.float64]:
         """Rms of each complete block ``(end - k T, end - (k - 1) T]`` in the window, newest
@@ -252,6 +262,7 @@ class BlockRms:
 
         The sums are taken over the stored squares at each call (not from a running sum),
         so they do not depend on how the samples were chunked."""
+        self._join()
         if self.dt_s is None or self._t.size < 2:
             return np.empty(0)
         n_blocks = int(math.floor(self.window_s / self.block_s + 1e-9))

@@ -255,7 +255,9 @@ class ComfortNode(Node):
         self._raw: set[str] = set()
         for spec in specs:
             buf = self._buffers[spec.name]
-            settles = spec.role(settings) is Role.SETTLES
+            # the car-body channels wake the worker by stamp, like the boxes: woken by
+            # every sample, the worker would run thousands of times a second
+            settles = spec.role(settings) is Role.SETTLES or spec.kind == "car_body"
             cls = _MESSAGE_CLASSES[spec.msgtype]
             if raw_imu and spec.msgtype == IMU_TYPE:
                 self._raw.add(spec.name)
