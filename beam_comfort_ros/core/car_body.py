@@ -58,8 +58,8 @@ from .identification import (
 from .params import Settings
 from .welch import GAP_FACTOR, WelchSegment
 
-#: model evaluations of the identification per output boundary (about 2.5 ms each)
-EVALS_PER_OUTPUT = 4
+#: model evaluations of the identification per output boundary (about 1 ms each)
+EVALS_PER_OUTPUT = 2
 #: upper end of the predicted N_MV's integral (W_b's band limit f2), Hz
 N_MV_F_MAX_HZ = 100.0
 
