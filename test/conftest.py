@@ -34,6 +34,7 @@ DOMAIN_IDS = {
     "test_node_shutdown": 38,
     "spare": 39,
     "test_param_cli": 40,
+    "test_car_body_node": 41,
     # nodes are created, but their callbacks are called directly
     "test_fast_paths": 53,
 }

@@ -45,6 +45,7 @@ from typing import TYPE_CHECKING, Any
 from ..core import streams as registry
 from ..core.errors import BagError, ParameterError
 from ..core.jsonsafe import json_safe_dict
+from . import car_body_report
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..core.params import Settings
@@ -104,7 +105,7 @@ def load_settings(params: str | None, assignments: list[str]) -> Settings:
 
 #: what replay writes into its output directory (removed first by ``--overwrite``)
 OUTPUT_NAMES = ("summary.json", "comfort", "comfort_heatmap.png", "a_v.png", "report.html",
-                "sections.csv", "sections.geojson", "along_line.png")
+                "sections.csv", "sections.geojson", "along_line.png", "validation.png")
 
 
 def check_out_dir(out: str | Path, overwrite: bool) -> None:
@@ -351,7 +352,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
         jobs = default_jobs(reader.message_count)
     chosen = {"front": front_topic, "rear": rear_topic, "speed": speed_topic}
     inputs = {}
-    for spec in registry.streams():
+    for spec in registry.active_streams(settings):
         topic = chosen.get(spec.name, spec.bag_topic)
         inputs[topic] = _Input(topic, spec.msgtype, spec.name)
     # GNSS fixes: read by replay only (the sections' positions), not a registered stream
@@ -420,6 +421,11 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     writer = BagWriter(out / "comfort", overwrite=True)
     writer.add_topic(PROFILE_TOPIC, "sensor_msgs/msg/JointState")
     writer.add_topic(ESTIMATE_TOPIC, "sensor_msgs/msg/JointState")
+    if settings.car_body.positions_m:
+        from ..ros import car_body_msgs
+
+        writer.add_topic(car_body_report.VALIDATION_BAG_TOPIC, "sensor_msgs/msg/JointState")
+        writer.add_topic(car_body_report.IDENTIFIED_BAG_TOPIC, "sensor_msgs/msg/JointState")
 
     def emit(more_to_come: Collection[str] = ()) -> None:
         for output in pipeline.pop_outputs(more_to_come):
@@ -430,6 +436,14 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                          log_ns)
             writer.write(ESTIMATE_TOPIC, conversions.track_estimate_fields(output).to_cdr(),
                          log_ns)
+            body = output.car_body
+            if body is not None:
+                writer.write(car_body_report.VALIDATION_BAG_TOPIC,
+                             car_body_msgs.validation_fields(body).to_cdr(), log_ns)
+                writer.write(car_body_report.IDENTIFIED_BAG_TOPIC,
+                             car_body_msgs.identified_fields(output.stamp_s,
+                                                             body.identification).to_cdr(),
+                             log_ns)
 
     total = sum(reader.topics[t].message_count for t in inputs if t in reader.topics)
     done = 0
@@ -547,8 +561,19 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     timeline = [{"stamp_s": o.stamp_s, "a_v_m_rad": o.estimate.a_v_m_rad,
                  "a_v_ci95": list(o.estimate.a_v_ci95), "speed_mps": o.estimate.speed_mps,
                  "comfort_index": np.asarray(o.comfort_index).tolist(),
-                 **along_line_files.timeline_fields(o)} for o in outputs]
+                 **along_line_files.timeline_fields(o),
+                 **car_body_report.timeline_entries(o.car_body)} for o in outputs]
     notes.extend(along_line_files.notes(outputs))
+    identified = None
+    analysis = pipeline.car_body
+    if settings.car_body.positions_m:
+        last_body = outputs[-1].car_body if outputs else None
+        final.update(car_body_report.final_entries(last_body, settings.car_body.positions_m))
+        notes.extend(car_body_report.notes(last_body,
+                                           settings.car_body.validation_tolerance))
+        # the fit in progress is finished: the car identified from the whole recording
+        identified = car_body_report.identified_entry(
+            analysis.finish() if analysis is not None else None)
     data_s = reader.duration_ns * 1e-9
     summary = {
         "positions_m": positions,
@@ -556,6 +581,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         "timeline": timeline,
         "inputs": inputs_json,
         "parameters": settings.to_flat(),
+        **({"identified": identified} if identified is not None else {}),
         "bag": {"path": str(bag), "files": [str(f) for f in reader.files],
                 "messages": reader.message_count, "duration_s": data_s,
                 "start_time_ns": reader.start_time_ns,
@@ -573,6 +599,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     wall = time.perf_counter() - t_start
     if plots and outputs:
         report.write_plots(out, written)
+        car_body_report.write_validation_plot(out, outputs)
     along_line_files.write_files(out, outputs, settings.sections.length_m, plots)
     if write_html:
         report.write_report(out, written, baseline_dir=baseline, figures=plots)
