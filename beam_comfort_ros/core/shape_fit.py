@@ -378,25 +378,27 @@ class ShapeFit:
 
 def _score_fit(cells: CellSpectrum, model: LogModel, theta0: NDArray[np.float64],
                bounds: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
-               iterations: int = 50) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+               iterations: int = 50) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                              NDArray[np.float64]]:
     """Fisher scoring of ``sum n (eta + R e^-eta)``, ``eta = log m - log g``; returns
-    ``(theta, fisher information)`` (unscaled)."""
+    ``(theta, fisher information (unscaled), log m at theta)``.
+
+    The model is evaluated once per trial point: an accepted trial point's ``log m``,
+    Jacobian and ``R e^-eta`` are those of the next step."""
     om, n, ratio = cells.omega_rad_m, cells.count, cells.ratio
     log_g = np.log(cells.shape)
 
-    def nll(theta: NDArray[np.float64]) -> float:
-        eta = model(theta, om)[0] - log_g
-        return float(np.sum(n * (eta + ratio * np.exp(-eta))))
+    def at(theta: NDArray[np.float64]) -> tuple[float, NDArray[np.float64],
+                                                NDArray[np.float64], NDArray[np.float64]]:
+        log_m, jac = model(theta, om)
+        eta = log_m - log_g
+        u = ratio * np.exp(-eta)
+        return float(np.sum(n * (eta + u))), log_m, jac, u
 
     theta = np.asarray(theta0, dtype=float).copy()
-    log_m, jac = model(theta, om)
-    cur = float(np.sum(n * (log_m - log_g + ratio * np.exp(log_g - log_m))))
-    info = (jac * n[:, None]).T @ jac
-    fresh = True  # log_m, jac and info belong to theta
+    cur, log_m, jac, u = at(theta)
+    info = None
     for _ in range(iterations):
-        if not fresh:
-            log_m, jac = model(theta, om)
-        u = ratio * np.exp(-(log_m - log_g))
         grad = jac.T @ (n * (1.0 - u))
         info = (jac * n[:, None]).T @ jac
         ridge = 1e-9 * np.trace(info) / theta.size + 1e-300
@@ -411,28 +413,31 @@ def _score_fit(cells: CellSpectrum, model: LogModel, theta0: NDArray[np.float64]
             cand = theta - t * step
             if bounds is not None:
                 cand = np.clip(cand, bounds[0], bounds[1])
-            val = nll(cand)
-            if val <= cur:
+            trial = at(cand)
+            if trial[0] <= cur:
                 improved = True
                 break
             t *= 0.5
         if not improved:
             break
         change = float(np.max(np.abs(cand - theta)))
-        theta, cur = cand, val
-        fresh = False
+        theta = cand
+        cur, log_m, jac, u = trial
+        info = None
         if change < 1e-10:
             break
-    if not fresh:
-        log_m, jac = model(theta, om)
+    if info is None:
         info = (jac * n[:, None]).T @ jac
-    return theta, info
+    return theta, info, log_m
 
 
 def _finish(cells: CellSpectrum, form: str, model: LogModel, theta: NDArray[np.float64],
-            info: NDArray[np.float64], params: dict[str, float | list[float]]) -> ShapeFit:
-    om = cells.omega_rad_m
-    log_r = model(theta, om)[0] - np.log(cells.shape)
+            info: NDArray[np.float64], params: dict[str, float | list[float]],
+            log_m: NDArray[np.float64] | None = None) -> ShapeFit:
+    """The fit at ``theta``; ``log_m``: the model's log m at the cells when known."""
+    if log_m is None:
+        log_m = model(theta, cells.omega_rad_m)[0]
+    log_r = log_m - np.log(cells.shape)
     q = cells.ratio / np.exp(log_r)
     deviance = float(2.0 * np.sum(cells.count * (q - 1.0 - np.log(q))))
     phi = cells.phi
@@ -469,15 +474,15 @@ def fit_ore_free(cells: CellSpectrum, start: ShapeFit | None = None) -> ShapeFit
         theta0 = start.theta.copy()
     bounds = (np.array([-80.0, math.log(1e-3), math.log(1e-5)]),
               np.array([20.0, math.log(1e2), math.log(1e1)]))
-    theta, info = _score_fit(cells, _ore_free_model, theta0, bounds)
+    theta, info, log_m = _score_fit(cells, _ore_free_model, theta0, bounds)
     if theta[2] > theta[1]:  # the form is symmetric in the corners up to the level
         la = theta[0] + 2 * (theta[2] - theta[1])
         theta = np.array([la, theta[2], theta[1]])
-        info = (_score_fit(cells, _ore_free_model, theta, bounds, iterations=0)[1])
+        _, info, log_m = _score_fit(cells, _ore_free_model, theta, bounds, iterations=0)
     params: dict[str, float | list[float]] = {
         "a_m_rad": float(math.exp(theta[0])), "omega_c_rad_m": float(math.exp(theta[1])),
         "omega_r_rad_m": float(math.exp(theta[2]))}
-    return _finish(cells, "ore_free", _ore_free_model, theta, info, params)
+    return _finish(cells, "ore_free", _ore_free_model, theta, info, params, log_m)
 
 
 def power_law_knots(omega_range_rad_m: tuple[float, float],
@@ -508,12 +513,12 @@ def fit_power_law(cells: CellSpectrum, knots_per_decade: float = KNOTS_PER_DECAD
         y = np.log(cells.ratio * cells.shape)
         theta0 = np.linalg.lstsq(basis * np.sqrt(cells.count)[:, None],
                                  y * np.sqrt(cells.count), rcond=None)[0] + 0.5772156649
-    theta, info = _score_fit(cells, model, theta0)
+    theta, info, log_m = _score_fit(cells, model, theta0)
     slopes = np.diff(theta) / np.diff(knots)
     params: dict[str, float | list[float]] = {
         "breakpoints_rad_m": [float(math.exp(k)) for k in knots],
         "exponents": [float(-s) for s in slopes]}
-    return _finish(cells, "power_law", model, theta, info, params)
+    return _finish(cells, "power_law", model, theta, info, params, log_m)
 
 
 @dataclass(frozen=True, eq=False)
