@@ -139,6 +139,16 @@ def _chi2_bounds(e: NDArray[np.float64], sd: NDArray[np.float64], level: float
     alpha = 1.0 - level
     e = np.asarray(e, dtype=float)
     sd = np.asarray(sd, dtype=float)
+    if level == 0.95 and e.ndim == 1:
+        # the usual case, every value positive with many dof: the Wilson-Hilferty form on
+        # whole arrays (the same operations as below, without the masks)
+        nu_all = np.minimum(2.0 * e ** 2 / sd ** 2, 1e7)
+        if bool(np.all((e > 0) & (sd > 0) & (nu_all >= WILSON_HILFERTY_DOF))) and bool(
+                np.all(np.isfinite(e) & np.isfinite(sd))):
+            c = 2.0 / (9.0 * nu_all)
+            q_hi = nu_all * (1.0 - c + _Z975 * np.sqrt(c)) ** 3
+            q_lo = nu_all * (1.0 - c - _Z975 * np.sqrt(c)) ** 3
+            return e * nu_all / q_hi, e * nu_all / q_lo
     lo = e.copy()
     hi = e.copy()
     ok = (e > 0) & np.isfinite(e) & (sd > 0) & np.isfinite(sd)
