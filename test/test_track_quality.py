@@ -120,3 +120,17 @@ def test_interval_ends_match_the_exact_chi_square_quantiles(nu):
     lo, hi = _chi2_bounds(e, e * math.sqrt(2.0 / nu), 0.95)
     assert lo[0] == pytest.approx(2.0 * nu / chi2_quantile(0.975, nu), rel=1e-4)
     assert hi[0] == pytest.approx(2.0 * nu / chi2_quantile(0.025, nu), rel=1e-4)
+
+
+def test_interval_ends_of_whole_arrays_equal_the_masked_path():
+    from beam_comfort_ros.core.headline import _chi2_bounds
+
+    rng = np.random.default_rng(3)
+    e = rng.uniform(0.1, 5.0, 12)
+    sd = e * np.sqrt(2.0 / rng.uniform(150.0, 5.0e5, 12))
+    lo, hi = _chi2_bounds(e, sd, 0.95)  # all Wilson-Hilferty: the whole-array path
+    # a value without an interval sends the same numbers through the masked path
+    lo2, hi2 = _chi2_bounds(np.append(e, -1.0), np.append(sd, 1.0), 0.95)
+    assert np.array_equal(lo, lo2[:-1]) and np.array_equal(hi, hi2[:-1])
+    assert lo2[-1] == -1.0 and hi2[-1] == -1.0
+    assert np.all(lo < e) and np.all(hi > e)

@@ -126,6 +126,11 @@ class CellSpectrum:
         """Reference shape ``g`` at the cell centres, (rad/m)^-2."""
         return ore_shape(self.omega_rad_m, self.omega_c_rad_m, self.omega_r_rad_m)
 
+    @cached_property
+    def log_shape(self) -> NDArray[np.float64]:
+        """``log g`` at the cell centres (each form's fit uses it)."""
+        return np.log(self.shape)
+
 
 def cells_from_pairs(omegas: Sequence[NDArray[np.float64]], szs: Sequence[NDArray[np.float64]],
                      dof: float, omega_c_rad_m: float, omega_r_rad_m: float,
@@ -386,7 +391,7 @@ def _score_fit(cells: CellSpectrum, model: LogModel, theta0: NDArray[np.float64]
     The model is evaluated once per trial point: an accepted trial point's ``log m``,
     Jacobian and ``R e^-eta`` are those of the next step."""
     om, n, ratio = cells.omega_rad_m, cells.count, cells.ratio
-    log_g = np.log(cells.shape)
+    log_g = cells.log_shape
 
     def at(theta: NDArray[np.float64]) -> tuple[float, NDArray[np.float64],
                                                 NDArray[np.float64], NDArray[np.float64]]:
@@ -437,7 +442,7 @@ def _finish(cells: CellSpectrum, form: str, model: LogModel, theta: NDArray[np.f
     """The fit at ``theta``; ``log_m``: the model's log m at the cells when known."""
     if log_m is None:
         log_m = model(theta, cells.omega_rad_m)[0]
-    log_r = log_m - np.log(cells.shape)
+    log_r = log_m - cells.log_shape
     q = cells.ratio / np.exp(log_r)
     deviance = float(2.0 * np.sum(cells.count * (q - 1.0 - np.log(q))))
     phi = cells.phi
