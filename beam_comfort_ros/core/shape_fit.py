@@ -304,8 +304,12 @@ def _ore_free_model(theta: NDArray[np.float64], om: NDArray[np.float64]
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     la, lwc, lwr = theta
     wc2, wr2, om2 = math.exp(2 * lwc), math.exp(2 * lwr), om * om
-    log_m = la + 2 * lwc - np.log(om2 + wr2) - np.log(om2 + wc2)
-    jac = np.stack([np.ones_like(om), 2 * om2 / (om2 + wc2), -2 * wr2 / (om2 + wr2)], axis=1)
+    dr, dc = om2 + wr2, om2 + wc2
+    log_m = la + 2 * lwc - np.log(dr) - np.log(dc)
+    jac = np.empty((om.size, 3))
+    jac[:, 0] = 1.0
+    jac[:, 1] = 2 * om2 / dc
+    jac[:, 2] = -2 * wr2 / dr
     return log_m, jac
 
 
@@ -381,6 +385,19 @@ class ShapeFit:
         return np.exp(self.log_psd(omega_rad_m)[0])
 
 
+_EYES: dict[int, NDArray[np.float64]] = {}
+
+
+def _eye(p: int) -> NDArray[np.float64]:
+    """The ``p x p`` identity (read-only, made once per size)."""
+    eye = _EYES.get(p)
+    if eye is None:
+        eye = np.eye(p)
+        eye.setflags(write=False)
+        _EYES[p] = eye
+    return eye
+
+
 def _score_fit(cells: CellSpectrum, model: LogModel, theta0: NDArray[np.float64],
                bounds: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
                iterations: int = 50) -> tuple[NDArray[np.float64], NDArray[np.float64],
@@ -406,8 +423,8 @@ def _score_fit(cells: CellSpectrum, model: LogModel, theta0: NDArray[np.float64]
     for _ in range(iterations):
         grad = jac.T @ (n * (1.0 - u))
         info = (jac * n[:, None]).T @ jac
-        ridge = 1e-9 * np.trace(info) / theta.size + 1e-300
-        step = np.linalg.solve(info + ridge * np.eye(theta.size), grad)
+        ridge = 1e-9 * info.trace() / theta.size + 1e-300
+        step = np.linalg.solve(info + ridge * _eye(theta.size), grad)
         # Newton decrement: the NLL still to gain is about half of it (the NLL is a sum over
         # thousands of pairs; 1e-9 of it is far below the statistical resolution)
         if float(grad @ step) < 1e-9 * (1.0 + abs(cur)):
