@@ -14,7 +14,12 @@ measures, each in its own process so that the peak resident memory is that job's
 It prints messages/s, x real time, and the ratio to the anchor (measured in the same run),
 and writes the table to ``docs/bench_replay.md``.
 
-Usage: ``python bench/bench_replay.py [--minutes 10] [--short-minutes 2] [--rate-hz 1000]``
+With ``--baseline TREE`` (a checkout of another version, e.g. made by ``git worktree add``)
+the replay jobs also run on that tree's ``beam_comfort_ros`` (``PYTHONPATH``), taking turns with
+the others, so that a change is measured before and after in the same run.
+
+Usage: ``python bench/bench_replay.py [--minutes 10] [--short-minutes 2] [--rate-hz 1000]
+[--baseline TREE]``
 """
 
 from __future__ import annotations
@@ -88,9 +93,15 @@ def make_bag(path: Path, minutes: float, rate_hz: float) -> None:
                    stdout=subprocess.DEVNULL)
 
 
-def run_job(job: str, bag: Path, out: Path) -> dict[str, float]:
+def run_job(job: str, bag: Path, out: Path, baseline: str | None = None) -> dict[str, float]:
+    env = _env()
+    if job.endswith("@base"):
+        if baseline is None:
+            raise SystemExit(f"{job} needs --baseline")
+        env["PYTHONPATH"] = baseline
+        job = job[:-len("@base")]
     proc = subprocess.run([sys.executable, "-c", _JOB, job, str(bag), str(out)],
-                          capture_output=True, text=True, env=_env(), check=False)
+                          capture_output=True, text=True, env=env, check=False)
     if proc.returncode != 0:
         raise SystemExit(f"{job} on {bag} failed:\n{proc.stderr}")
     return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -103,7 +114,11 @@ def main() -> int:
     parser.add_argument("--rate-hz", type=float, default=1000.0)
     parser.add_argument("--repeat", type=int, default=5, help="runs per job (best is kept)")
     parser.add_argument("--doc", default=str(ROOT / "docs" / "bench_replay.md"))
+    parser.add_argument("--baseline", default=None,
+                        help="source tree of another version: its replay jobs run too")
     args = parser.parse_args()
+    if args.baseline is not None and not (Path(args.baseline) / "beam_comfort_ros").is_dir():
+        raise SystemExit(f"--baseline {args.baseline!r}: no beam_comfort_ros package in it")
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_replay_") as tmp:
@@ -113,16 +128,20 @@ def main() -> int:
             t = time.perf_counter()
             make_bag(bag, minutes, args.rate_hz)
             print(f"made {bag.name} in {time.perf_counter() - t:.1f} s", flush=True)
-            jobs = ("anchor", "decode", "replay1", "replay")
+            jobs: tuple[str, ...] = ("anchor", "decode", "replay1", "replay")
+            if args.baseline is not None:
+                jobs += ("replay1@base", "replay@base")
             # the jobs take turns, so that each repeat of each sees the same machine
             by_job: dict[str, list[dict[str, float]]] = {job: [] for job in jobs}
             for k in range(args.repeat):
                 for job in jobs:
-                    by_job[job].append(run_job(job, bag, tmp_path / f"out_{job}_{minutes:g}_{k}"))
+                    by_job[job].append(run_job(job, bag, tmp_path / f"out_{job}_{minutes:g}_{k}",
+                                               args.baseline))
             for job in jobs:
                 runs = by_job[job]
                 r = min(runs, key=lambda x: x["wall_s"])  # best of the repeats
                 r["minutes"] = minutes
+                r["job"] = job
                 r["rss_mb"] = max(x["rss_mb"] for x in runs)
                 r["walls"] = [x["wall_s"] for x in runs]
                 rows.append(r)
@@ -137,7 +156,9 @@ def main() -> int:
     label = {"anchor": "anchor: BagReader.messages + rclpy deserialize_message",
              "decode": "read + decode: message_batches + cdr.decode_accel_z/linear_x_buffer",
              "replay1": "replay, 1 process: `beam-comfort replay --jobs 1` (no plots)",
-             "replay": "replay: `beam-comfort replay` (default: 2 processes; no plots)"}
+             "replay": "replay: `beam-comfort replay` (default: 2 processes; no plots)",
+             "replay1@base": f"baseline {args.baseline}: replay, 1 process",
+             "replay@base": f"baseline {args.baseline}: replay, 2 processes"}
     lines = [
         "# Replay benchmark",
         "",
@@ -188,6 +209,14 @@ def main() -> int:
         f"{median_ratio('replay1'):.1f}x, read + decode {median_ratio('decode'):.1f}x.",
         "",
     ]
+    if args.baseline is not None:
+        lines += [
+            f"Baseline ({args.baseline}), same run and bag: whole replay "
+            f"{ratio('replay@base'):.1f}x (median runs {median_ratio('replay@base'):.1f}x), "
+            f"in one process {ratio('replay1@base'):.1f}x (median runs "
+            f"{median_ratio('replay1@base'):.1f}x).",
+            "",
+        ]
     text = "\n".join(lines)
     Path(args.doc).write_text(_PREAMBLE + text + _NOTES)
     print(text)
