@@ -134,3 +134,17 @@ def test_interval_ends_of_whole_arrays_equal_the_masked_path():
     assert np.array_equal(lo, lo2[:-1]) and np.array_equal(hi, hi2[:-1])
     assert lo2[-1] == -1.0 and hi2[-1] == -1.0
     assert np.all(lo < e) and np.all(hi > e)
+
+
+def test_functional_on_a_fully_measured_grid_equals_the_split_one():
+    v = 150 / 3.6
+    h = _headline(synthesize(seconds=60, rate_hz=200, speed_mps=v, seed=4), v)
+    lo_om, hi_om = h.omega_range_rad_m
+    om = np.geomspace(lo_om * 1.01, hi_om * 0.99, 40)  # all measured: the path without masks
+    w = np.vstack((np.linspace(1.0, 2.0, 40), np.linspace(2.0, 0.5, 40)))
+    full = h.linear_functional(om, w)
+    # one unmeasured point of zero weight sends the grid through the split path
+    split = h.linear_functional(np.append(om, hi_om * 2.0), np.hstack((w, np.zeros((2, 1)))))
+    for a, b in zip(full, split, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12)
+    assert np.all(full[1] < full[0]) and np.all(full[0] < full[2])

@@ -106,6 +106,18 @@ class HeadlineSpectrum:
         w2 = np.atleast_2d(w)
         inside = self._inside(om)
         fit = self.shapes.best_fit
+        if bool(np.all(inside)):
+            # the whole grid is measured (sigma bands at most speeds): no ORE part, no masks
+            log_s, jac = fit.log_psd(om)
+            s = np.exp(log_s)
+            g = (w2 * s) @ jac
+            e = w2 @ s
+            # (+ 0.0: the empty ORE part's sd, as below)
+            sd = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", g, fit.cov, g), 0.0)) + 0.0
+            lo, hi = _chi2_bounds(e, sd, level)
+            if w.ndim == 1:
+                return e[0], lo[0], hi[0]
+            return e, lo, hi
         s = np.empty(om.shape)
         outside = ~inside
         if np.any(outside):
