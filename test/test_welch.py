@@ -308,3 +308,16 @@ def test_time_jump_back_restarts_the_stream():
         assert a.start_s == b.start_s
         np.testing.assert_array_equal(a.psd, b.psd)
     assert w.fs_hz == FS
+
+
+def test_finite_median_is_np_median() -> None:
+    """The period estimate's median (no ``numpy.ma`` import) gives np.median's value bit for bit,
+    odd and even counts, ties included."""
+    from beam_comfort_ros.core.welch import _finite_median
+
+    rng = np.random.default_rng(5)
+    for i in range(500):
+        d = rng.random(int(rng.integers(1, 40))) * [1e-3, 1.0, 1e9][i % 3]
+        if i % 2:
+            d = np.round(d, 2)
+        assert _finite_median(d) == float(np.median(d))

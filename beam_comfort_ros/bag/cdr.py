@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import DataError
+from .arrays import distinct
 
 #: Encapsulation header of CDR, little endian (XCDR1), options 0.
 CDR_LE_HEADER = b"\x00\x01\x00\x00"
@@ -451,9 +452,9 @@ def _decode_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray, lengths: np.
         for i in np.flatnonzero(outside):
             errors.append((int(i), "payload lies outside the buffer"))
         lengths = np.where(outside, -1, lengths)
-        unique_lengths = np.unique(lengths[lengths >= 0])
+        unique_lengths = distinct(lengths[lengths >= 0])
     else:
-        unique_lengths = np.unique(lengths)
+        unique_lengths = distinct(lengths)
     for length in unique_lengths:
         length = int(length)
         members = np.flatnonzero(lengths == length) if unique_lengths.size > 1 or \
@@ -473,7 +474,7 @@ def _decode_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray, lengths: np.
             reject(members[~good])
             head, members, strlen, off = head[good], members[good], strlen[good], off[good]
         frames: list[str] = [""] * members.size if with_frames else []
-        string_lengths = np.unique(strlen) if with_frames else strlen[:0]
+        string_lengths = distinct(strlen) if with_frames else strlen[:0]
         for s in string_lengths:
             s = int(s)
             sel = np.flatnonzero(strlen == s) if string_lengths.size > 1 \

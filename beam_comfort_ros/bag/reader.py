@@ -38,6 +38,7 @@ import numpy as np
 
 from ..core.errors import BagError
 from . import schemas
+from .arrays import first_seen
 from .schemas import QosProfile
 from .storage import ResolvedBag, resolve_bag
 
@@ -543,12 +544,12 @@ class BagReader:
             for block in self._blocks(state):
                 number += 1
                 cids = block.channel_ids
-                present, first = np.unique(cids, return_index=True)
-                for cid in present[np.argsort(first)].tolist():
+                present = first_seen(cids)
+                for cid in present:
                     info = chans.get(cid)
                     if info is None:
                         continue
-                    sel = cids == cid if present.size > 1 else slice(None)
+                    sel = cids == cid if len(present) > 1 else slice(None)
                     yield MessageBatch(info[0], info[1], block.log_times_ns[sel],
                                        block.publish_times_ns[sel], block.buffer,
                                        block.data_offsets[sel], block.data_lengths[sel],

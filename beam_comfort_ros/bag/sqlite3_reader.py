@@ -37,6 +37,7 @@ import numpy as np
 
 from ..core.errors import BagError
 from . import schemas
+from .arrays import first_seen
 from .reader import MessageBatch, RawMessage, TopicInfo
 from .storage import SQLITE_MAGIC, ResolvedBag, resolve_bag
 
@@ -324,9 +325,9 @@ class Sqlite3Reader:
                 offsets = np.zeros(len(kept), dtype=np.int64)
                 np.cumsum(lengths[:-1], out=offsets[1:])
                 buffer = b"".join(datas)  # type: ignore[arg-type]
-                present, first = np.unique(tids, return_index=True)
-                for tid in present[np.argsort(first)].tolist():
-                    sel = tids == tid if present.size > 1 else slice(None)
+                present = first_seen(tids)
+                for tid in present:
+                    sel = tids == tid if len(present) > 1 else slice(None)
                     topic = state.topics[tid]
                     yield MessageBatch(topic.name, self.topics[topic.name].msgtype,
                                        stamps[sel], stamps[sel], buffer, offsets[sel],

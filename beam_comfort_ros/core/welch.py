@@ -187,6 +187,19 @@ def welch_segments(x: ArrayLike, fs_hz: float, nperseg: int, noverlap: int,
     return freq, psd
 
 
+def _finite_median(d: NDArray[np.float64]) -> float:
+    """``np.median`` of a 1-D array of finite float64 values, the same value without its NaN
+    check (which imports ``numpy.ma``, about 10 ms of every replay's start)."""
+    n = d.size
+    if n == 0:
+        return float(np.median(d))
+    half = n // 2
+    if n % 2:
+        return float(np.partition(d, half)[half])
+    part = np.partition(d, [half - 1, half])
+    return float((part[half - 1] + part[half]) / 2)
+
+
 def estimate_period_s(spacings_s: ArrayLike) -> float:
     """Sample period from stamp spacings (s).
 
@@ -197,7 +210,7 @@ def estimate_period_s(spacings_s: ArrayLike) -> float:
     """
     d = np.asarray(spacings_s, dtype=np.float64)
     d = d[np.isfinite(d) & (d > 0)]
-    med = float(np.median(d))
+    med = _finite_median(d)
     close = d[np.abs(d - med) <= 0.1 * med]
     period = float(np.mean(close)) if close.size else med
     rate = 1.0 / period
