@@ -18,9 +18,17 @@ them. Results go to ``docs/bench_fast_start.md``.
 The child processes run with bytecode caching on (``PYTHONDONTWRITEBYTECODE`` removed from
 their environment, one warm-up run first), as for any pip-installed package; this machine's
 default environment sets it, which makes every start compile the package's own modules again.
+They also start as from a user's shell: without ``_ROS_WHEELS_BOOTSTRAP_COMPLETE``, the guard
+of the ROS wheels' ``ros_wheels_bootstrapper.pth``, which this benchmark's own interpreter has
+(so every child re-executes itself once to set ``LD_LIBRARY_PATH``, as a user's does);
+``replay`` with the guard set (``skip-reexec``) shows what that costs.
+
+``--before DIR`` times, in the same rounds, ``beam-comfort replay`` with the package's sources
+taken from ``DIR`` (``PYTHONPATH``, e.g. ``git archive COMMIT beam_comfort_ros | tar -x -C
+DIR``): before/after figures from the same run.
 
 Usage: ``python bench/bench_fast_start.py [--seconds 10,30,60,180] [--long-seconds 600]
-[--repeat 3]``
+[--repeat 3] [--before DIR]``
 """
 
 from __future__ import annotations
@@ -42,11 +50,18 @@ from bench_replay import _JOB as _ANCHOR_JOB  # noqa: E402 - the same anchor job
 
 EXE = str(Path(sys.executable).with_name("beam-comfort"))
 HEAVY = ("rclpy", "scipy", "matplotlib")
+#: the guard variable of ``ros_wheels_bootstrapper`` (set in a process it has re-executed)
+BOOTSTRAP_GUARD = "_ROS_WHEELS_BOOTSTRAP_COMPLETE"
 
 
-def _env() -> dict[str, str]:
+def _env(before: str | None = None, skip_reexec: bool = False) -> dict[str, str]:
     env = dict(os.environ)
     env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env.pop(BOOTSTRAP_GUARD, None)
+    if skip_reexec:
+        env[BOOTSTRAP_GUARD] = "1"
+    if before:
+        env["PYTHONPATH"] = before
     env.setdefault("AMENT_PREFIX_PATH", str(Path(sys.executable).parent.parent))
     env.setdefault("MPLBACKEND", "Agg")
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -65,12 +80,14 @@ def anchor(bag: Path, out: Path) -> dict[str, float]:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def whole_replay(bag: Path, out: Path, jobs: str | None) -> float:
+def whole_replay(bag: Path, out: Path, jobs: str | None, before: str | None = None,
+                 skip_reexec: bool = False) -> float:
     cmd = [EXE, "replay", str(bag), "--out", str(out), "--no-plots"]
     if jobs:
         cmd += ["--jobs", jobs]
+    env = _env(before, skip_reexec)
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=_env(), check=False)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise SystemExit(f"{cmd} failed:\n{proc.stderr}")
@@ -104,6 +121,8 @@ def main() -> int:
     parser.add_argument("--long-seconds", type=float, default=600.0)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--doc", default=str(ROOT / "docs" / "bench_fast_start.md"))
+    parser.add_argument("--before", metavar="DIR", default=None,
+                        help="a tree with the package's earlier sources, timed alongside")
     args = parser.parse_args()
     lengths = [float(s) for s in args.seconds.split(",")] + (
         [args.long_seconds] if args.long_seconds else [])
@@ -115,9 +134,14 @@ def main() -> int:
             bag = root / f"synth_{seconds:g}s"
             make_bag(bag, seconds)
             whole_replay(bag, root / "warm", None)  # bytecode caches written
+            if args.before:
+                whole_replay(bag, root / "warm", None, before=args.before)
             if profile is None:
                 profile = import_profile(bag, root / "imports")
-            runs: dict[str, list[float]] = {"anchor": [], "default": [], "1": [], "2": []}
+            runs: dict[str, list[float]] = {"anchor": [], "default": [], "1": [], "2": [],
+                                            "skip-reexec": []}
+            if args.before:
+                runs["before"] = []
             messages = 0
             for _ in range(args.repeat):
                 a = anchor(bag, root / "a")
@@ -126,6 +150,11 @@ def main() -> int:
                 for jobs in ("default", "1", "2"):
                     runs[jobs].append(whole_replay(bag, root / f"o{jobs}",
                                                    None if jobs == "default" else jobs))
+                runs["skip-reexec"].append(whole_replay(bag, root / "os", None,
+                                                        skip_reexec=True))
+                if args.before:
+                    runs["before"].append(whole_replay(bag, root / "ob", None,
+                                                       before=args.before))
             row = {"seconds": seconds, "messages": messages, "runs": runs}
             results.append(row)
             best = {k: min(v) for k, v in runs.items()}
@@ -141,19 +170,30 @@ def main() -> int:
         f"best of {args.repeat} runs per job, the jobs taking turns; machine shared, 2 cores). "
         "*replay* is the subprocess `beam-comfort replay BAG --out DIR --no-plots` from start "
         "to exit; *anchor* is the `deserialize_message` loop over the same messages, the loop "
-        "alone. *x anchor* = anchor / replay (goal: >= 20 on the 3-min bag).",
+        "alone. *x anchor* = anchor / replay (goal: >= 20 on the 3-min bag). Each replay "
+        "starts as from a user's shell (the ROS wheels' bootstrapper re-executes the "
+        "interpreter once); *skip re-exec* is the default replay with the bootstrapper's guard "
+        f"`{BOOTSTRAP_GUARD}=1` already set."
+        + (f" *before* is the default replay of the sources in `{Path(args.before).name}` "
+           "(same interpreter and libraries)." if args.before else ""),
         "",
         "| bag | messages | anchor s | replay s (default) | x anchor | median x anchor | "
-        "--jobs 1 s | --jobs 2 s |",
-        "|---|---|---|---|---|---|---|---|",
+        "--jobs 1 s | --jobs 2 s | skip re-exec s |"
+        + (" before s | before x anchor | before median x |" if args.before else ""),
+        "|---|---|---|---|---|---|---|---|---|" + ("---|---|---|" if args.before else ""),
     ]
     for r in results:
         runs = r["runs"]
         best = {k: min(v) for k, v in runs.items()}
         med = statistics.median(runs["anchor"]) / statistics.median(runs["default"])
-        lines.append(f"| {r['seconds']:g} s | {r['messages']:,} | {best['anchor']:.3f} | "
-                     f"{best['default']:.3f} | {best['anchor'] / best['default']:.1f} | "
-                     f"{med:.1f} | {best['1']:.3f} | {best['2']:.3f} |")
+        row = (f"| {r['seconds']:g} s | {r['messages']:,} | {best['anchor']:.3f} | "
+               f"{best['default']:.3f} | {best['anchor'] / best['default']:.1f} | "
+               f"{med:.1f} | {best['1']:.3f} | {best['2']:.3f} | {best['skip-reexec']:.3f} |")
+        if args.before:
+            med_b = statistics.median(runs["anchor"]) / statistics.median(runs["before"])
+            row += (f" {best['before']:.3f} | {best['anchor'] / best['before']:.1f} | "
+                    f"{med_b:.1f} |")
+        lines.append(row)
     heavy = ", ".join(f"{k}: {'imported' if v else 'not imported'}"
                       for k, v in profile["heavy"].items())  # type: ignore[union-attr]
     lines += [
