@@ -15,6 +15,9 @@ from beam_comfort_ros.core.synth import synthesize
 
 #: modules a replay (no plots) must not import: ROS, SciPy, plotting, and the campaign engine
 NOT_FOR_REPLAY = ("rclpy", "scipy", "matplotlib", "dask", "distributed", "pyarrow", "sqlite3")
+#: nor these, which a one-process replay does not need either (numpy.ma: np.unique and
+#: np.median import it on their first call; multiprocessing: only the forked reader uses it)
+NOT_FOR_SHORT_REPLAY = ("numpy.ma", "multiprocessing")
 
 
 def test_fork_threshold() -> None:
@@ -44,7 +47,8 @@ def test_the_command_imports_nothing_a_replay_does_not_use(tmp_path: Path) -> No
             "'--no-plots', '--set', 'estimation.window_s=12', '--set', "
             "'estimation.segment_s=2'])\n"
             "assert code == 0, code\n"
-            f"print(sorted({{m.split('.')[0] for m in sys.modules}} & {set(NOT_FOR_REPLAY)!r}))\n")
+            f"print(sorted({{m.split('.')[0] for m in sys.modules}} & {set(NOT_FOR_REPLAY)!r}"
+            f" | set(sys.modules) & {set(NOT_FOR_SHORT_REPLAY)!r}))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120, check=False)
     assert out.returncode == 0, out.stderr

@@ -17,7 +17,6 @@ in-process.
 
 from __future__ import annotations
 
-import multiprocessing
 import signal
 import sys
 import threading
@@ -51,6 +50,8 @@ class ProducerError(BeamComfortError, RuntimeError):
 def can_fork() -> bool:
     """True where a producer can be forked safely: Linux (elsewhere system libraries may not
     survive a fork without exec), ``fork`` available, no other threads in this process."""
+    import multiprocessing  # here, not at the top: a one-process replay never needs it
+
     return sys.platform.startswith("linux") and \
         "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1
 
@@ -110,6 +111,8 @@ class ForkedProducer:
     def start(self) -> ProducerStream:
         """Fork the child now; the returned stream yields its items (close it, or run it to
         the end, to end the child)."""
+        import multiprocessing
+
         ctx = multiprocessing.get_context("fork")
         receiver, sender = ctx.Pipe(duplex=False)
         _widen(receiver)

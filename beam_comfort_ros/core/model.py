@@ -306,7 +306,8 @@ class CarBodyModel:
             parts.append(res.freq_hz + np.concatenate([-off[:0:-1], off]))
         f = np.concatenate(parts)
         f = f[(f > 0.0) & (f < f_max)]
-        f = np.unique(np.append(f, f_max))
+        f = np.sort(np.append(f, f_max))  # np.unique's values (which imports numpy.ma)
+        f = f[np.concatenate([[True], f[1:] != f[:-1]])]
         keep = np.concatenate([[True], np.diff(f) > 1e-9 * f_max])
         return cast(NDArray[np.float64], f[keep])
 
