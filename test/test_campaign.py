@@ -34,7 +34,6 @@ from beam_comfort_ros.cli.campaign import (
     variants,
 )
 from beam_comfort_ros.cli.main import main
-from beam_comfort_ros.cli.replay import load_settings, replay
 from beam_comfort_ros.cli.synth import write_bag
 from beam_comfort_ros.core.errors import ParameterError
 from beam_comfort_ros.core.params import Settings
@@ -68,13 +67,20 @@ def bags(tmp_path_factory) -> Path:
 
 
 def _single(bag: str, variant: str, tmp: Path) -> dict:
-    """The figures of one ``beam-comfort replay`` of the same bag with the same settings."""
+    """The figures of one ``beam-comfort replay`` command of the same bag with the same
+    settings (a process of its own, as a user runs it)."""
     extra = [] if variant == "base" else variant.split(",")
-    settings = load_settings(None, [*SETS, *extra])
-    result = replay(bag, tmp / f"{abs(hash((bag, variant)))}", settings, plots=False, jobs=1)
-    final = result.summary["final"]
+    out = tmp / f"single_{abs(hash((bag, variant)))}"
+    cmd = [sys.executable, "-m", "beam_comfort_ros.cli.main", "replay", bag, "--out", str(out),
+           "--no-plots", "--jobs", "1"]
+    for assignment in [*SETS, *extra]:
+        cmd += ["--set", assignment]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    final = summary["final"]
     return {"a_v_m_rad": final["a_v_m_rad"], "speed_mps": final["speed_mps"],
-            "comfort_index_max": max(final["comfort_index"]), "outputs": result.outputs}
+            "comfort_index_max": max(final["comfort_index"]), "outputs": len(summary["timeline"])}
 
 
 def _check_equal_to_single_replays(rows: list[dict], tmp: Path) -> None:

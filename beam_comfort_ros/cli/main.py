@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -22,6 +23,22 @@ SUBCOMMANDS = ("study", "figures", "synth", "replay", "play", "record", "monitor
                "demo", "campaign")
 
 EXIT_OK, EXIT_DATA, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+#: variables that set the thread count of numpy's BLAS (OpenBLAS reads them in this order)
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def one_blas_thread(environ: dict[str, str] | os._Environ[str] = os.environ) -> None:
+    """Run numpy's BLAS on one thread unless the user chose a thread count.
+
+    Some OpenBLAS builds (numpy 1.26's wheels) sum a matrix-vector product in another order
+    with more threads, which moves the comfort index by an ulp; Dask workers run BLAS on one
+    thread, so this keeps ``replay`` and ``campaign`` equal bit for bit on every stack (the
+    products are small: one thread costs nothing). Effective only before numpy is imported,
+    hence first in :func:`main`.
+    """
+    if not any(environ.get(name) for name in BLAS_THREAD_VARIABLES):
+        environ["OPENBLAS_NUM_THREADS"] = "1"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -39,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    one_blas_thread()
     if argv[:1] == ["node"]:
         # ROS arguments (--ros-args ...) go to rclpy untouched.
         from . import node
