@@ -31,3 +31,5 @@ def test_order_of_first_occurrence() -> None:
     assert first_seen(np.array([], dtype=np.uint16)) == []
     assert distinct(np.array([7, 7, 7])).tolist() == [7]
     assert distinct(np.array([-5, 2**40, -5])).tolist() == [-5, 2**40]
+    extremes = np.array([2**63 - 1, -(2**63), 2**63 - 1])  # a span past int64
+    assert distinct(extremes).tolist() == [-(2**63), 2**63 - 1]

@@ -7,6 +7,8 @@ it, per chunk, for the distinct message lengths (nearly always one) and the chan
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -16,13 +18,14 @@ def distinct(values: NDArray[np.integer]) -> NDArray[np.integer]:
     values = np.asarray(values)
     if values.size == 0:
         return values[:0].copy()
-    lo, hi = values.min(), values.max()
+    lo, hi = int(values.min()), int(values.max())
     if lo == hi:
         return values[:1].copy()
     if hi - lo < 65536:
-        offsets = (values - lo).astype(np.intp)
-        return (np.flatnonzero(np.bincount(offsets)) + lo).astype(values.dtype)
-    return np.unique(values)
+        offsets = (values - values.dtype.type(lo)).astype(np.intp)
+        present = np.flatnonzero(np.bincount(offsets))
+        return cast(NDArray[np.integer], (present + lo).astype(values.dtype))
+    return cast(NDArray[np.integer], np.unique(values))
 
 
 def first_seen(ids: NDArray[np.integer]) -> list[int]:
