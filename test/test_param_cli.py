@@ -89,7 +89,8 @@ def test_unknown_name_and_missing_node(live_node) -> None:
     out = _param(env, "get", "car.lenght_m", "--node", "/car1/beam_comfort")
     assert out.returncode == 1
     assert out.stderr.strip() == ("beam-comfort param: error: node /car1/beam_comfort has no "
-                                  "parameter 'car.lenght_m'; did you mean car.length_m?")
+                                  "parameter 'car.lenght_m'; did you mean car.length_m or "
+                                  "sections.length_m?")
     gone = _param(env, "list", "--timeout", "1")  # /beam_comfort: not this namespace
     assert gone.returncode == 1
     assert "node /beam_comfort did not answer within 1 s" in gone.stderr

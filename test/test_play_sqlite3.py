@@ -26,7 +26,7 @@ def test_play_a_sqlite3_bag(tmp_path: Path, children, domain_id: int) -> None:
                      "--wait-for-subscribers", "10", "--quiet"], env, "play")
     assert play.wait(60) == 0, play.stderr
     time.sleep(0.5)
-    assert rec.stop() == 0, rec.stderr
+    assert rec.stop() == 130, rec.stderr  # SIGINT, as the README says
     assert "Traceback" not in rec.stderr + play.stderr
     want = [m.data for m in open_bag(TALKER).messages(["/topic"])]
     got = [m.data for m in BagReader(out).messages(["/topic"])]
