@@ -254,6 +254,42 @@ def spatial_psd_of_segment(freq_hz: NDArray[np.float64], psd: NDArray[np.float64
     return w / speed_mps, s_z
 
 
+@dataclass(frozen=True)
+class SpatialPairs:
+    """The in-band (segment, bin) pairs of usable segments in the spatial domain: per segment
+    its Omega (rad/m) and S_z (m^2/(rad/m)) rows and what the dof of the fit needs."""
+
+    omegas: list[NDArray[np.float64]]
+    szs: list[NDArray[np.float64]]
+    starts: list[float]
+    keys: list[tuple[int, float]]
+    nbins: list[int]
+    chans: list[str]
+    speeds: list[float]
+
+
+def spatial_pairs(segments: Iterable[tuple[str, WelchSegment, float]],
+                  band_hz: tuple[float, float]) -> SpatialPairs | None:
+    """The :class:`SpatialPairs` of ``(channel, segment, speed_mps)`` triples inside
+    ``band_hz`` (:func:`~.welch.band_mask`); None when no pair lies in the band."""
+    pairs = SpatialPairs([], [], [], [], [], [], [])
+    for channel, seg, v in segments:
+        f = seg.freq_hz
+        band = band_mask(f, seg.fs_hz, band_hz)
+        nb = int(np.count_nonzero(band))
+        if nb == 0:
+            continue
+        om, sz = spatial_psd_of_segment(f[band], seg.psd[band], v)
+        pairs.omegas.append(om)
+        pairs.szs.append(sz)
+        pairs.starts.append(seg.start_s)
+        pairs.keys.append((seg.nperseg, seg.fs_hz))
+        pairs.nbins.append(nb)
+        pairs.chans.append(channel)
+        pairs.speeds.append(v)
+    return pairs if pairs.omegas else None
+
+
 def fit_a_v(segments: Iterable[tuple[str, WelchSegment, float]], band_hz: tuple[float, float],
             car_length_m: float, omega_c_rad_m: float, omega_r_rad_m: float,
             fit_shape: bool = False) -> FitResult | None:
@@ -261,40 +297,19 @@ def fit_a_v(segments: Iterable[tuple[str, WelchSegment, float]], band_hz: tuple[
 
     Returns None when no (segment, bin) pair lies in the band.
     """
-    items = list(segments)
-    lo, hi = band_hz
-    ratios: list[NDArray[np.float64]] = []
-    omegas: list[NDArray[np.float64]] = []
-    szs: list[NDArray[np.float64]] = []
-    starts: list[float] = []
-    keys: list[tuple[int, float]] = []
-    nbins: list[int] = []
-    chans: list[str] = []
-    speeds: list[float] = []
-    for channel, seg, v in items:
-        f = seg.freq_hz
-        band = band_mask(f, seg.fs_hz, band_hz)
-        if not np.any(band):
-            continue
-        om, sz = spatial_psd_of_segment(f[band], seg.psd[band], v)
-        omegas.append(om)
-        szs.append(sz)
-        starts.append(seg.start_s)
-        keys.append((seg.nperseg, seg.fs_hz))
-        nbins.append(int(np.count_nonzero(band)))
-        chans.append(channel)
-        speeds.append(v)
-    if not omegas:
+    pairs = spatial_pairs(segments, band_hz)
+    if pairs is None:
         return None
+    omegas, szs = pairs.omegas, pairs.szs
     wc, wr = omega_c_rad_m, omega_r_rad_m
     if fit_shape:
         wc, wr = _fit_shape(omegas, szs, wc, wr)
-    for om, sz in zip(omegas, szs, strict=True):
-        ratios.append(sz / ore_shape(om, wc, wr))
+    ratios = [sz / ore_shape(om, wc, wr) for om, sz in zip(omegas, szs, strict=True)]
     allr = np.concatenate(ratios)
     grid, grid_psd = grid_average(omegas, szs, wc, wr)
-    return _fit_result(float(np.mean(allr)), allr.size, starts, chans, speeds, keys, nbins,
-                       car_length_m, grid, grid_psd, wc, wr)
+    return _fit_result(float(np.mean(allr)), allr.size, pairs.starts, pairs.chans,
+                       pairs.speeds, pairs.keys, pairs.nbins, car_length_m, grid, grid_psd,
+                       wc, wr)
 
 
 def _fit_result(a_v: float, m: int, starts: list[float], chans: list[str], speeds: list[float],

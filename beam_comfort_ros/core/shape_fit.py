@@ -64,9 +64,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import ParameterError
-from .estimator import OMEGA_GRID_RAD_M, _rho_sum, spatial_psd_of_segment
+from .estimator import OMEGA_GRID_RAD_M, _rho_sum, spatial_pairs, spatial_psd_of_segment
 from .track_spectrum import ore_shape
-from .welch import WelchSegment
+from .welch import WelchSegment, band_mask
 
 FORMS: tuple[str, ...] = ("ore", "ore_free", "power_law")
 #: count-weighted rms of log10(ORE fit / best fit) above which the ORE shape does not fit
@@ -168,27 +168,14 @@ def cells_from_segments(items: Iterable[tuple[str, WelchSegment, float]],
                         omega_c_rad_m: float, omega_r_rad_m: float) -> CellSpectrum | None:
     """:func:`cells_from_pairs` of ``(channel, segment, speed_mps)`` triples (the estimator's
     usable segments), with the effective dof of :func:`~.estimator.fit_a_v`."""
-    lo, hi = band_hz
-    omegas, szs, starts, keys, nbins, chans, speeds = [], [], [], [], [], [], []
-    for channel, seg, v in items:
-        f = seg.freq_hz
-        band = (f >= lo) & (f <= hi) & (f > 0) & (f < seg.fs_hz / 2)
-        nb = int(np.count_nonzero(band))
-        if nb == 0:
-            continue
-        om, sz = spatial_psd_of_segment(f[band], seg.psd[band], v)
-        omegas.append(om)
-        szs.append(sz)
-        starts.append(seg.start_s)
-        keys.append((seg.nperseg, seg.fs_hz))
-        nbins.append(nb)
-        chans.append(channel)
-        speeds.append(v)
-    if not omegas:
+    pairs = spatial_pairs(items, band_hz)
+    if pairs is None:
         return None
-    m = sum(nbins)
-    rho = _rho_sum(np.array(starts), chans, speeds, keys, nbins, car_length_m)
-    return cells_from_pairs(omegas, szs, 2.0 * m * m / rho, omega_c_rad_m, omega_r_rad_m)
+    m = sum(pairs.nbins)
+    rho = _rho_sum(np.array(pairs.starts), pairs.chans, pairs.speeds, pairs.keys, pairs.nbins,
+                   car_length_m)
+    return cells_from_pairs(pairs.omegas, pairs.szs, 2.0 * m * m / rho, omega_c_rad_m,
+                            omega_r_rad_m)
 
 
 _Terms = tuple[NDArray[np.float64], float, float]
@@ -199,7 +186,7 @@ def _segment_cells(seg: WelchSegment, v: float, band_hz: tuple[float, float], wc
     """Per-cell pair count, ratio sum and log-Omega sum (rows) of one segment, and its Omega
     range (None: no pair)."""
     f = seg.freq_hz
-    band = (f >= band_hz[0]) & (f <= band_hz[1]) & (f > 0) & (f < seg.fs_hz / 2)
+    band = band_mask(f, seg.fs_hz, band_hz)
     if not np.any(band):
         return None
     om, sz = spatial_psd_of_segment(f[band], seg.psd[band], v)
