@@ -32,7 +32,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from io import BytesIO
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -166,6 +166,31 @@ class _FileState:
     problems: list[str] = field(default_factory=list)
 
 
+class _Span(Protocol):
+    """What a storage file knows of its time span (ns, None when it holds no message)."""
+
+    @property
+    def start_ns(self) -> int | None: ...
+
+    @property
+    def end_ns(self) -> int | None: ...
+
+
+def files_span(files: Iterable[_Span]) -> tuple[int | None, int | None]:
+    """The first and last log time over a bag's files, ns (None where no file has one)."""
+    spans = list(files)
+    starts = [s.start_ns for s in spans if s.start_ns is not None]
+    ends = [s.end_ns for s in spans if s.end_ns is not None]
+    return (min(starts) if starts else None), (max(ends) if ends else None)
+
+
+def span_duration_ns(start_ns: int | None, end_ns: int | None) -> int:
+    """``end_ns - start_ns``, 0 when either is unknown."""
+    if start_ns is None or end_ns is None:
+        return 0
+    return end_ns - start_ns
+
+
 class BagReader:
     """Read a rosbag2 bag directory or a bare ``.mcap`` file (see the module docstring).
 
@@ -294,10 +319,7 @@ class BagReader:
                                           message_count=entry["count"],
                                           offered_qos_profiles=qos, type_hash=hash_string,
                                           offered_qos_text=qos_text)
-        starts = [s.start_ns for s in self._files if s.start_ns is not None]
-        ends = [s.end_ns for s in self._files if s.end_ns is not None]
-        self.start_time_ns: int | None = min(starts) if starts else None
-        self.end_time_ns: int | None = max(ends) if ends else None
+        self.start_time_ns, self.end_time_ns = files_span(self._files)
 
     # -- properties ---------------------------------------------------------------------
     @property
@@ -306,9 +328,7 @@ class BagReader:
 
     @property
     def duration_ns(self) -> int:
-        if self.start_time_ns is None or self.end_time_ns is None:
-            return 0
-        return self.end_time_ns - self.start_time_ns
+        return span_duration_ns(self.start_time_ns, self.end_time_ns)
 
     @property
     def files(self) -> list[Path]:

@@ -38,7 +38,7 @@ import numpy as np
 from ..core.errors import BagError
 from . import schemas
 from .arrays import first_seen
-from .reader import MessageBatch, RawMessage, TopicInfo
+from .reader import MessageBatch, RawMessage, TopicInfo, files_span, span_duration_ns
 from .storage import SQLITE_MAGIC, ResolvedBag, resolve_bag
 
 #: rows fetched from SQLite at a time; one :class:`MessageBatch` per topic and such a block
@@ -226,10 +226,7 @@ class Sqlite3Reader:
                                           message_count=entry["count"],
                                           offered_qos_profiles=qos, type_hash=type_hash,
                                           offered_qos_text=qos_text)
-        starts = [s.start_ns for s in self._files if s.start_ns is not None]
-        ends = [s.end_ns for s in self._files if s.end_ns is not None]
-        self.start_time_ns: int | None = min(starts) if starts else None
-        self.end_time_ns: int | None = max(ends) if ends else None
+        self.start_time_ns, self.end_time_ns = files_span(self._files)
 
     # -- properties ---------------------------------------------------------------------
     @property
@@ -238,9 +235,7 @@ class Sqlite3Reader:
 
     @property
     def duration_ns(self) -> int:
-        if self.start_time_ns is None or self.end_time_ns is None:
-            return 0
-        return self.end_time_ns - self.start_time_ns
+        return span_duration_ns(self.start_time_ns, self.end_time_ns)
 
     @property
     def files(self) -> list[Path]:
