@@ -11,14 +11,19 @@ Three processes on localhost DDS, on a benchmark-specific ``ROS_DOMAIN_ID``:
   (``--kind node``, in-process, so its receive counters can be read) or a bare rclpy
   subscriber whose callbacks do nothing but count (``--kind bare``, the anchor: message
   objects, as a plain ``create_subscription`` gives them; same QoS as the node's inputs;
-  ``--kind bare_raw``: the same with ``raw=True``, shown for the CPU comparison). All spin a
-  ``SingleThreadedExecutor`` in the main thread, as the node's ``main()`` does. The host
+  ``--kind bare_raw``: the same with ``raw=True``, shown for the CPU comparison). The bare
+  subscriber spins rclpy's ``SingleThreadedExecutor`` (what ``rclpy.spin`` uses); the node
+  the executor its ``main()`` uses (:mod:`beam_comfort_ros.ros.executors`: rclpy's
+  ``EventsExecutor``). ``--kind node_single`` is the node on the single-threaded executor (as
+  it ran before), ``--kind bare_events`` the bare subscriber on the events executor: shown
+  so that the executor's share and the node's own cost can be told apart. The host
   answers ``mark`` / ``count`` on stdin with one JSON line (messages received per channel,
   process CPU time and wall time);
 * the **controller** (no ``--role``): a fresh subscriber host and a fresh publisher per trial;
   a trial passes when every sample sent on both journal-box topics arrived.
 
-Search, per kind, the two kinds' trials interleaved (so that a change in the load of the shared
+Search, per kind (``--kinds``, default bare, node, node_single, bare_events), the kinds' trials
+interleaved (so that a change in the load of the shared
 machine hits both alike): a rising sweep of 10-s trials, then a bisection between the last
 passing and the first failing rate to ``--resolution-hz`` (a rate fails when two trials in a row
 lose samples), then the best rate confirmed by one 20-s trial with no loss (stepping down by the
@@ -61,11 +66,20 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from beam_comfort_ros.ros.executors import DEFAULT_EXECUTOR  # noqa: E402
+
 FRONT = "journal_box/front/imu"
 REAR = "journal_box/rear/imu"
 SPEED = "speed"
 DEFAULT_DOMAIN = 51
 SPEED_RATE_HZ = 10.0
+#: the executor each kind of subscriber host spins ("node": the node's main() default)
+EXECUTOR_OF_KIND = {"bare": "single", "bare_raw": "single", "bare_events": "events",
+                    "node": DEFAULT_EXECUTOR, "node_single": "single"}
+NODE_KINDS = ("node", "node_single")
+#: kinds searched by default: the anchor and the node first, then the two that tell the
+#: executor's share from the node's own cost
+SEARCH_KINDS = ("bare", "node", "node_single", "bare_events")
 #: positions of the car-body accelerometers with --car-body N (the first N), m
 BODY_POSITIONS_M = (1.5, 6.5, 11.5, 3.25, 9.75)
 #: a trial whose publisher fell behind its schedule by more than this fraction is invalid
@@ -263,7 +277,7 @@ def run_subscriber(kind: str, car_body: int = 0) -> int:
     from beam_comfort_ros.ros.qos import sensor_qos
 
     rclpy.init()
-    if kind == "node":
+    if kind in NODE_KINDS:
         from rclpy.parameter import Parameter
 
         from beam_comfort_ros.ros.node import ComfortNode
@@ -305,7 +319,7 @@ def run_subscriber(kind: str, car_body: int = 0) -> int:
 
     threading.Thread(target=answer, daemon=True).start()
     print(json.dumps({"event": "ready", "pid": os.getpid()}), flush=True)
-    return spin_until_stopped(node)
+    return spin_until_stopped(node, EXECUTOR_OF_KIND[kind])
 
 
 def identification_costs(node) -> dict[str, float] | None:
@@ -326,16 +340,19 @@ def identification_costs(node) -> dict[str, float] | None:
     return out
 
 
-def spin_until_stopped(node) -> int:
-    """Spin ``node`` in this thread until SIGINT or an external shutdown, then destroy it and
-    shut rclpy down (the benchmarks' helper processes end this way); returns 0."""
+def spin_until_stopped(node, executor_kind: str = "single") -> int:
+    """Spin ``node`` in this thread on the package's executor ``executor_kind`` until SIGINT
+    or an external shutdown, then destroy it and shut rclpy down (the benchmarks' helper
+    processes end this way); returns 0."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
 
-    executor = SingleThreadedExecutor()
+    from beam_comfort_ros.ros.executors import make_executor, spin_until_shutdown
+
+    executor = make_executor(executor_kind)
     executor.add_node(node)
     try:
-        executor.spin()
+        spin_until_shutdown(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -600,7 +617,10 @@ def trial_dict(t: Trial) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--role", choices=("publisher", "subscriber"))
-    p.add_argument("--kind", choices=("node", "bare", "bare_raw"), default="node")
+    p.add_argument("--kind", choices=tuple(EXECUTOR_OF_KIND), default="node")
+    p.add_argument("--kinds", default=",".join(SEARCH_KINDS),
+                   help="kinds whose highest rate is searched, comma-separated (bare and "
+                   "node always; default %(default)s)")
     p.add_argument("--rate-hz", type=float, default=1000.0)
     p.add_argument("--seconds", type=float, default=20.0)
     p.add_argument("--seed", type=int, default=1)
@@ -644,9 +664,14 @@ def main(argv: list[str] | None = None) -> int:
     t_begin = time.monotonic()
     results = {}
     if not args.skip_search:
-        print("searching the highest loss-free rate (bare subscriber and node, interleaved)",
+        kinds = tuple(dict.fromkeys(("bare", "node", *filter(None, args.kinds.split(",")))))
+        unknown = [k for k in kinds if k not in EXECUTOR_OF_KIND]
+        if unknown:
+            p.error(f"--kinds: unknown {', '.join(unknown)}; known: "
+                    f"{', '.join(EXECUTOR_OF_KIND)}")
+        print(f"searching the highest loss-free rate ({', '.join(kinds)}, interleaved)",
               flush=True)
-        results = search_all(("bare", "node"), env, lambda s: print(s, flush=True),
+        results = search_all(kinds, env, lambda s: print(s, flush=True),
                              start_hz=args.start_hz, step_hz=args.step_hz,
                              resolution_hz=args.resolution_hz, max_hz=args.max_hz,
                              sweep_s=sweep_s, confirm_s=confirm_s, car_body=args.car_body)
@@ -654,7 +679,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"CPU at {streams} x 1 kHz", flush=True)
     cpu = {}
     cpu_s = confirm_s if args.cpu_seconds is None else args.cpu_seconds
-    for kind in ("bare", "bare_raw", "node"):
+    for kind in ("bare", "bare_raw", "node", "node_single"):
         cpu[kind] = run_trial(kind, 1000.0, cpu_s, env, car_body=args.car_body)
         print(cpu[kind].line(), flush=True)
 
@@ -676,6 +701,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  highest loss-free rate: node 2 x {results['node'].max_rate_hz:.0f} Hz, "
               f"bare subscriber 2 x {results['bare'].max_rate_hz:.0f} Hz: "
               f"{100 * ratio:.0f} % (goal >= 90 %: {'met' if ratio >= 0.9 else 'not met'})")
+    for kind, r in results.items():
+        bound = []
+        if r.max_rate_hz is not None and r.max_rate_hz + args.step_hz > args.max_hz:
+            bound.append(f"--max-hz {args.max_hz:g} reached: a lower bound")
+        if r.bounded_by_publisher:
+            bound.append("bounded by the publisher")
+        out[f"{kind}_lower_bound"] = bool(bound)
+        rate = "none" if r.max_rate_hz is None else f"2 x {r.max_rate_hz:.0f} Hz"
+        print(f"    {kind} ({EXECUTOR_OF_KIND[kind]} executor): {rate}"
+              + (f" ({'; '.join(bound)})" if bound else ""))
     cpu_ratio = cpu["node"].cpu_fraction / cpu["bare"].cpu_fraction
     out["cpu_ratio_2x1khz"] = cpu_ratio
     ident = cpu["node"].identification

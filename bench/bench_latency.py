@@ -41,6 +41,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_input_rate as bir  # noqa: E402
 
+from beam_comfort_ros.ros.executors import DEFAULT_EXECUTOR  # noqa: E402
+
 DEFAULT_DOMAIN = 52
 
 
@@ -71,7 +73,7 @@ def run_relay() -> int:
     # the other inputs as the node has them, callbacks doing nothing
     node.create_subscription(Imu, bir.REAR, lambda _data: None, sensor_qos(), raw=True)
     node.create_subscription(TwistStamped, bir.SPEED, lambda _msg: None, sensor_qos())
-    return bir.spin_until_stopped(node)
+    return bir.spin_until_stopped(node, DEFAULT_EXECUTOR)
 
 
 def measure_latency(env: dict[str, str], seconds: float, rate_hz: float, speed_phase_ms: float,

@@ -39,6 +39,7 @@ DOMAIN_IDS = {
     "test_fast_paths": 53,
     "test_node_fix": 54,
     "test_fork_after_ros": 55,
+    "test_executors": 56,
 }
 
 # Property-based tests draw the same examples on every run ("repeatable", the default: a red

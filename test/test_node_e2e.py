@@ -196,8 +196,9 @@ def test_play_to_node_equals_replay(bag_and_replay, direct, children) -> None:
 
 def test_play_to_node_with_sim_time(bag_and_replay, direct, children) -> None:
     bag, profiles, summary = bag_and_replay
+    # on the single-threaded executor: the other e2e test runs the default (events)
     listener = run_e2e(bag, DOMAIN_IDS["test_node_e2e_sim_time"], children,
-                       ["--ros-args", "-p", "use_sim_time:=true"])
+                       ["--executor", "single", "--ros-args", "-p", "use_sim_time:=true"])
     check_against_replay(listener, profiles, summary, direct)
     reader = BagReader(bag)
     start_ns, end_ns = reader.start_time_ns, reader.end_time_ns
@@ -211,15 +212,19 @@ def test_play_to_node_with_sim_time(bag_and_replay, direct, children) -> None:
     assert len(in_bag) >= 3 and all(in_bag)
 
 
-@pytest.mark.parametrize(("executable", "sig"), [
-    ("beam-comfort", signal.SIGINT),
-    ("beam-comfort", signal.SIGTERM),
-    ("comfort_node", signal.SIGTERM),
+@pytest.mark.parametrize(("executable", "sig", "extra"), [
+    ("beam-comfort", signal.SIGINT, []),
+    ("beam-comfort", signal.SIGTERM, []),
+    ("beam-comfort", signal.SIGINT, ["--executor", "single"]),
+    ("beam-comfort", signal.SIGTERM, ["--executor", "single"]),
+    ("comfort_node", signal.SIGTERM, []),
+    ("comfort_node", signal.SIGINT, []),
 ])
-def test_node_stops_cleanly(executable: str, sig: int, children, tmp_path: Path) -> None:
+def test_node_stops_cleanly(executable: str, sig: int, extra: list[str], children,
+                            tmp_path: Path) -> None:
     env = ros_env(DOMAIN_IDS["test_node_shutdown"])
     exe = str(Path(BEAM_COMFORT).with_name(executable))
-    args = [exe, "node"] if executable == "beam-comfort" else [exe]
+    args = [exe, "node", *extra] if executable == "beam-comfort" else [exe]
     node = children(args, env, "node")
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and "listening on" not in node.stderr:
@@ -237,6 +242,7 @@ def test_node_stops_cleanly(executable: str, sig: int, children, tmp_path: Path)
 
 
 @pytest.mark.parametrize("args", [
+    ["node", "--executor=multi"],
     ["node", "--set", "car.mass_kg=-1"],
     ["node", "--ros-args", "-p", "comfort.positions_m:=[0.0, 20.0]"],
     ["node", "--set", "no.such_parameter=1"],

@@ -3,7 +3,8 @@
 Everything after ``--ros-args`` goes to rclpy untouched (``-p NAME:=VALUE``,
 ``--params-file FILE``, ``-r FROM:=TO``, ``-r __ns:=/train1``). ``--params FILE`` and
 ``--set NAME=VALUE`` are shorthands for ``--ros-args --params-file FILE`` and
-``--ros-args -p NAME:=VALUE``. Runs until SIGINT or SIGTERM; exit code 130 after SIGINT
+``--ros-args -p NAME:=VALUE``. ``--executor events|single`` picks the rclpy executor
+(:mod:`beam_comfort_ros.ros.executors`). Runs until SIGINT or SIGTERM; exit code 130 after SIGINT
 (interrupted), 0 after SIGTERM, 2 for invalid parameters; the shutdown is clean in each case.
 """
 
@@ -12,6 +13,8 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+
+from ..ros.executors import DEFAULT_EXECUTOR, EXECUTORS
 
 DESCRIPTION = (
     "Run the beam_comfort ROS 2 node: subscribes journal_box/front/imu, journal_box/rear/imu "
@@ -33,6 +36,10 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
                    help="ROS 2 params file (same as --ros-args --params-file FILE)")
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    help="set one parameter (same as --ros-args -p NAME:=VALUE); repeatable")
+    p.add_argument("--executor", choices=EXECUTORS, default=DEFAULT_EXECUTOR,
+                   help="rclpy executor: 'events' (rclpy.experimental.EventsExecutor, the "
+                   "default: carries the highest input rate) or 'single' "
+                   "(SingleThreadedExecutor); default %(default)s")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +56,7 @@ def _rebuild(args: argparse.Namespace) -> list[str]:
         out += ["--params", args.params]
     for item in args.set:
         out += ["--set", item]
+    out += ["--executor", args.executor]
     return out + list(args.ros_args or [])
 
 
@@ -83,4 +91,4 @@ def run_node(argv: Sequence[str]) -> int:
         ros = ["--ros-args", *extra, *ros[1:]]
     from ..ros.node import main
 
-    return main(["beam-comfort-node", *ros])
+    return main(["beam-comfort-node", *ros], executor=args.executor)

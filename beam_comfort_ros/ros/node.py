@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from geometry_msgs.msg import TwistStamped
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState, NavSatFix
@@ -56,6 +56,7 @@ from ..core.stamps import NS_PER_S, seconds
 from ..core.streams import IMU_TYPE, NAVSATFIX_TYPE, TWIST_STAMPED_TYPE, Role, StreamSpec
 from . import diagnostics as diag
 from .conversions import seconds_from_stamp
+from .executors import DEFAULT_EXECUTOR, make_executor, spin_until_shutdown
 from .params import ParameterBinding, declare_all, node_arguments
 from .qos import output_qos, sensor_qos
 
@@ -624,11 +625,12 @@ def _on_sigterm(signum, frame) -> None:
     raise _Terminated()
 
 
-def main(args: Sequence[str] | None = None) -> int:
+def main(args: Sequence[str] | None = None, *, executor: str = DEFAULT_EXECUTOR) -> int:
     """Run the node until SIGINT/SIGTERM or an external shutdown; return the exit code.
 
     ``args`` is the full command line (program name first), as ``sys.argv``; ROS arguments
     (``--ros-args -p NAME:=VALUE --params-file FILE -r FROM:=TO``) are handled by rclpy.
+    ``executor`` names the rclpy executor (:mod:`beam_comfort_ros.ros.executors`).
     Exit code 130 after SIGINT (interrupted), 0 after SIGTERM or an external shutdown, 2 for
     invalid parameters; the shutdown is the same clean one in every case.
     """
@@ -645,13 +647,14 @@ def main(args: Sequence[str] | None = None) -> int:
 
     previous_int = signal.signal(signal.SIGINT, on_sigint)
     node: ComfortNode | None = None
+    spinner: Any = None
     code = 0
     try:
         rclpy.init(args=argv)
+        spinner = make_executor(executor)
         node = ComfortNode(global_args=argv)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        spinner.add_node(node)
+        spin_until_shutdown(spinner)
     except (KeyboardInterrupt, ExternalShutdownException, _Terminated):
         code = 0
     except ParameterError as exc:
@@ -675,6 +678,8 @@ def main(args: Sequence[str] | None = None) -> int:
                 node.destroy_node()
             except (KeyboardInterrupt, _Terminated):
                 node.destroy_node()
+        if spinner is not None:
+            spinner.shutdown()
         rclpy.try_shutdown()
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGINT, previous_int)
