@@ -2,8 +2,8 @@
 
 The summaries were written by the code as it was before the settle rule moved into
 :mod:`beam_comfort_ros.core.readiness`; :mod:`test_golden` replays the same recordings and
-compares every number exactly (full-precision floats), so that restructuring the pipeline
-and its drivers is shown not to change one output.
+compares every number (full-precision floats, to 1e-12 relative: another CPU rounds in the last
+bits), so that restructuring the pipeline and its drivers is shown not to change one output.
 
 Cases: the bundled bag, a synthetic recording with speed changes and an IMU dropout (written
 interleaved, and one topic after another, which makes replay hold outputs back), the same

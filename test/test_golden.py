@@ -1,13 +1,19 @@
 """Replay outputs equal, number for number, those kept in ``test/golden/``.
 
-See :mod:`golden_cases` for the recordings and how the files were made. Floats are compared
-exactly: ``json`` writes the shortest repr that reads back to the same double.
+See :mod:`golden_cases` for the recordings and how the files were made. Everything that is not
+a float (counts, flags, notes, structure) must be equal, and every float must agree to
+:data:`FLOAT_RTOL` relative (``json`` writes the shortest repr that reads back to the same
+double, so equal doubles compare equal).
 
-The files were written on the stack of ``requirements.lock``. With another numpy
-(``make compat``: numpy 1.26, whose FFT and BLAS round differently) the synthetic inputs and
-the outputs move in the last bits (measured: at most 7e-15 relative); there every float must
-agree to :data:`OTHER_STACK_RTOL` and everything else (counts, flags, notes, structure)
-exactly.
+Why not bit for bit: the outputs move in the last bits with the machine, not only with the
+code. The files were written on the stack of ``requirements.lock`` on one CPU; on another CPU
+the same numpy picks other SIMD kernels and OpenBLAS other kernels at run time (measured, the
+same wheels on an AMD EPYC against the Intel Xeon that wrote the files: at most 8e-15
+relative), and another numpy (``make compat``: numpy 1.26, whose FFT and BLAS round
+differently) moves the synthetic inputs too (at most 7e-15). A change of the code that
+changes a result moves it by far more than that. On the pinned numpy the synthetic input
+itself is checked bit for bit (its digest), so a change of the recordings is told apart from
+one of the pipeline.
 """
 
 from __future__ import annotations
@@ -21,8 +27,8 @@ import numpy as np
 import pytest
 from golden_cases import CASES, GOLDEN, ROOT, replay_case
 
-#: relative tolerance of floats on a numpy other than the pinned one
-OTHER_STACK_RTOL = 1e-12
+#: relative tolerance of floats (another CPU or another numpy rounds in the last bits)
+FLOAT_RTOL = 1e-12
 
 
 def _pinned_numpy() -> str:
@@ -57,7 +63,7 @@ def _diff(want, got, path: str = "", rtol: float = 0.0) -> list[str]:
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
-def test_replay_summary_is_bit_identical_to_golden(case, tmp_path: Path) -> None:
+def test_replay_summary_equals_golden(case, tmp_path: Path) -> None:
     golden = json.loads((GOLDEN / f"{case.name}.json").read_text())
     got = replay_case(case, tmp_path)
     if PINNED_STACK:
@@ -67,5 +73,5 @@ def test_replay_summary_is_bit_identical_to_golden(case, tmp_path: Path) -> None
     else:  # the synthesis itself rounds differently there: its digest cannot match
         golden["input_digest"] = got["input_digest"]
     assert golden["summary"]["timeline"], "a golden case without outputs shows nothing"
-    diffs = _diff(golden, got, rtol=0.0 if PINNED_STACK else OTHER_STACK_RTOL)
+    diffs = _diff(golden, got, rtol=FLOAT_RTOL)
     assert not diffs, f"{len(diffs)} differences, first: " + "; ".join(diffs[:5])

@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import DataError
-from ..core.streams import NAVSATFIX_TYPE
+from ..core.streams import NAVSATFIX_TYPE, StreamSamples
 from .cdr import CDR_LE_HEADER, split_stamp_ns
 
-__all__ = ["NAVSATFIX_TYPE", "FixSamples", "NavSatFixSample", "decode_navsatfix",
+__all__ = ["NAVSATFIX_TYPE", "NavSatFixSample", "decode_navsatfix",
            "encode_navsatfix", "fix_samples"]
 STATUS_NO_FIX = -1
 STATUS_FIX = 0
@@ -108,29 +108,10 @@ def decode_navsatfix(data: bytes) -> NavSatFixSample:
                            position_covariance_type=int(cov_type))
 
 
-@dataclass(frozen=True)
-class FixSamples:
-    """Decoded fixes of a batch of messages, in input order.
-
-    Attributes
-    ----------
-    stamps_ns : int64 array
-        Header stamps, ns.
-    rows : float64 array, shape (n, 3)
-        ``(latitude_deg, longitude_deg, valid)``, ``valid`` 1.0 for
-        :attr:`NavSatFixSample.valid`, else 0.0 (the pipeline drops and counts those).
-    failed : tuple of str
-        Why each message that could not be decoded was left out (one entry per message).
-    """
-
-    stamps_ns: np.ndarray
-    rows: np.ndarray
-    failed: tuple[str, ...] = ()
-
-
-def fix_samples(datas: Iterable[bytes]) -> FixSamples:
-    """Decode serialized NavSatFix messages into the ``fix`` stream's samples (one message at
-    a time: fixes come about once a second)."""
+def fix_samples(datas: Iterable[bytes]) -> StreamSamples:
+    """Decode serialized NavSatFix messages into the ``fix`` stream's samples, one row
+    ``(latitude_deg, longitude_deg, valid)`` per fix (one message at a time: fixes come about
+    once a second)."""
     stamps: list[int] = []
     rows: list[tuple[float, float, float]] = []
     failed: list[str] = []
@@ -142,5 +123,5 @@ def fix_samples(datas: Iterable[bytes]) -> FixSamples:
             continue
         stamps.append(fix.stamp_ns)
         rows.append((fix.latitude_deg, fix.longitude_deg, 1.0 if fix.valid else 0.0))
-    return FixSamples(np.asarray(stamps, dtype=np.int64),
+    return StreamSamples(np.asarray(stamps, dtype=np.int64),
                       np.asarray(rows, dtype=np.float64).reshape(-1, 3), tuple(failed))

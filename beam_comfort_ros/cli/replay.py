@@ -50,7 +50,6 @@ from . import car_body_report
 if TYPE_CHECKING:  # pragma: no cover
     from ..core.params import Settings
     from ..core.pipeline import ComfortOutput, ComfortPipeline
-    from ..ros.conversions import ChannelSamples
 
 DEFAULT_FRONT_TOPIC = registry.stream("front").bag_topic
 DEFAULT_REAR_TOPIC = registry.stream("rear").bag_topic
@@ -199,7 +198,7 @@ class DecodedBatch:
     topic: str
     msgtype: str
     messages: int
-    samples: ChannelSamples
+    samples: registry.StreamSamples
 
 
 #: replay hands the pipeline the samples of consecutive chunks together, about this many
@@ -234,11 +233,9 @@ def decoded_batches(reader: Any, expected_types: Mapping[str, str],
 def _merged(group: dict[tuple[str, str], list[DecodedBatch]]) -> Iterator[DecodedBatch]:
     import numpy as np
 
-    from ..ros.conversions import ChannelSamples
-
     first = min((parts[0].block for parts in group.values()), default=0)
     for parts in group.values():
-        samples = parts[0].samples if len(parts) == 1 else ChannelSamples(
+        samples = parts[0].samples if len(parts) == 1 else registry.StreamSamples(
             np.concatenate([p.samples.stamps_ns for p in parts]),
             np.concatenate([p.samples.values for p in parts]),
             tuple(f for p in parts for f in p.samples.failed))
@@ -251,9 +248,10 @@ def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[D
     import numpy as np
 
     from ..bag import cdr
+    from ..bag.navsat import fix_samples
     from ..ros import conversions
 
-    empty = conversions.ChannelSamples(np.zeros(0, dtype=np.int64), np.zeros(0))
+    empty = registry.StreamSamples(np.zeros(0, dtype=np.int64), np.zeros(0))
     for batch in reader.message_batches(list(expected_types)):
         expected = expected_types[batch.topic]
         if batch.msgtype != expected:
@@ -261,7 +259,7 @@ def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[D
             continue
         if expected == registry.NAVSATFIX_TYPE:
             yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch),
-                               _fix_samples(batch.datas))
+                               fix_samples(batch.datas))
             continue
         decode = (cdr.decode_linear_x_buffer if expected == cdr.TWIST_STAMPED_TYPE
                   else cdr.decode_accel_z_buffer)
@@ -272,16 +270,6 @@ def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[D
         samples = conversions.channel_samples(decoded, lambda i, b=batch: b.datas[i],
                                               expected)
         yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch), samples)
-
-
-def _fix_samples(datas: Any) -> ChannelSamples:
-    """NavSatFix messages -> stamps and ``(lat, lon, valid)`` rows, by the decoder the node
-    uses too (:func:`~beam_comfort_ros.bag.navsat.fix_samples`)."""
-    from ..bag.navsat import fix_samples
-    from ..ros.conversions import ChannelSamples
-
-    fixes = fix_samples(datas)
-    return ChannelSamples(fixes.stamps_ns, fixes.rows, fixes.failed)
 
 
 #: below this many messages replay runs in one process by default: forking the reading

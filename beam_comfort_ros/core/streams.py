@@ -17,13 +17,18 @@ from __future__ import annotations
 import enum
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from .errors import ParameterError
 from .params import Settings
 
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+    from numpy.typing import NDArray
+
 __all__ = ["IMU_TYPE", "MAX_CAR_BODY_CHANNELS", "NAVSATFIX_TYPE", "REGISTRY",
-           "TWIST_STAMPED_TYPE", "DropUnit", "Role", "StreamRegistry", "StreamSpec",
+           "TWIST_STAMPED_TYPE", "DropUnit", "Role", "StreamRegistry", "StreamSamples",
+           "StreamSpec",
            "active_streams", "car_body_index", "car_body_name", "drain", "merge_counts",
            "names", "register", "stream", "streams", "streams_of_kind"]
 
@@ -32,6 +37,30 @@ TWIST_STAMPED_TYPE = "geometry_msgs/msg/TwistStamped"
 NAVSATFIX_TYPE = "sensor_msgs/msg/NavSatFix"
 
 _T = TypeVar("_T")
+
+
+@dataclass(frozen=True)
+class StreamSamples:
+    """Header stamps and values of one batch of a stream's messages, in input order, as the
+    decoders of the node and of replay hand them to the pipeline.
+
+    Attributes
+    ----------
+    stamps_ns : int64 array, shape (n,)
+        Header stamps, nanoseconds.
+    values : float64 array, shape (n,) or (n, k)
+        The stream's value (:attr:`StreamSpec.value_field`: ``linear_acceleration.z`` in m/s²
+        of Imu messages, ``twist.linear.x`` in m/s of TwistStamped messages), or one row per
+        message for a stream of several values (the GNSS fixes: ``(latitude_deg,
+        longitude_deg, valid)``, ``valid`` 1.0 or 0.0; the pipeline drops and counts the
+        invalid ones).
+    failed : tuple of str
+        Why each message that could not be decoded was left out (one entry per message).
+    """
+
+    stamps_ns: NDArray[np.int64]
+    values: NDArray[np.float64]
+    failed: tuple[str, ...] = ()
 
 
 class Role(enum.Enum):

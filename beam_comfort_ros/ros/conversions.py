@@ -27,6 +27,7 @@ import numpy as np
 
 from ..core.errors import DataError
 from ..core.stamps import NS_PER_S, seconds_of
+from ..core.streams import StreamSamples
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..core.pipeline import ComfortOutput, TrackEstimate
@@ -283,28 +284,7 @@ def estimate_from_msg(msg: Any) -> EstimateReading:
     )
 
 
-@dataclass(frozen=True)
-class ChannelSamples:
-    """Header stamps and values of one batch of input messages, in input order.
-
-    Attributes
-    ----------
-    stamps_ns : int64 array
-        Header stamps, nanoseconds.
-    values : float64 array
-        ``linear_acceleration.z`` (m/s²) of Imu messages, ``twist.linear.x`` (m/s) of
-        TwistStamped messages.
-    failed : tuple of str
-        Why each message that neither the fast decoder nor ``rclpy.serialization`` could read
-        was left out (one entry per message).
-    """
-
-    stamps_ns: np.ndarray
-    values: np.ndarray
-    failed: tuple[str, ...] = ()
-
-
-def channel_samples(decoded: Any, data_at: Any, msgtype: str) -> ChannelSamples:
+def channel_samples(decoded: Any, data_at: Any, msgtype: str) -> StreamSamples:
     """Samples from a batch of :mod:`beam_comfort_ros.bag.cdr`, completed through rclpy.
 
     ``decoded`` is an ``ImuBatch``, ``TwistStampedBatch`` or ``ValueBatch`` (the value
@@ -320,7 +300,7 @@ def channel_samples(decoded: Any, data_at: Any, msgtype: str) -> ChannelSamples:
         values = decoded.linear_mps[:, 0] if is_speed else decoded.accel_mps2[:, 2]
     stamps = decoded.stamps_ns
     if not decoded.errors:
-        return ChannelSamples(stamps, values)
+        return StreamSamples(stamps, values)
     # rclpy only for what the fast decoder left out (importing it costs ~0.1 s)
     from rclpy.serialization import deserialize_message
 
@@ -339,10 +319,10 @@ def channel_samples(decoded: Any, data_at: Any, msgtype: str) -> ChannelSamples:
         extra_stamps.append(stamp_ns(msg.header.stamp))
         extra_values.append(msg.twist.linear.x if is_speed else msg.linear_acceleration.z)
     if not extra_index:
-        return ChannelSamples(stamps, values, tuple(failed))
+        return StreamSamples(stamps, values, tuple(failed))
     order = np.argsort(np.concatenate([decoded.index, np.asarray(extra_index, np.int64)]),
                        kind="stable")
-    return ChannelSamples(
+    return StreamSamples(
         np.concatenate([stamps, np.asarray(extra_stamps, np.int64)])[order],
         np.concatenate([values, np.asarray(extra_values, np.float64)])[order],
         tuple(failed))

@@ -119,7 +119,7 @@ def decode_fix_messages(blobs: Sequence[bytes]) -> _Batch:
     from ..bag.navsat import fix_samples
 
     fixes = fix_samples(blobs)
-    return _Batch(seconds(fixes.stamps_ns), fixes.rows, len(fixes.failed))
+    return _Batch(seconds(fixes.stamps_ns), fixes.values, len(fixes.failed))
 
 
 #: decoders of the streams subscribed with raw CDR, by message type (NavSatFix always is:
