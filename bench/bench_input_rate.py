@@ -703,8 +703,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{100 * ratio:.0f} % (goal >= 90 %: {'met' if ratio >= 0.9 else 'not met'})")
     for kind, r in results.items():
         bound = []
-        if r.max_rate_hz is not None and r.max_rate_hz + args.step_hz > args.max_hz:
-            bound.append(f"--max-hz {args.max_hz:g} reached: a lower bound")
+        if r.max_rate_hz is not None and not any(
+                not t.passed and t.rate_hz > r.max_rate_hz for t in r.trials):
+            bound.append(f"no rate up to --max-hz {args.max_hz:g} failed: a lower bound")
         if r.bounded_by_publisher:
             bound.append("bounded by the publisher")
         out[f"{kind}_lower_bound"] = bool(bound)

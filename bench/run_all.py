@@ -135,11 +135,24 @@ def figures_section() -> str:
     if ir:
         node, bare = ir.get("node_max_rate_hz"), ir.get("bare_max_rate_hz")
         ratio = ir.get("rate_ratio")
+
+        def at_least(kind: str) -> str:
+            return " (at least: the search's top rate)" if ir.get(f"{kind}_lower_bound") else ""
+
         rows.append(
             f"| highest loss-free input rate, {ir['confirm_s']:g} s, node | "
-            f"2 x {_fmt(node, 0)} Hz | bare rclpy subscriber 2 x {_fmt(bare, 0)} Hz | "
+            f"2 x {_fmt(node, 0)} Hz{at_least('node')} | bare rclpy subscriber (single-threaded "
+            f"executor) 2 x {_fmt(bare, 0)} Hz | "
             f"{_fmt(None if ratio is None else 100 * ratio, 0, ' %')} | >= 90 %: "
             f"{_verdict(None if ratio is None else ratio >= 0.9)} | {cmd_ir} |")
+        for kind, what in (("node_single", "node on the single-threaded executor"),
+                           ("bare_events", "bare subscriber on the events executor")):
+            other = ir.get(f"{kind}_max_rate_hz")
+            if other and bare:
+                rows.append(
+                    f"| highest loss-free input rate, {ir['confirm_s']:g} s, {what} | "
+                    f"2 x {_fmt(other, 0)} Hz{at_least(kind)} | bare rclpy subscriber 2 x "
+                    f"{_fmt(bare, 0)} Hz | {100 * other / bare:.0f} % |  | {cmd_ir} |")
         cn, cb = ir.get("node_cpu_2x1khz"), ir.get("bare_cpu_2x1khz")
         cr = ir.get("bare_raw_cpu_2x1khz")
         if cn and cb:
