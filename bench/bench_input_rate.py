@@ -698,8 +698,8 @@ def main(argv: list[str] | None = None) -> int:
     if results and all(r.max_rate_hz for r in results.values()):
         ratio = results["node"].max_rate_hz / results["bare"].max_rate_hz
         out["rate_ratio"] = ratio
-        print(f"  highest loss-free rate: node 2 x {results['node'].max_rate_hz:.0f} Hz, "
-              f"bare subscriber 2 x {results['bare'].max_rate_hz:.0f} Hz: "
+        print(f"  highest loss-free rate: node {streams} x {results['node'].max_rate_hz:.0f} Hz, "
+              f"bare subscriber {streams} x {results['bare'].max_rate_hz:.0f} Hz: "
               f"{100 * ratio:.0f} % (goal >= 90 %: {'met' if ratio >= 0.9 else 'not met'})")
     for kind, r in results.items():
         bound = []
@@ -709,7 +709,7 @@ def main(argv: list[str] | None = None) -> int:
         if r.bounded_by_publisher:
             bound.append("bounded by the publisher")
         out[f"{kind}_lower_bound"] = bool(bound)
-        rate = "none" if r.max_rate_hz is None else f"2 x {r.max_rate_hz:.0f} Hz"
+        rate = "none" if r.max_rate_hz is None else f"{streams} x {r.max_rate_hz:.0f} Hz"
         print(f"    {kind} ({EXECUTOR_OF_KIND[kind]} executor): {rate}"
               + (f" ({'; '.join(bound)})" if bound else ""))
     cpu_ratio = cpu["node"].cpu_fraction / cpu["bare"].cpu_fraction

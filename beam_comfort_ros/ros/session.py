@@ -1,7 +1,9 @@
 """A short-lived rclpy session for the command-line tools (play, record, monitor).
 
 Each tool gets its own :class:`rclpy.Context` with rclpy's signal handlers off, one node without
-parameter services, and a single-threaded executor; everything is torn down in order on the way
+parameter services, and the executor the node runs on (:mod:`.executors`: rclpy's events
+executor, so that a recorder or a monitor of the 2 x 1 kHz journal boxes costs a fraction of
+a core beside the node on the train's computer); everything is torn down in order on the way
 out, and the previous signal handlers are put back.
 """
 
@@ -12,6 +14,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from .executors import DEFAULT_EXECUTOR, make_executor
+
 
 def _raise_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
@@ -19,7 +23,8 @@ def _raise_interrupt(signum: int, frame: object) -> None:
 
 @contextmanager
 def tool_session(node_name: str,
-                 on_signal: Callable[[int, Any], None] | None = None) -> Iterator[tuple[Any, Any]]:
+                 on_signal: Callable[[int, Any], None] | None = None,
+                 executor_kind: str = DEFAULT_EXECUTOR) -> Iterator[tuple[Any, Any]]:
     """Yield ``(node, executor)`` for a command-line tool.
 
     Parameters
@@ -29,9 +34,10 @@ def tool_session(node_name: str,
     on_signal : callable, optional
         Handler for SIGINT and SIGTERM. By default SIGTERM raises ``KeyboardInterrupt`` like
         SIGINT does, so both stop the tool the same way.
+    executor_kind : str
+        One of :data:`.executors.EXECUTORS`.
     """
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
     handled = (signal.SIGINT, signal.SIGTERM) if on_signal else (signal.SIGTERM,)
@@ -41,7 +47,7 @@ def tool_session(node_name: str,
     try:
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node(node_name, context=context, start_parameter_services=False)
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(executor_kind, context=context)
         executor.add_node(node)
         yield node, executor
     finally:
