@@ -23,8 +23,7 @@ def _raise_interrupt(signum: int, frame: object) -> None:
 
 @contextmanager
 def tool_session(node_name: str,
-                 on_signal: Callable[[int, Any], None] | None = None,
-                 executor_kind: str = DEFAULT_EXECUTOR) -> Iterator[tuple[Any, Any]]:
+                 on_signal: Callable[[int, Any], None] | None = None) -> Iterator[tuple[Any, Any]]:
     """Yield ``(node, executor)`` for a command-line tool.
 
     Parameters
@@ -34,8 +33,6 @@ def tool_session(node_name: str,
     on_signal : callable, optional
         Handler for SIGINT and SIGTERM. By default SIGTERM raises ``KeyboardInterrupt`` like
         SIGINT does, so both stop the tool the same way.
-    executor_kind : str
-        One of :data:`.executors.EXECUTORS`.
     """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -47,7 +44,7 @@ def tool_session(node_name: str,
     try:
         rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node(node_name, context=context, start_parameter_services=False)
-        executor = make_executor(executor_kind, context=context)
+        executor = make_executor(DEFAULT_EXECUTOR, context=context)
         executor.add_node(node)
         yield node, executor
     finally:
