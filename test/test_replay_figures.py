@@ -1,21 +1,28 @@
-"""cli/replay_figures.py: replay draws each figure once, on two processes where allowed, and
-its files and page are the same bytes as the figures drawn one by one."""
+"""cli/replay_figures.py: replay draws each figure once, on two processes where allowed (the
+figure server), and its files and page are the same bytes as the figures drawn one by one;
+the fixed layouts keep every text inside the figure and apart from the others."""
 
 from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from beam_comfort_ros.cli import replay_figures, report
+from beam_comfort_ros.cli import along_line_files, replay_figures, report
+from beam_comfort_ros.cli.along_line_files import AlongLineSeries
 from beam_comfort_ros.cli.main import main
 from beam_comfort_ros.cli.prefetch import can_fork
 from beam_comfort_ros.cli.replay_figures import COSTS, FigureJob
 
 SETS = ["--set", "estimation.window_s=12", "--set", "estimation.segment_s=2"]
 FILES = ("comfort_heatmap.png", "a_v.png", "along_line.png")
+ALONG = AlongLineSeries(np.linspace(0.0, 1.5, 30), np.full((30, 9), 2.0) + np.linspace(0, 3, 9),
+                        np.linspace(1.0, 1.3, 30))
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +37,8 @@ def runs(tmp_path_factory) -> dict[str, Path]:
                  "--jobs", "1"]) == 0
     assert main(["replay", str(tmp / "bag"), "--out", str(tmp / "whatif"), *SETS,
                  "--set", "structure.loss_factor=0.05", "--baseline", str(tmp / "two")]) == 0
-    return {"two": tmp / "two", "one": tmp / "one", "whatif": tmp / "whatif"}
+    return {"two": tmp / "two", "one": tmp / "one", "whatif": tmp / "whatif",
+            "bag": tmp / "bag"}
 
 
 def _summary(run: Path) -> dict:
@@ -59,12 +67,12 @@ def test_page_equals_the_page_with_every_figure_drawn_afresh(runs, run: str) -> 
 
 def test_the_page_shares_the_heat_map_and_a_v_only_without_a_baseline(runs) -> None:
     summary = _summary(runs["two"])
-    keys = [j.key for j in replay_figures.plan(summary, [object()], files=True, page=True)]
+    keys = [j.key for j in replay_figures.plan(summary, ALONG, files=True, page=True)]
     assert keys == [*FILES, "fig-profile", "fig-spectrum"]
-    keys = [j.key for j in replay_figures.plan(summary, [object()], files=True, page=True,
+    keys = [j.key for j in replay_figures.plan(summary, ALONG, files=True, page=True,
                                                baseline=summary)]
     assert keys == [*FILES, "fig-profile", "fig-spectrum", "fig-a-v"]
-    keys = [j.key for j in replay_figures.plan(summary, [], files=False, page=True)]
+    keys = [j.key for j in replay_figures.plan(summary, None, files=False, page=True)]
     assert keys == ["fig-profile", "fig-heatmap", "fig-spectrum", "fig-a-v"]
     drawn = {"comfort_heatmap.png": b"h", "a_v.png": b"a", "fig-a-v": b"b"}
     assert replay_figures.page_figures(drawn, baseline=False) == {
@@ -96,3 +104,128 @@ def test_a_second_process_draws_a_share() -> None:
         assert len(pids) == 2 and str(os.getpid()).encode() in pids
     else:  # pragma: no cover - threads running in this test process
         assert pids == {str(os.getpid()).encode()}
+
+
+def _in_a_new_interpreter(code: str) -> dict:
+    """Run ``code`` in a fresh interpreter (this test process may hold the middleware's
+    threads, where nothing is forked) and return the JSON it prints last."""
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, timeout=300, check=False)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_the_figure_server_draws_the_same_files_and_the_replay_never_imports_matplotlib(
+        runs, tmp_path: Path) -> None:
+    out = tmp_path / "served"
+    result = _in_a_new_interpreter(f"""
+import json, sys
+from beam_comfort_ros.cli.main import main
+code = main(["replay", {str(runs["bag"])!r}, "--out", {str(out)!r}, *{SETS!r}])
+print(json.dumps({{"code": code, "matplotlib": "matplotlib" in sys.modules}}))
+""")
+    assert result == {"code": 0, "matplotlib": False}
+    for name in (*FILES, "summary.json"):
+        assert (out / name).read_bytes() == (runs["one"] / name).read_bytes(), name
+    assert (out / "report.html").read_text().replace(str(out), "RUN") == \
+        (runs["one"] / "report.html").read_text().replace(str(runs["one"]), "RUN")
+
+
+def test_a_dead_figure_server_leaves_the_figures_to_the_replay(runs) -> None:
+    """Killed before it is asked, the server's figures are drawn in the caller's process:
+    the same keys and bytes as drawn there from the start."""
+    summary = runs["two"] / "summary.json"
+    result = _in_a_new_interpreter(f"""
+import hashlib, json, os, signal, time
+import numpy as np
+from beam_comfort_ros.cli import replay_figures
+from beam_comfort_ros.cli.along_line_files import AlongLineSeries
+summary = json.load(open({str(summary)!r}))
+along = AlongLineSeries(np.linspace(0, 1, 5), np.ones((5, 3)), np.ones(5))
+server = replay_figures.FigureServer.start()
+os.kill(server.pid, signal.SIGKILL)
+time.sleep(0.2)
+drawn = server.draw(summary, along, files=True, page=True)
+here = replay_figures.draw(replay_figures.plan(summary, along, files=True, page=True), 1)
+digest = lambda d: {{k: hashlib.sha256(v).hexdigest() for k, v in d.items()}}
+print(json.dumps({{"same": digest(drawn) == digest(here), "keys": sorted(drawn)}}))
+""")
+    assert result == {"same": True, "keys": sorted([*FILES, "fig-profile", "fig-spectrum"])}
+
+
+def test_a_figure_server_never_asked_ends_with_its_replay() -> None:
+    result = _in_a_new_interpreter("""
+import json, os, time
+from beam_comfort_ros.cli import replay_figures
+server = replay_figures.FigureServer.start()
+pid = server.pid
+t0 = time.monotonic()
+server.close()
+try:
+    os.kill(pid, 0)
+    alive = True
+except ProcessLookupError:
+    alive = False
+print(json.dumps({"alive": alive, "exitcode": server._process.exitcode,
+                  "fast": time.monotonic() - t0 < 3.0}))
+""")
+    assert result == {"alive": False, "exitcode": 0, "fast": True}
+
+
+def _text_boxes(fig) -> tuple[list[tuple[str, object]], list[tuple[str, object]]]:
+    """(the boxes that must lie inside the figure, those that must not overlap), in display
+    pixels. Not to overlap: titles, figure texts and each axis with its drawn tick labels and
+    label; inside besides: the texts written on the axes and the legends' texts."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    shown = [t for t in fig.texts if t.get_visible() and t.get_text().strip()]  # + suptitle
+    apart = [(t.get_text(), t.get_window_extent(renderer)) for t in shown]
+    inside = []
+    every_axes = [a for ax in fig.axes for a in (ax, *ax.child_axes)]  # km axes are children
+    for i, ax in enumerate(every_axes):
+        if ax.title.get_text():
+            apart.append((ax.title.get_text(), ax.title.get_window_extent(renderer)))
+        for name, axis in (("x", ax.xaxis), ("y", ax.yaxis)):
+            box = axis.get_tightbbox(renderer)
+            if box is not None and box.width > 0 and box.height > 0:
+                apart.append((f"axes {i} {name} axis", box))
+        legend = ax.get_legend()
+        texts = [*ax.texts, *(legend.get_texts() if legend is not None else [])]
+        inside += [(t.get_text(), t.get_window_extent(renderer)) for t in texts
+                   if t.get_visible() and t.get_text().strip()]
+    return apart + inside, apart
+
+
+def _figures(summary: dict, baseline: dict | None) -> dict[str, object]:
+    series = AlongLineSeries(np.array(report.distances_m(summary)) / 1e3,
+                             np.array([e["comfort_index"] for e in summary["timeline"]]),
+                             np.linspace(1.0, 1.3, len(summary["timeline"])))
+    return {"heatmap": report.figure_heatmap(summary),
+            "a_v": report.figure_a_v(summary, baseline),
+            "profile": report.figure_profile(summary, baseline),
+            "spectrum": report.figure_spectrum(summary),
+            "along_line": along_line_files.along_line_figure(series)}
+
+
+@pytest.mark.parametrize("run", ["two", "whatif"])
+def test_fixed_layouts_keep_every_text_inside_the_figure_and_apart(runs, run: str) -> None:
+    """The figures are laid out with fixed margins (no tight_layout): every text lies inside
+    the figure, and the titles, figure texts and axes (tick labels and label, incl. the km
+    axis at the top and the colour bar) do not overlap. The what-if run has the longer
+    subtitle (its change named) and a baseline curve."""
+    baseline = _summary(runs["two"]) if run == "whatif" else None
+    for name, fig in _figures(_summary(runs[run]), baseline).items():
+        width, height = fig.bbox.width, fig.bbox.height
+        every, apart = _text_boxes(fig)
+        assert len(apart) >= 3, (name, apart)  # a title and two axes at least
+        for text, box in every:
+            assert box.x0 >= -0.5 and box.y0 >= -0.5 and box.x1 <= width + 0.5 \
+                and box.y1 <= height + 0.5, (name, text, box.bounds, (width, height))
+        for i, (text_a, a) in enumerate(apart):
+            for text_b, b in apart[i + 1:]:
+                same_axes = text_a.startswith("axes ") and text_b.startswith("axes ") and \
+                    text_a.split()[1] == text_b.split()[1]
+                if not same_axes:
+                    assert not a.overlaps(b), (name, text_a, text_b, a.bounds, b.bounds)
+        report._pyplot().close(fig)

@@ -10,12 +10,36 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..core.errors import BagError
 
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+    from numpy.typing import NDArray
+
 FIX_TOPIC = "/fix"
+
+
+@dataclass(frozen=True)
+class AlongLineSeries:
+    """What ``along_line.png`` shows, one row per output: distance run (km), c_I at each
+    position along the car, sigma_D1 (mm). Small and picklable: another process draws it."""
+
+    km: NDArray[np.float64]
+    comfort_index: NDArray[np.float64]
+    sigma_d1_mm: NDArray[np.float64]
+
+    @classmethod
+    def of(cls, outputs: Sequence[Any]) -> AlongLineSeries:
+        """The series of the pipeline's ``outputs``."""
+        import numpy as np
+
+        return cls(np.array([o.distance_m for o in outputs], dtype=float) / 1e3,
+                   np.array([np.asarray(o.comfort_index, dtype=float) for o in outputs]),
+                   np.array([o.sigma_d1_mm for o in outputs], dtype=float))
 
 
 def final_fields(last: Any) -> dict[str, Any]:
@@ -100,8 +124,8 @@ def write_files(out: Path, outputs: Sequence[Any], length_m: float, plots: bool,
     except OSError as exc:
         raise BagError(f"{out}: cannot write the sections: {exc}") from None
     if plots and outputs:
-        (out / "along_line.png").write_bytes(png if png is not None
-                                             else along_line_png(outputs))
+        (out / "along_line.png").write_bytes(
+            png if png is not None else along_line_png(AlongLineSeries.of(outputs)))
         written.append("along_line.png")
     return written
 
@@ -109,23 +133,32 @@ def write_files(out: Path, outputs: Sequence[Any], length_m: float, plots: bool,
 def plot_along_line(path: Path, outputs: Sequence[Any]) -> None:
     """c_I range along the car (min-max over the positions, and the worst position) and
     sigma_D1 against km, written to ``path`` (PNG)."""
-    path.write_bytes(along_line_png(outputs))
+    path.write_bytes(along_line_png(AlongLineSeries.of(outputs)))
 
 
-def along_line_png(outputs: Sequence[Any]) -> bytes:
+def along_line_png(series: AlongLineSeries) -> bytes:
     """The figure of :func:`plot_along_line` as PNG bytes."""
     import io
 
-    import matplotlib
+    from .report import _pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    fig = along_line_figure(series)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    _pyplot().close(fig)
+    return buf.getvalue()
+
+
+def along_line_figure(series: AlongLineSeries) -> Any:
+    """The matplotlib figure of ``along_line.png``."""
     import numpy as np
 
-    km = np.array([o.distance_m for o in outputs], dtype=float) / 1e3
-    ci = np.array([np.asarray(o.comfort_index, dtype=float) for o in outputs])
-    s1 = np.array([o.sigma_d1_mm for o in outputs], dtype=float)
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    from .report import _pyplot, fixed_axes
+
+    km, ci, s1 = series.km, series.comfort_index, series.sigma_d1_mm
+    size = (9.0, 6.0)
+    fig, (ax1, ax2) = _pyplot().subplots(2, 1, figsize=size, sharex=True,
+                                         gridspec_kw=fixed_axes(size, left=0.8, top=0.5))
     ax1.fill_between(km, np.nanmin(ci, axis=1), np.nanmax(ci, axis=1), alpha=0.35,
                      label="c_I range along the car")
     ax1.plot(km, np.nanmax(ci, axis=1), lw=1.0, label="worst position")
@@ -137,8 +170,4 @@ def along_line_png(outputs: Sequence[Any]) -> bytes:
     ax2.set_xlabel("distance along the line [km]")
     ax2.grid(True, alpha=0.3)
     fig.suptitle("Along the line: headline comfort and EN 13848-5 longitudinal level")
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
+    return fig

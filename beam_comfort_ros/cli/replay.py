@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, Any
 from ..core import streams as registry
 from ..core.errors import BagError, ParameterError
 from ..core.jsonsafe import json_safe_dict
-from . import car_body_report
+from . import car_body_report, replay_figures
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..core.params import Settings
@@ -312,9 +312,6 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
         If the bag cannot be read, lacks the journal-box topics, or ``out_dir`` cannot be
         written.
     """
-    from ..bag.storage import open_bag
-    from .prefetch import ForkedProducer, can_fork
-
     auto_jobs = jobs is None
     jobs = default_jobs() if jobs is None else jobs
     # the figures are drawn on two cores whatever the bag's length, unless --jobs 1
@@ -327,6 +324,26 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
                              [front_topic, rear_topic, speed_topic],
                              "the three input topics must differ")
     t_start = time.perf_counter()
+    # matplotlib is imported by the figure server while the replay runs (replay_figures)
+    server = replay_figures.FigureServer.start() if plots and figure_processes > 1 else None
+    try:
+        return _open_and_run(bag, out_dir, settings, front_topic, rear_topic, speed_topic,
+                             plots, on_progress, jobs, auto_jobs, pipeline_factory,
+                             report_html, baseline, figure_processes, t_start, server)
+    finally:
+        if server is not None:
+            server.close()
+
+
+def _open_and_run(bag: str | Path, out_dir: str | Path, settings: Settings, front_topic: str,
+                  rear_topic: str, speed_topic: str, plots: bool,
+                  on_progress: Callable[[int, int, int], None] | None, jobs: int,
+                  auto_jobs: bool, pipeline_factory: Callable[[Settings], ComfortPipeline],
+                  report_html: bool, baseline: str | Path | None, figure_processes: int,
+                  t_start: float, server: replay_figures.FigureServer | None) -> ReplayResult:
+    from ..bag.storage import open_bag
+    from .prefetch import ForkedProducer, can_fork
+
     reader = open_bag(bag)
     if auto_jobs:
         jobs = default_jobs(reader.message_count)
@@ -372,7 +389,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
     try:
         return _run_replay(reader, source, producer, inputs, notes, out, settings, bag,
                            t_start, plots, on_progress, pipeline_factory, report_html,
-                           baseline, figure_processes)
+                           baseline, figure_processes, server)
     finally:
         close = getattr(source, "close", None)
         if close is not None:
@@ -385,13 +402,14 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                 on_progress: Callable[[int, int, int], None] | None,
                 pipeline_factory: Callable[[Settings], ComfortPipeline],
                 write_html: bool = True, baseline: str | Path | None = None,
-                figure_processes: int = 1) -> ReplayResult:
+                figure_processes: int = 1,
+                server: replay_figures.FigureServer | None = None) -> ReplayResult:
     import numpy as np
 
     from ..bag.writer import BagWriter
     from ..core.stamps import seconds
     from ..ros import conversions
-    from . import along_line_files, replay_figures, report
+    from . import along_line_files, report
 
     pipeline = pipeline_factory(settings)
     outputs: list[ComfortOutput] = []
@@ -568,10 +586,14 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     wall = time.perf_counter() - t_start
     # every figure drawn once, on two cores where allowed (replay_figures)
     base = report.load_summary(baseline) if write_html and baseline is not None else None
-    drawn = replay_figures.draw(replay_figures.plan(written, outputs, files=plots,
-                                                    page=plots and write_html,
-                                                    baseline=base),
-                                figure_processes) if plots else {}
+    along = along_line_files.AlongLineSeries.of(outputs) if outputs else None
+    drawn: dict[str, bytes] = {}
+    if plots and server is not None:
+        drawn = server.draw(written, along, files=plots, page=write_html, baseline=base)
+    elif plots:
+        drawn = replay_figures.draw(replay_figures.plan(written, along, files=plots,
+                                                        page=write_html, baseline=base),
+                                    figure_processes)
     if plots and outputs:
         replay_figures.write_files(out, drawn)
         car_body_report.write_validation_plot(out, outputs)

@@ -10,7 +10,11 @@ recording (docs/bench_fast_start.md). Here:
   drawn once, and the page embeds the file's PNG bytes;
 * with more than one process allowed, matplotlib is imported once, then a forked child
   (:class:`~.prefetch.ForkedProducer`) draws part of the figures while this process draws the
-  rest (the split is by their measured cost, :data:`COSTS`).
+  rest (the split is by their measured cost, :data:`COSTS`);
+* :class:`FigureServer` takes the import (0.4-0.5 s, a fifth of a 3-min replay) off the
+  replay's path: forked when the replay starts, it imports matplotlib on the core the reading
+  leaves idle, waits for the summary, then draws the figures as above
+  (itself and one forked child), and the replay process never imports matplotlib.
 
 The PNG bytes are the same either way: the same figure code, and matplotlib's Agg output does
 not depend on the process that draws it (tested).
@@ -18,14 +22,20 @@ not depend on the process that draws it (tested).
 
 from __future__ import annotations
 
+import signal
+import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-#: relative cost of drawing each figure (measured on a 3-min recording: ms / 100, rounded)
-COSTS = {"comfort_heatmap.png": 3.0, "a_v.png": 2.2, "along_line.png": 2.5,
-         "fig-profile": 1.5, "fig-spectrum": 3.8, "fig-a-v": 2.2, "fig-heatmap": 3.0}
+if TYPE_CHECKING:  # pragma: no cover
+    from .along_line_files import AlongLineSeries
+
+#: relative cost of drawing each figure (measured on a 3-min recording, in a process that has
+#: drawn one figure before: ms / 100, rounded)
+COSTS = {"comfort_heatmap.png": 2.1, "a_v.png": 1.6, "along_line.png": 1.6,
+         "fig-profile": 1.5, "fig-spectrum": 2.1, "fig-a-v": 1.6, "fig-heatmap": 2.1}
 
 
 @dataclass(frozen=True)
@@ -37,13 +47,14 @@ class FigureJob:
     draw: Callable[[], bytes | None]
 
 
-def plan(summary: dict[str, Any], outputs: Sequence[Any], *, files: bool, page: bool,
+def plan(summary: dict[str, Any], along: AlongLineSeries | None, *, files: bool, page: bool,
          baseline: dict[str, Any] | None = None) -> list[FigureJob]:
     """The figures a replay draws: the files' (``files``) and those of the page (``page``)
     that are not the same as a file's.
 
-    ``summary`` is the written summary.json (a dict), ``outputs`` the pipeline's outputs,
-    ``baseline`` the baseline run's summary.json (the page's profile and A_v show it).
+    ``summary`` is the written summary.json (a dict), ``along`` the series of the pipeline's
+    outputs (None without outputs), ``baseline`` the baseline run's summary.json (the page's
+    profile and A_v show it).
     """
     from . import along_line_files, report
 
@@ -57,9 +68,8 @@ def plan(summary: dict[str, Any], outputs: Sequence[Any], *, files: bool, page: 
     if files and summary.get("timeline"):
         jobs += [FigureJob("comfort_heatmap.png", png(lambda: report.figure_heatmap(summary))),
                  FigureJob("a_v.png", png(lambda: report.figure_a_v(summary)))]
-    if files and outputs:
-        jobs.append(FigureJob("along_line.png",
-                              lambda: along_line_files.along_line_png(outputs)))
+    if files and along is not None and along.km.size:
+        jobs.append(FigureJob("along_line.png", lambda: along_line_files.along_line_png(along)))
     if page and summary.get("timeline"):
         drawn = {j.key for j in jobs}
         jobs.append(FigureJob("fig-profile",
@@ -110,6 +120,92 @@ def draw(jobs: Sequence[FigureJob], processes: int = 1) -> dict[str, bytes]:
     for job in jobs:
         _keep(drawn, job.key, job.draw())
     return drawn
+
+
+class FigureServer:
+    """A forked process that imports matplotlib while the replay runs and then draws the
+    replay's figures (:func:`plan`, :func:`draw` on two processes) from the summary it is
+    sent.
+
+    :meth:`start` returns None where forking is not safe (:func:`~.prefetch.can_fork`). If
+    the server fails (it died, or sent nothing), :meth:`draw` draws in this process, so a
+    replay never loses its figures to it; what the figure code itself raises is raised here
+    the same way.
+    """
+
+    def __init__(self, process: Any, conn: Any) -> None:
+        self._process = process
+        self._conn = conn
+
+    @classmethod
+    def start(cls) -> FigureServer | None:
+        """Fork the server now (None where forking is not safe)."""
+        from .prefetch import can_fork
+
+        if not can_fork():
+            return None
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("fork")
+        ours, theirs = ctx.Pipe(duplex=True)
+        # not a daemon: it forks a child of its own; close() ends it
+        process = ctx.Process(target=_serve, args=(theirs, ours), name="beam-comfort-figures")
+        process.start()
+        theirs.close()
+        return cls(process, ours)
+
+    @property
+    def pid(self) -> int:
+        """The server's process id."""
+        return int(self._process.pid)
+
+    def draw(self, summary: dict[str, Any], along: AlongLineSeries | None, *, files: bool,
+             page: bool, baseline: dict[str, Any] | None = None) -> dict[str, bytes]:
+        """The figures of :func:`plan` with these arguments, drawn by the server: ``{key: PNG
+        bytes}`` as :func:`draw` returns them."""
+        request = (summary, along, files, page, baseline)
+        try:
+            self._conn.send(request)
+            kind, payload = self._conn.recv()
+        except (EOFError, OSError):
+            kind, payload = "lost", None
+        finally:
+            self.close()
+        if kind == "done":
+            return dict(payload)
+        # the server died or its drawing failed: draw here (a failure of the figure code
+        # is raised by it here again, with this process's traceback)
+        return draw(plan(summary, along, files=files, page=page, baseline=baseline), 1)
+
+    def close(self) -> None:
+        """End the server (it exits when its pipe closes; terminated if it does not)."""
+        self._conn.close()
+        self._process.join(2.0)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(2.0)
+
+
+def _serve(conn: Any, parents: Any) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # an interrupt is the replay's to handle
+    parents.close()
+    try:
+        from . import along_line_files, report  # noqa: F401 - imported before the request
+
+        report._pyplot()
+        try:
+            summary, along, files, page, baseline = conn.recv()
+        except EOFError:  # the replay ended without figures
+            return
+        conn.send(("done", draw(plan(summary, along, files=files, page=page,
+                                     baseline=baseline), processes=2)))
+    except BaseException as exc:  # noqa: BLE001 - reported, then drawn by the replay
+        try:
+            conn.send(("error", (type(exc).__name__, str(exc), traceback.format_exc())))
+        except (OSError, ValueError):
+            pass
+    finally:
+        conn.close()
 
 
 def _keep(drawn: dict[str, bytes], key: str, data: bytes | None) -> None:

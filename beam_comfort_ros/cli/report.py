@@ -278,6 +278,46 @@ def _pyplot() -> Any:
     return plt
 
 
+#: height of a line of figure text per point of its size, inches (matplotlib's 1.2 spacing)
+LINE_IN_PER_PT = 1.2 / 72
+#: what a secondary x axis at the top takes above the axes (tick labels and its label), inches
+KM_AXIS_IN = 0.5
+
+
+def fixed_axes(figsize: tuple[float, float], *, left: float = 0.8, right: float = 0.25,
+               top: float = 0.3, bottom: float = 0.55) -> dict[str, float]:
+    """``gridspec_kw`` that put the axes ``left``, ``right``, ``top`` and ``bottom`` inches
+    from the edges of a figure of ``figsize`` inches.
+
+    The replay's figures have fixed margins, made for the texts each of them holds, instead of
+    ``tight_layout``: that draws the figure once more to measure its texts, a third of the
+    cost of a figure (``test_report`` checks that no text leaves a figure or runs into
+    another).
+    """
+    w, h = figsize
+    return {"left": left / w, "right": 1 - right / w, "top": 1 - top / h,
+            "bottom": bottom / h}
+
+
+def title_in(title: str, fontsize: float) -> float:
+    """Height of an axes title ``title`` at ``fontsize`` points with its pad, inches."""
+    return (title.count("\n") + 1) * fontsize * LINE_IN_PER_PT + 0.15
+
+
+def decade_label(value: float, _pos: object = None) -> str:
+    """``10⁻⁵``: a decade tick label in Unicode superscripts (matplotlib's default log
+    labels are mathtext, whose parser costs a tenth of a second to build)."""
+    if not value > 0:
+        return ""
+    exponent = math.log10(value)
+    if abs(exponent - round(exponent)) > 1e-9:
+        return ""
+    return "10" + str(int(round(exponent))).translate(_SUPERSCRIPTS)
+
+
+_SUPERSCRIPTS = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
 def _km_axis(ax: Any, t: Sequence[float] | NDArray[np.float64], d_m: Sequence[float],
              where: str = "top") -> None:
     """A secondary x axis in km over an axis of elapsed seconds."""
@@ -304,7 +344,11 @@ def figure_heatmap(summary: dict[str, Any]) -> Any:
     ci = np.array([[_num(c) for c in e.get("comfort_index") or []] for e in timeline],
                   dtype=float)
     label = columns(summary.get("final") or {}).main_label
-    fig, ax = plt.subplots(figsize=(8.5, 5.0))
+    title = f"Predicted comfort index along the car ({label})\n{_subtitle(summary)}"
+    size = (8.5, 5.0)
+    fig, ax = plt.subplots(figsize=size, gridspec_kw=fixed_axes(
+        size, left=0.75, right=0.8, top=0.08 + title_in(title, 8) + KM_AXIS_IN,
+        bottom=0.75))
     if len(t) > 1 and len(x) > 1 and ci.shape == (len(t), len(x)):
         mesh = ax.pcolormesh(t, x, ci.T, shading="nearest", cmap="viridis")
         finite = ci[np.isfinite(ci)]
@@ -319,10 +363,8 @@ def figure_heatmap(summary: dict[str, Any]) -> Any:
     ax.set_xlabel("time since the start of the recording [s]")
     ax.set_ylabel("position along the car x [m]")
     _km_axis(ax, t, distances_m(summary))
-    ax.set_title(f"Predicted comfort index along the car ({label})\n{_subtitle(summary)}",
-                 fontsize=8)
+    ax.set_title(title, fontsize=8)
     fig.text(0.01, 0.01, "white contours: " + CLASS_CAPTION, fontsize=7)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
     return fig
 
 
@@ -337,27 +379,33 @@ def figure_a_v(summary: dict[str, Any], baseline: dict[str, Any] | None = None) 
     ci = [e.get("a_v_ci95") or [None, None] for e in timeline]
     lo = np.array([_num(c[0]) for c in ci]) * 1e6
     hi = np.array([_num(c[1]) for c in ci]) * 1e6
-    fig, ax = plt.subplots(figsize=(8.5, 4.2))
+    p = summary.get("parameters") or {}
+    band = p.get("estimation.band_hz") or [None, None]
+    title = ("Track irregularity level A_v (ORE B176 fit)\n"
+             f"fitted to {_fmt(band[0], 'g')}-{_fmt(band[1], 'g')} Hz over "
+             f"{_fmt(p.get('estimation.window_s'), 'g')} s windows, Ω_c = "
+             f"{_fmt(p.get('track.omega_c_rad_m'), 'g')} rad/m, Ω_r = "
+             f"{_fmt(p.get('track.omega_r_rad_m'), 'g')} rad/m")
+    size = (8.5, 4.2)
+    fig, ax = plt.subplots(figsize=size, gridspec_kw=fixed_axes(
+        size, left=0.8, right=0.25, top=0.08 + title_in(title, 8) + KM_AXIS_IN))
     ax.fill_between(t, lo, hi, alpha=0.3, label="95 % interval")
-    ax.plot(t, a_v, label="$A_v$ estimate")
+    ax.plot(t, a_v, label="A_v estimate")
     if baseline is not None and baseline.get("timeline"):
         ax.plot(elapsed_s(baseline),
                 [_num(e.get("a_v_m_rad")) * 1e6 for e in baseline["timeline"]],
-                "--", color="0.4", label="$A_v$, baseline run")
+                "--", color="0.4", label="A_v, baseline run")
     ax.set_xlabel("time since the start of the recording [s]")
-    ax.set_ylabel("$A_v$ [µm rad]")
+    ax.set_ylabel("A_v [µm rad]")
     _km_axis(ax, t, distances_m(summary))
-    p = summary.get("parameters") or {}
-    band = p.get("estimation.band_hz") or [None, None]
-    ax.set_title("Track irregularity level $A_v$ (ORE B176 fit)\n"
-                 f"fitted to {_fmt(band[0], 'g')}-{_fmt(band[1], 'g')} Hz over "
-                 f"{_fmt(p.get('estimation.window_s'), 'g')} s windows, Ω_c = "
-                 f"{_fmt(p.get('track.omega_c_rad_m'), 'g')} rad/m, Ω_r = "
-                 f"{_fmt(p.get('track.omega_r_rad_m'), 'g')} rad/m", fontsize=8)
+    ax.set_title(title, fontsize=8)
     ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
     return fig
+
+
+#: right margin for the class names :func:`_class_bands` writes beside the axes, inches
+BAND_LABELS_IN = 1.6
 
 
 def _class_bands(ax: Any, top: float) -> None:
@@ -391,7 +439,13 @@ def figure_profile(summary: dict[str, Any], baseline: dict[str, Any] | None = No
                        "--o", "0.35"))
     else:
         bx = x
-    fig, ax = plt.subplots(figsize=(8.5, 4.4))
+    t, d = _final_place(summary)
+    title = (f"c_I along the car at the last output ({_fmt(t, '.0f')} s, "
+             f"{_fmt(d / 1e3, '.2f')} km, {_fmt(_num(final.get('speed_mps')) * 3.6, '.0f')}"
+             f" km/h, A_v = {_um(final.get('a_v_m_rad'))})\n{_subtitle(summary)}")
+    size = (8.5, 4.4)
+    fig, ax = plt.subplots(figsize=size, gridspec_kw=fixed_axes(
+        size, left=0.7, right=BAND_LABELS_IN, top=0.05 + title_in(title, 8)))
     top = 0.0
     for i, (label, values, style, colour) in enumerate(series):
         xs = bx if baseline is not None and i == len(series) - 1 else x
@@ -405,15 +459,10 @@ def figure_profile(summary: dict[str, Any], baseline: dict[str, Any] | None = No
     _class_bands(ax, top)
     ax.set_ylim(0, top)
     ax.set_xlabel("position along the car x [m] (from the front support)")
-    ax.set_ylabel("comfort index $c_I$ [m/s²]")
-    t, d = _final_place(summary)
-    ax.set_title(f"c_I along the car at the last output ({_fmt(t, '.0f')} s, "
-                 f"{_fmt(d / 1e3, '.2f')} km, {_fmt(_num(final.get('speed_mps')) * 3.6, '.0f')}"
-                 f" km/h, $A_v$ = {_um(final.get('a_v_m_rad'))})\n"
-                 f"{_subtitle(summary)}", fontsize=8)
+    ax.set_ylabel("comfort index c_I [m/s²]")
+    ax.set_title(title, fontsize=8)
     ax.legend(fontsize=8, loc="upper left")
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
     return fig
 
 
@@ -428,20 +477,22 @@ def figure_spectrum(summary: dict[str, Any]) -> Any | None:
     om = np.asarray([_num(v) for v in spec["omega_rad_m"]], dtype=float)
     meas = np.asarray([_num(v) for v in spec.get("measured_m2_per_rad_m") or []], dtype=float)
     fit = np.asarray([_num(v) for v in spec.get("ore_fit_m2_per_rad_m") or []], dtype=float)
-    fig, ax = plt.subplots(figsize=(8.5, 4.4))
-    ax.loglog(om, meas, "o-", ms=3, label="measured $S_z(\\Omega)$, both journal boxes")
+    size = (8.5, 4.4)
+    fig, ax = plt.subplots(figsize=size, gridspec_kw=fixed_axes(size, left=0.9, top=0.35))
+    ax.loglog(om, meas, "o-", ms=3, label="measured S_z(Ω), both journal boxes")
     ax.loglog(om, fit, "-", lw=2, label="ORE B176 fit")
+    ax.xaxis.set_major_formatter(decade_label)
+    ax.yaxis.set_major_formatter(decade_label)
     ax.set_xlabel("spatial frequency Ω [rad/m]")
-    ax.set_ylabel("$S_z(\\Omega)$ [m²/(rad/m)]")
+    ax.set_ylabel("S_z(Ω) [m²/(rad/m)]")
     ax.grid(True, which="both", alpha=0.3)
     t_last = _num(spec.get("stamp_s")) - start_s(summary)
-    ax.set_title(f"Track spectrum of the last window ({_fmt(t_last, '.0f')} s): $A_v$ = "
+    ax.set_title(f"Track spectrum of the last window ({_fmt(t_last, '.0f')} s): A_v = "
                  f"{_um(spec.get('a_v_m_rad'))}, Ω_c = "
                  f"{_fmt(spec.get('omega_c_rad_m'), 'g')} rad/m, Ω_r = "
                  f"{_fmt(spec.get('omega_r_rad_m'), 'g')} rad/m, speed "
                  f"{_fmt(_num(spec.get('speed_mps')) * 3.6, '.0f')} km/h", fontsize=8)
     ax.legend(fontsize=8)
-    fig.tight_layout()
     return fig
 
 
@@ -642,17 +693,18 @@ def _car_body_section(summary: dict[str, Any], figures: bool = True) -> str:
     if not figures:
         return table
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8.5, 4.0))
+    title = "Measured against predicted car-body comfort\n" + _subtitle(summary)
+    size = (8.5, 4.0)
+    fig, ax = plt.subplots(figsize=size, gridspec_kw=fixed_axes(
+        size, left=0.7, right=BAND_LABELS_IN, top=0.05 + title_in(title, 8)))
     xs = [_num(p) for p in positions[:len(measured)]]
     ax.plot(xs, [_num(m) for m in measured], "o", ms=7, label="measured c_I (car body)")
     ax.plot(x, profile, "-", label="predicted c_I along the car")
     _class_bands(ax, max(1.0, 1.15 * max([_num(m) for m in measured] + list(profile))))
     ax.set_xlabel("position along the car x [m]")
-    ax.set_ylabel("comfort index $c_I$ [m/s²]")
-    ax.set_title("Measured against predicted car-body comfort\n" + _subtitle(summary),
-                 fontsize=8)
+    ax.set_ylabel("comfort index c_I [m/s²]")
+    ax.set_title(title, fontsize=8)
     ax.legend(fontsize=8)
-    fig.tight_layout()
     return (table + _img(fig, "measured and predicted c_I", "Measured c_I at the car-body "
                    "accelerometers against the predicted profile.", "fig-car-body"))
 
