@@ -136,6 +136,7 @@ class FigureServer:
     def __init__(self, process: Any, conn: Any) -> None:
         self._process = process
         self._conn = conn
+        self._asked = False
 
     @classmethod
     def start(cls) -> FigureServer | None:
@@ -164,6 +165,7 @@ class FigureServer:
         """The figures of :func:`plan` with these arguments, drawn by the server: ``{key: PNG
         bytes}`` as :func:`draw` returns them."""
         request = (summary, along, files, page, baseline)
+        self._asked = True
         try:
             self._conn.send(request)
             kind, payload = self._conn.recv()
@@ -178,9 +180,11 @@ class FigureServer:
         return draw(plan(summary, along, files=files, page=page, baseline=baseline), 1)
 
     def close(self) -> None:
-        """End the server (it exits when its pipe closes; terminated if it does not)."""
+        """End the server: asked, it has sent its figures and is exiting; never asked (the
+        replay failed or had nothing to draw), it has nothing to finish and is terminated."""
         self._conn.close()
-        self._process.join(2.0)
+        if self._asked:
+            self._process.join(2.0)
         if self._process.is_alive():
             self._process.terminate()
             self._process.join(2.0)
