@@ -95,6 +95,15 @@ def _widen(conn: Any) -> None:
         pass
 
 
+def send_error(conn: Any, exc: BaseException) -> None:
+    """Send ``("error", (kind, message, traceback))`` for ``exc`` through ``conn``, the
+    message a forked child ends with when it fails (nothing if the pipe is gone)."""
+    try:
+        conn.send(("error", (type(exc).__name__, str(exc), traceback.format_exc())))
+    except (OSError, ValueError):
+        pass
+
+
 def _child(produce: Callable[[], Iterable[Any]], finish: Callable[[], Any],
            conn: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -109,10 +118,7 @@ def _child(produce: Callable[[], Iterable[Any]], finish: Callable[[], Any],
             conn.send(("items", bundle))
         conn.send(("done", finish()))
     except BaseException as exc:  # noqa: BLE001 - everything is reported to the parent
-        try:
-            conn.send(("error", (type(exc).__name__, str(exc), traceback.format_exc())))
-        except (OSError, ValueError):
-            pass
+        send_error(conn, exc)
     finally:
         conn.close()
 

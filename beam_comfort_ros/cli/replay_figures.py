@@ -23,7 +23,6 @@ not depend on the process that draws it (tested).
 from __future__ import annotations
 
 import signal
-import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -204,10 +203,9 @@ def _serve(conn: Any, parents: Any) -> None:
         conn.send(("done", draw(plan(summary, along, files=files, page=page,
                                      baseline=baseline), processes=2)))
     except BaseException as exc:  # noqa: BLE001 - reported, then drawn by the replay
-        try:
-            conn.send(("error", (type(exc).__name__, str(exc), traceback.format_exc())))
-        except (OSError, ValueError):
-            pass
+        from .prefetch import send_error
+
+        send_error(conn, exc)
     finally:
         conn.close()
 

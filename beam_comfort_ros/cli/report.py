@@ -291,7 +291,7 @@ def fixed_axes(figsize: tuple[float, float], *, left: float = 0.8, right: float 
 
     The replay's figures have fixed margins, made for the texts each of them holds, instead of
     ``tight_layout``: that draws the figure once more to measure its texts, a third of the
-    cost of a figure (``test_report`` checks that no text leaves a figure or runs into
+    cost of a figure (``test_replay_figures`` checks that no text leaves a figure or runs into
     another).
     """
     w, h = figsize
