@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from beam_comfort_ros.cli import along_line_files, replay_figures, report
+from beam_comfort_ros.cli import along_line_files, car_body_report, replay_figures, report
 from beam_comfort_ros.cli.along_line_files import AlongLineSeries
+from beam_comfort_ros.cli.car_body_report import CarBodySeries
 from beam_comfort_ros.cli.main import main
 from beam_comfort_ros.cli.prefetch import can_fork
-from beam_comfort_ros.cli.replay_figures import COSTS, FigureJob
+from beam_comfort_ros.cli.replay_figures import COSTS, FigureInputs, FigureJob
 
 SETS = ["--set", "estimation.window_s=12", "--set", "estimation.segment_s=2"]
 FILES = ("comfort_heatmap.png", "a_v.png", "along_line.png")
@@ -39,6 +40,20 @@ def runs(tmp_path_factory) -> dict[str, Path]:
                  "--set", "structure.loss_factor=0.05", "--baseline", str(tmp / "two")]) == 0
     return {"two": tmp / "two", "one": tmp / "one", "whatif": tmp / "whatif",
             "bag": tmp / "bag"}
+
+
+BODY = ["--set", "car_body.positions_m=1.5,6.5"]
+
+
+@pytest.fixture(scope="module")
+def body_runs(tmp_path_factory) -> dict[str, Path]:
+    """A recording with car-body accelerometers, replayed in one process."""
+    tmp = tmp_path_factory.mktemp("body_figures")
+    assert main(["synth", str(tmp / "bag"), "--seconds", "30", "--rate-hz", "200",
+                 "--seed", "6", "--speed-mps", "50", "--body-positions", "1.5,6.5"]) == 0
+    assert main(["replay", str(tmp / "bag"), "--out", str(tmp / "one"), *SETS, *BODY,
+                 "--jobs", "1"]) == 0
+    return {"bag": tmp / "bag", "one": tmp / "one"}
 
 
 def _summary(run: Path) -> dict:
@@ -67,12 +82,14 @@ def test_page_equals_the_page_with_every_figure_drawn_afresh(runs, run: str) -> 
 
 def test_the_page_shares_the_heat_map_and_a_v_only_without_a_baseline(runs) -> None:
     summary = _summary(runs["two"])
-    keys = [j.key for j in replay_figures.plan(summary, ALONG, files=True, page=True)]
+    keys = [j.key for j in replay_figures.plan(FigureInputs(summary, ALONG), files=True,
+                                               page=True)]
     assert keys == [*FILES, "fig-profile", "fig-spectrum"]
-    keys = [j.key for j in replay_figures.plan(summary, ALONG, files=True, page=True,
-                                               baseline=summary)]
+    keys = [j.key for j in replay_figures.plan(FigureInputs(summary, ALONG, baseline=summary),
+                                               files=True, page=True)]
     assert keys == [*FILES, "fig-profile", "fig-spectrum", "fig-a-v"]
-    keys = [j.key for j in replay_figures.plan(summary, None, files=False, page=True)]
+    keys = [j.key for j in replay_figures.plan(FigureInputs(summary), files=False,
+                                               page=True)]
     assert keys == ["fig-profile", "fig-heatmap", "fig-spectrum", "fig-a-v"]
     drawn = {"comfort_heatmap.png": b"h", "a_v.png": b"a", "fig-a-v": b"b"}
     assert replay_figures.page_figures(drawn, baseline=False) == {
@@ -116,21 +133,29 @@ def _in_a_new_interpreter(code: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.parametrize("car_body", [False, True])
 def test_the_figure_server_draws_the_same_files_and_the_replay_never_imports_matplotlib(
-        runs, tmp_path: Path) -> None:
+        runs, body_runs, tmp_path: Path, car_body: bool) -> None:
+    """With car-body accelerometers as well (validation.png and the page's car-body figure
+    are the server's too)."""
+    done = body_runs if car_body else runs
+    sets = [*SETS, *BODY] if car_body else SETS
     out = tmp_path / "served"
     result = _in_a_new_interpreter(f"""
 import json, os, sys
 os.cpu_count = lambda: 2  # the server is used where the machine has a second core
 from beam_comfort_ros.cli.main import main
-code = main(["replay", {str(runs["bag"])!r}, "--out", {str(out)!r}, *{SETS!r}])
+code = main(["replay", {str(done["bag"])!r}, "--out", {str(out)!r}, *{sets!r}])
 print(json.dumps({{"code": code, "matplotlib": "matplotlib" in sys.modules}}))
 """)
     assert result == {"code": 0, "matplotlib": False}
-    for name in (*FILES, "summary.json"):
-        assert (out / name).read_bytes() == (runs["one"] / name).read_bytes(), name
-    assert (out / "report.html").read_text().replace(str(out), "RUN") == \
-        (runs["one"] / "report.html").read_text().replace(str(runs["one"]), "RUN")
+    names = (*FILES, "validation.png") if car_body else FILES
+    for name in (*names, "summary.json"):
+        assert (out / name).read_bytes() == (done["one"] / name).read_bytes(), name
+    page = (out / "report.html").read_text()
+    assert page.replace(str(out), "RUN") == \
+        (done["one"] / "report.html").read_text().replace(str(done["one"]), "RUN")
+    assert ('id="fig-car-body"' in page) == car_body
 
 
 def test_a_dead_figure_server_leaves_the_figures_to_the_replay(runs) -> None:
@@ -144,11 +169,12 @@ from beam_comfort_ros.cli import replay_figures
 from beam_comfort_ros.cli.along_line_files import AlongLineSeries
 summary = json.load(open({str(summary)!r}))
 along = AlongLineSeries(np.linspace(0, 1, 5), np.ones((5, 3)), np.ones(5))
+inputs = replay_figures.FigureInputs(summary, along)
 server = replay_figures.FigureServer.start()
 os.kill(server.pid, signal.SIGKILL)
 time.sleep(0.2)
-drawn = server.draw(summary, along, files=True, page=True)
-here = replay_figures.draw(replay_figures.plan(summary, along, files=True, page=True), 1)
+drawn = server.draw(inputs, files=True, page=True)
+here = replay_figures.draw(replay_figures.plan(inputs, files=True, page=True), 1)
 digest = lambda d: {{k: hashlib.sha256(v).hexdigest() for k, v in d.items()}}
 print(json.dumps({{"same": digest(drawn) == digest(here), "keys": sorted(drawn)}}))
 """)
@@ -197,6 +223,14 @@ def _text_boxes(fig) -> tuple[list[tuple[str, object]], list[tuple[str, object]]
     return apart + inside, apart
 
 
+def _car_body_series(summary: dict) -> CarBodySeries:
+    timeline = summary["timeline"]
+    return CarBodySeries(100.0, np.array(report.elapsed_s(summary)),
+                         np.array([e["comfort_index_measured"] for e in timeline]),
+                         np.array([e["comfort_index_predicted_car_body"] for e in timeline]),
+                         tuple(summary["final"]["car_body_positions_m"]))
+
+
 def _figures(summary: dict, baseline: dict | None) -> dict[str, object]:
     series = AlongLineSeries(np.array(report.distances_m(summary)) / 1e3,
                              np.array([e["comfort_index"] for e in summary["timeline"]]),
@@ -208,14 +242,20 @@ def _figures(summary: dict, baseline: dict | None) -> dict[str, object]:
             "along_line": along_line_files.along_line_figure(series)}
 
 
-@pytest.mark.parametrize("run", ["two", "whatif"])
-def test_fixed_layouts_keep_every_text_inside_the_figure_and_apart(runs, run: str) -> None:
+@pytest.mark.parametrize("run", ["two", "whatif", "car_body"])
+def test_fixed_layouts_keep_every_text_inside_the_figure_and_apart(runs, body_runs,
+                                                                   run: str) -> None:
     """The figures are laid out with fixed margins (no tight_layout): every text lies inside
     the figure, and the titles, figure texts and axes (tick labels and label, incl. the km
     axis at the top and the colour bar) do not overlap. The what-if run has the longer
-    subtitle (its change named) and a baseline curve."""
+    subtitle (its change named) and a baseline curve; the car-body run its two figures."""
     baseline = _summary(runs["two"]) if run == "whatif" else None
-    for name, fig in _figures(_summary(runs[run]), baseline).items():
+    summary = _summary(body_runs["one"] if run == "car_body" else runs[run])
+    figures = _figures(summary, baseline)
+    if run == "car_body":
+        figures = {"car_body": report.figure_car_body(summary),
+                   "validation": car_body_report.validation_figure(_car_body_series(summary))}
+    for name, fig in figures.items():
         width, height = fig.bbox.width, fig.bbox.height
         every, apart = _text_boxes(fig)
         assert len(apart) >= 3, (name, apart)  # a title and two axes at least

@@ -17,10 +17,15 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
-from typing import Any
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 from ..core.identification import IDENTIFIED, Identification
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+    from numpy.typing import NDArray
 
 VALIDATION_BAG_TOPIC = "/comfort/validation"
 IDENTIFIED_BAG_TOPIC = "/car/identified"
@@ -94,32 +99,58 @@ def notes(car_body: Any, tolerance: float) -> list[str]:
     return out
 
 
-def write_validation_plot(out: Path, outputs: list[Any]) -> bool:
-    """``validation.png``: measured (solid) and predicted (dashed) c_I per car-body position
-    over time. False (nothing written) without car-body outputs."""
-    rows = [o for o in outputs if getattr(o, "car_body", None) is not None]
-    if not rows:
-        return False
-    import matplotlib
+@dataclass(frozen=True)
+class CarBodySeries:
+    """What ``validation.png`` shows, one row per output with car-body comfort: data time
+    since the first of them (s), measured and predicted c_I per car-body position. Small and
+    picklable: another process draws it."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
+    t0_s: float
+    t_s: NDArray[np.float64]
+    measured: NDArray[np.float64]
+    predicted: NDArray[np.float64]
+    positions_m: tuple[float, ...]
 
-    t0 = rows[0].stamp_s
-    t = np.array([o.stamp_s - t0 for o in rows])
-    measured = np.array([o.car_body.comfort_index_measured for o in rows], dtype=float)
-    predicted = np.array([o.car_body.comfort_index_predicted for o in rows], dtype=float)
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    for i, x in enumerate(rows[-1].car_body.positions_m):
-        line, = ax.plot(t, measured[:, i], label=f"x={x:g} m measured")
-        ax.plot(t, predicted[:, i], "--", color=line.get_color(),
+    @classmethod
+    def of(cls, outputs: Sequence[Any]) -> CarBodySeries | None:
+        """The series of the pipeline's ``outputs`` (None without car-body outputs)."""
+        import numpy as np
+
+        rows = [o for o in outputs if getattr(o, "car_body", None) is not None]
+        if not rows:
+            return None
+        t0 = float(rows[0].stamp_s)
+        return cls(t0, np.array([o.stamp_s - t0 for o in rows], dtype=float),
+                   np.array([o.car_body.comfort_index_measured for o in rows], dtype=float),
+                   np.array([o.car_body.comfort_index_predicted for o in rows], dtype=float),
+                   tuple(float(x) for x in rows[-1].car_body.positions_m))
+
+
+def validation_png(series: CarBodySeries) -> bytes:
+    """``validation.png`` as PNG bytes (:func:`validation_figure`)."""
+    import io
+
+    from .report import _pyplot
+
+    fig = validation_figure(series)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    _pyplot().close(fig)
+    return buf.getvalue()
+
+
+def validation_figure(series: CarBodySeries) -> Any:
+    """Measured (solid) and predicted (dashed) c_I per car-body position over time."""
+    from .report import _pyplot, fixed_axes
+
+    size = (8.0, 4.5)
+    fig, ax = _pyplot().subplots(figsize=size, gridspec_kw=fixed_axes(size, top=0.35))
+    for i, x in enumerate(series.positions_m):
+        line, = ax.plot(series.t_s, series.measured[:, i], label=f"x={x:g} m measured")
+        ax.plot(series.t_s, series.predicted[:, i], "--", color=line.get_color(),
                 label=f"x={x:g} m predicted")
-    ax.set_xlabel(f"data time since {t0:.3f} s [s]")
-    ax.set_ylabel("comfort index c_I [m/s^2]")
+    ax.set_xlabel(f"data time since {series.t0_s:.3f} s [s]")
+    ax.set_ylabel("comfort index c_I [m/s²]")
     ax.set_title("Car body: measured and predicted c_I")
     ax.legend(fontsize="small", ncol=2)
-    fig.tight_layout()
-    fig.savefig(out / "validation.png", dpi=110)
-    plt.close(fig)
-    return True
+    return fig

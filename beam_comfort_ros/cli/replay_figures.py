@@ -1,10 +1,11 @@
 """The figures of a replay, each drawn once, on two cores where the machine has them.
 
 By default ``beam-comfort replay`` writes three PNG files (``comfort_heatmap.png``,
-``a_v.png``, ``along_line.png``) and ``report.html``, whose page holds four figures inline
-(profile, heat map, spectrum, A_v). Drawing them with matplotlib costs about a second and a
-half on this package's 2-core reference machine, more than reading and replaying a 3-min
-recording (docs/bench_fast_start.md). Here:
+``a_v.png``, ``along_line.png``; ``validation.png`` too with car-body accelerometers) and
+``report.html``, whose page holds four figures inline (profile, heat map, spectrum, A_v; the
+car-body figure with car-body accelerometers). Drawing them with matplotlib cost about a
+second and a half on this package's 2-core reference machine, more than reading and
+replaying a 3-min recording (docs/bench_fast_start.md). Here:
 
 * a figure the page shares with a file (the heat map always, A_v without ``--baseline``) is
   drawn once, and the page embeds the file's PNG bytes;
@@ -30,11 +31,26 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover
     from .along_line_files import AlongLineSeries
+    from .car_body_report import CarBodySeries
 
 #: relative cost of drawing each figure (measured on a 3-min recording, in a process that has
 #: drawn one figure before: ms / 100, rounded)
 COSTS = {"comfort_heatmap.png": 2.1, "a_v.png": 1.6, "along_line.png": 1.6,
-         "fig-profile": 1.5, "fig-spectrum": 2.1, "fig-a-v": 1.6, "fig-heatmap": 2.1}
+         "validation.png": 1.6, "fig-profile": 1.5, "fig-spectrum": 2.1, "fig-a-v": 1.6,
+         "fig-heatmap": 2.1, "fig-car-body": 1.5}
+
+
+@dataclass(frozen=True)
+class FigureInputs:
+    """What a replay's figures are drawn from, small and picklable (the figure server is
+    sent it): the written summary.json (a dict), the outputs' series for ``along_line.png``
+    and ``validation.png`` (None without outputs, or without car-body outputs), and the
+    baseline run's summary.json (the page's profile and A_v show it)."""
+
+    summary: dict[str, Any]
+    along: AlongLineSeries | None = None
+    car_body: CarBodySeries | None = None
+    baseline: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -46,16 +62,13 @@ class FigureJob:
     draw: Callable[[], bytes | None]
 
 
-def plan(summary: dict[str, Any], along: AlongLineSeries | None, *, files: bool, page: bool,
-         baseline: dict[str, Any] | None = None) -> list[FigureJob]:
-    """The figures a replay draws: the files' (``files``) and those of the page (``page``)
-    that are not the same as a file's.
+def plan(inputs: FigureInputs, *, files: bool, page: bool) -> list[FigureJob]:
+    """The figures a replay draws from ``inputs``: the files' (``files``) and those of the
+    page (``page``) that are not the same as a file's."""
+    from . import along_line_files, car_body_report, report
 
-    ``summary`` is the written summary.json (a dict), ``along`` the series of the pipeline's
-    outputs (None without outputs), ``baseline`` the baseline run's summary.json (the page's
-    profile and A_v show it).
-    """
-    from . import along_line_files, report
+    summary, along, car_body, baseline = (inputs.summary, inputs.along, inputs.car_body,
+                                          inputs.baseline)
 
     def png(make: Callable[[], Any]) -> Callable[[], bytes | None]:
         def draw() -> bytes | None:
@@ -69,6 +82,8 @@ def plan(summary: dict[str, Any], along: AlongLineSeries | None, *, files: bool,
                  FigureJob("a_v.png", png(lambda: report.figure_a_v(summary)))]
     if files and along is not None and along.km.size:
         jobs.append(FigureJob("along_line.png", lambda: along_line_files.along_line_png(along)))
+    if files and car_body is not None:
+        jobs.append(FigureJob("validation.png", lambda: car_body_report.validation_png(car_body)))
     if page and summary.get("timeline"):
         drawn = {j.key for j in jobs}
         jobs.append(FigureJob("fig-profile",
@@ -78,6 +93,8 @@ def plan(summary: dict[str, Any], along: AlongLineSeries | None, *, files: bool,
         jobs.append(FigureJob("fig-spectrum", png(lambda: report.figure_spectrum(summary))))
         if baseline is not None or report.SAME_AS_FILES["fig-a-v"] not in drawn:
             jobs.append(FigureJob("fig-a-v", png(lambda: report.figure_a_v(summary, baseline))))
+    if page and (summary.get("final") or {}).get("comfort_index_measured"):
+        jobs.append(FigureJob("fig-car-body", png(lambda: report.figure_car_body(summary))))
     return jobs
 
 
@@ -159,11 +176,10 @@ class FigureServer:
         """The server's process id."""
         return int(self._process.pid)
 
-    def draw(self, summary: dict[str, Any], along: AlongLineSeries | None, *, files: bool,
-             page: bool, baseline: dict[str, Any] | None = None) -> dict[str, bytes]:
+    def draw(self, inputs: FigureInputs, *, files: bool, page: bool) -> dict[str, bytes]:
         """The figures of :func:`plan` with these arguments, drawn by the server: ``{key: PNG
         bytes}`` as :func:`draw` returns them."""
-        request = (summary, along, files, page, baseline)
+        request = (inputs, files, page)
         self._asked = True
         try:
             self._conn.send(request)
@@ -176,7 +192,7 @@ class FigureServer:
             return dict(payload)
         # the server died or its drawing failed: draw here (a failure of the figure code
         # is raised by it here again, with this process's traceback)
-        return draw(plan(summary, along, files=files, page=page, baseline=baseline), 1)
+        return draw(plan(inputs, files=files, page=page), 1)
 
     def close(self) -> None:
         """End the server: asked, it has sent its figures and is exiting; never asked (the
@@ -197,11 +213,10 @@ def _serve(conn: Any, parents: Any) -> None:
 
         report._pyplot()
         try:
-            summary, along, files, page, baseline = conn.recv()
+            inputs, files, page = conn.recv()
         except EOFError:  # the replay ended without figures
             return
-        conn.send(("done", draw(plan(summary, along, files=files, page=page,
-                                     baseline=baseline), processes=2)))
+        conn.send(("done", draw(plan(inputs, files=files, page=page), processes=2)))
     except BaseException as exc:  # noqa: BLE001 - reported, then drawn by the replay
         from .prefetch import send_error
 
@@ -230,7 +245,8 @@ def page_figures(drawn: Mapping[str, bytes], baseline: bool) -> dict[str, bytes]
 
 
 def write_files(out: Path, drawn: Mapping[str, bytes],
-                names: Sequence[str] = ("comfort_heatmap.png", "a_v.png")) -> None:
+                names: Sequence[str] = ("comfort_heatmap.png", "a_v.png", "validation.png"),
+                ) -> None:
     """Write the drawn files among ``names`` into ``out``."""
     for name in names:
         if name in drawn:

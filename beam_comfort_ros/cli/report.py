@@ -657,7 +657,35 @@ def _results_section(summary: dict[str, Any], baseline: dict[str, Any] | None) -
     return "".join(parts)
 
 
-def _car_body_section(summary: dict[str, Any], figures: bool = True) -> str:
+def figure_car_body(summary: dict[str, Any]) -> Any | None:
+    """Measured c_I at the car-body accelerometers against the predicted profile (None when
+    the run had none)."""
+    import numpy as np
+
+    final = summary.get("final") or {}
+    measured = final.get("comfort_index_measured")
+    if not measured:
+        return None
+    positions = (summary.get("parameters") or {}).get("car_body.positions_m") or []
+    x = np.asarray(summary.get("positions_m") or [], dtype=float)
+    profile = np.asarray([_num(v) for v in final.get("comfort_index") or []], dtype=float)
+    title = "Measured against predicted car-body comfort\n" + _subtitle(summary)
+    size = (8.5, 4.0)
+    fig, ax = _pyplot().subplots(figsize=size, gridspec_kw=fixed_axes(
+        size, left=0.7, right=BAND_LABELS_IN, top=0.05 + title_in(title, 8)))
+    xs = [_num(p) for p in positions[:len(measured)]]
+    ax.plot(xs, [_num(m) for m in measured], "o", ms=7, label="measured c_I (car body)")
+    ax.plot(x, profile, "-", label="predicted c_I along the car")
+    _class_bands(ax, max(1.0, 1.15 * max([_num(m) for m in measured] + list(profile))))
+    ax.set_xlabel("position along the car x [m]")
+    ax.set_ylabel("comfort index c_I [m/s²]")
+    ax.set_title(title, fontsize=8)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def _car_body_section(summary: dict[str, Any], figures: bool = True,
+                      png: bytes | None = None) -> str:
     """Measured against predicted car-body comfort, when the run had car-body accelerometers
     (``final.comfort_index_measured``)."""
     import numpy as np
@@ -692,21 +720,9 @@ def _car_body_section(summary: dict[str, Any], figures: bool = True) -> str:
     table = head + f'<table id="car-body">{"".join(rows)}</table>'
     if not figures:
         return table
-    plt = _pyplot()
-    title = "Measured against predicted car-body comfort\n" + _subtitle(summary)
-    size = (8.5, 4.0)
-    fig, ax = plt.subplots(figsize=size, gridspec_kw=fixed_axes(
-        size, left=0.7, right=BAND_LABELS_IN, top=0.05 + title_in(title, 8)))
-    xs = [_num(p) for p in positions[:len(measured)]]
-    ax.plot(xs, [_num(m) for m in measured], "o", ms=7, label="measured c_I (car body)")
-    ax.plot(x, profile, "-", label="predicted c_I along the car")
-    _class_bands(ax, max(1.0, 1.15 * max([_num(m) for m in measured] + list(profile))))
-    ax.set_xlabel("position along the car x [m]")
-    ax.set_ylabel("comfort index c_I [m/s²]")
-    ax.set_title(title, fontsize=8)
-    ax.legend(fontsize=8)
-    return (table + _img(fig, "measured and predicted c_I", "Measured c_I at the car-body "
-                   "accelerometers against the predicted profile.", "fig-car-body"))
+    return (table + _img(png or figure_car_body(summary), "measured and predicted c_I",
+                         "Measured c_I at the car-body accelerometers against the predicted "
+                         "profile.", "fig-car-body"))
 
 
 #: the page's figures (their ``id``) that depend on the run alone and equal the PNG files
@@ -720,8 +736,8 @@ def render_report(summary: dict[str, Any], run_dir: Path,
     """The page as a string (see the module docstring).
 
     ``pngs`` maps a figure's ``id`` (``fig-profile``, ``fig-heatmap``, ``fig-spectrum``,
-    ``fig-a-v``) to its PNG, already drawn (by replay, for its files); the others are drawn
-    here.
+    ``fig-a-v``, ``fig-car-body``) to its PNG, already drawn (by replay, for its files); the
+    others are drawn here.
     """
     ready = dict(pngs or {})
     bag = summary.get("bag") or {}
@@ -766,7 +782,7 @@ def render_report(summary: dict[str, Any], run_dir: Path,
                           "A_v over the run with its 95 % interval.", "fig-a-v"))
     elif not figures:
         parts.append('<p class="note">Figures left out (--no-plots).</p>')
-    parts.append(_car_body_section(summary, figures))
+    parts.append(_car_body_section(summary, figures, ready.get("fig-car-body")))
     notes = summary.get("notes") or []
     parts.append("<h2>Notes</h2>" + ('<ul class="notes">' + "".join(
         f"<li>{_e(n)}</li>" for n in notes) + "</ul>" if notes else "<p>None.</p>"))
