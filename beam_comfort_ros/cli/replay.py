@@ -312,6 +312,9 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
         If the bag cannot be read, lacks the journal-box topics, or ``out_dir`` cannot be
         written.
     """
+    from ..bag.storage import open_bag
+    from .prefetch import ForkedProducer, can_fork
+
     auto_jobs = jobs is None
     jobs = default_jobs() if jobs is None else jobs
     # the figures are drawn on two cores whatever the bag's length, unless --jobs 1
@@ -324,26 +327,6 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
                              [front_topic, rear_topic, speed_topic],
                              "the three input topics must differ")
     t_start = time.perf_counter()
-    # matplotlib is imported by the figure server while the replay runs (replay_figures)
-    server = replay_figures.FigureServer.start() if plots and figure_processes > 1 else None
-    try:
-        return _open_and_run(bag, out_dir, settings, front_topic, rear_topic, speed_topic,
-                             plots, on_progress, jobs, auto_jobs, pipeline_factory,
-                             report_html, baseline, figure_processes, t_start, server)
-    finally:
-        if server is not None:
-            server.close()
-
-
-def _open_and_run(bag: str | Path, out_dir: str | Path, settings: Settings, front_topic: str,
-                  rear_topic: str, speed_topic: str, plots: bool,
-                  on_progress: Callable[[int, int, int], None] | None, jobs: int,
-                  auto_jobs: bool, pipeline_factory: Callable[[Settings], ComfortPipeline],
-                  report_html: bool, baseline: str | Path | None, figure_processes: int,
-                  t_start: float, server: replay_figures.FigureServer | None) -> ReplayResult:
-    from ..bag.storage import open_bag
-    from .prefetch import ForkedProducer, can_fork
-
     reader = open_bag(bag)
     if auto_jobs:
         jobs = default_jobs(reader.message_count)
@@ -377,16 +360,19 @@ def _open_and_run(bag: str | Path, out_dir: str | Path, settings: Settings, fron
         raise BagError(f"{out}: cannot create output directory: {exc}") from None
 
     expected_types = {t: inp.expected_type for t, inp in inputs.items()}
+    # matplotlib is imported by the figure server while the replay runs (replay_figures)
+    server = replay_figures.FigureServer.start() if plots and figure_processes > 1 else None
     producer = None
-    if jobs > 1 and can_fork():
-        # reading and decoding in a second process (started first, so that it works while
-        # this one sets up), the pipeline here
-        producer = ForkedProducer(lambda: decoded_batches(reader, expected_types),
-                                  lambda: list(reader.problems))
-        source: Iterator[DecodedBatch] = producer.start()
-    else:
-        source = decoded_batches(reader, expected_types)
+    source: Iterator[DecodedBatch] | None = None
     try:
+        if jobs > 1 and can_fork():
+            # reading and decoding in a second process (started first, so that it works
+            # while this one sets up), the pipeline here
+            producer = ForkedProducer(lambda: decoded_batches(reader, expected_types),
+                                      lambda: list(reader.problems))
+            source = producer.start()
+        else:
+            source = decoded_batches(reader, expected_types)
         return _run_replay(reader, source, producer, inputs, notes, out, settings, bag,
                            t_start, plots, on_progress, pipeline_factory, report_html,
                            baseline, figure_processes, server)
@@ -394,6 +380,8 @@ def _open_and_run(bag: str | Path, out_dir: str | Path, settings: Settings, fron
         close = getattr(source, "close", None)
         if close is not None:
             close()
+        if server is not None:
+            server.close()
 
 
 def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
