@@ -138,15 +138,9 @@ def plot_along_line(path: Path, outputs: Sequence[Any]) -> None:
 
 def along_line_png(series: AlongLineSeries) -> bytes:
     """The figure of :func:`plot_along_line` as PNG bytes."""
-    import io
+    from .report import _png
 
-    from .report import _pyplot
-
-    fig = along_line_figure(series)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    _pyplot().close(fig)
-    return buf.getvalue()
+    return _png(along_line_figure(series), dpi=110)
 
 
 def along_line_figure(series: AlongLineSeries) -> Any:

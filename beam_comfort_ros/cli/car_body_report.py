@@ -128,15 +128,9 @@ class CarBodySeries:
 
 def validation_png(series: CarBodySeries) -> bytes:
     """``validation.png`` as PNG bytes (:func:`validation_figure`)."""
-    import io
+    from .report import _png
 
-    from .report import _pyplot
-
-    fig = validation_figure(series)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    _pyplot().close(fig)
-    return buf.getvalue()
+    return _png(validation_figure(series), dpi=110)
 
 
 def validation_figure(series: CarBodySeries) -> Any:

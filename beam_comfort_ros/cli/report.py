@@ -496,10 +496,11 @@ def figure_spectrum(summary: dict[str, Any]) -> Any | None:
     return fig
 
 
-def _png(fig: Any) -> bytes:
+def _png(fig: Any, dpi: int = 100) -> bytes:
+    """``fig`` as PNG bytes at ``dpi``; the figure is closed."""
     plt = _pyplot()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
+    fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
     return buf.getvalue()
 
