@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -150,12 +151,22 @@ print(json.dumps({{"code": code, "matplotlib": "matplotlib" in sys.modules}}))
 """)
     assert result == {"code": 0, "matplotlib": False}
     names = (*FILES, "validation.png") if car_body else FILES
-    for name in (*names, "summary.json"):
+    for name in names:
         assert (out / name).read_bytes() == (done["one"] / name).read_bytes(), name
+    # the numbers were computed in another process than the reference's: equal to 1e-12
+    # (numpy 1.26 can differ in the last bit between processes, e.g. N_MV predicted)
+    assert _rounded((out / "summary.json").read_text()) == \
+        _rounded((done["one"] / "summary.json").read_text())
     page = (out / "report.html").read_text()
-    assert page.replace(str(out), "RUN") == \
-        (done["one"] / "report.html").read_text().replace(str(done["one"]), "RUN")
+    assert _rounded(page.replace(str(out), "RUN")) == \
+        _rounded((done["one"] / "report.html").read_text().replace(str(done["one"]), "RUN"))
     assert ('id="fig-car-body"' in page) == car_body
+
+
+def _rounded(text: str) -> str:
+    """``text`` with every decimal number rounded to 12 significant digits (the figures'
+    base64 PNG data hold no decimal point and stay as they are)."""
+    return re.sub(r"-?\d+\.\d+(?:[eE][-+]?\d+)?", lambda m: f"{float(m.group()):.12g}", text)
 
 
 def test_a_dead_figure_server_leaves_the_figures_to_the_replay(runs) -> None:
