@@ -574,16 +574,17 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     wall = time.perf_counter() - t_start
     # every figure drawn once, on two cores where allowed (replay_figures)
     base = report.load_summary(baseline) if write_html and baseline is not None else None
-    figure_inputs = replay_figures.FigureInputs(
-        written, along_line_files.AlongLineSeries.of(outputs) if outputs else None,
-        car_body_report.CarBodySeries.of(outputs), base)
     drawn: dict[str, bytes] = {}
-    if plots and server is not None:
-        drawn = server.draw(figure_inputs, files=plots, page=write_html)
-    elif plots:
-        drawn = replay_figures.draw(replay_figures.plan(figure_inputs, files=plots,
-                                                        page=write_html),
-                                    figure_processes)
+    if plots:
+        figure_inputs = replay_figures.FigureInputs(
+            written, along_line_files.AlongLineSeries.of(outputs) if outputs else None,
+            car_body_report.CarBodySeries.of(outputs), base)
+        if server is not None:
+            drawn = server.draw(figure_inputs, files=True, page=write_html)
+        else:
+            drawn = replay_figures.draw(replay_figures.plan(figure_inputs, files=True,
+                                                            page=write_html),
+                                        figure_processes)
     if plots and outputs:
         replay_figures.write_files(out, drawn)
     along_line_files.write_files(out, outputs, settings.sections.length_m, plots,
