@@ -16,8 +16,10 @@ largest |mean of e| over the positions, ``sd`` the largest per-position spread, 
 run (what a single recording shows), ``in 95 %`` the share of (seed, position) whose interval
 holds the truth, and how often each form was chosen.
 
-Run: ``.venv/bin/python bench/bench_shapes.py [--seeds N] [--baseline-src DIR]``; writes
-``docs/bench_shapes.json`` and the table of ``docs/bench_accuracy.md`` between its markers.
+Run: ``.venv/bin/python bench/bench_shapes.py [--seeds N] [--baseline-src DIR] [--case NAME
+...]``; writes ``docs/bench_shapes.json`` and the table of ``docs/bench_accuracy.md`` between
+its markers (with ``--case``: ``docs/bench_shapes_subset.json`` and the block
+``bench_shapes_subset``).
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -49,11 +53,16 @@ CASES = {
 }
 
 
-def make_recordings(folder: Path, seeds: int) -> list[dict]:
+def make_recordings(folder: Path, seeds: int, cases: Sequence[str] = tuple(CASES)
+                    ) -> list[dict]:
+    """``seeds`` recordings of each of ``cases``; a case's seeds do not depend on which other
+    cases are made (a subset run replays the same first recordings as the whole table)."""
     from beam_comfort_ros.core.synth import synthesize
 
     runs = []
     for ci, (case, (spec, kmh)) in enumerate(CASES.items()):
+        if case not in cases:
+            continue
         for seed in range(seeds):
             rec = synthesize(seconds=SECONDS, rate_hz=bh.RATE_HZ, noise_mps2=bh.NOISE,
                              seed=70_000 + 1000 * ci + seed, start_stamp_s=bh.START,
@@ -126,6 +135,9 @@ def _best(counts: dict[str, int]) -> str:
 
 def main() -> int:
     parser = bh.bench_parser(__doc__, 24)
+    parser.add_argument("--case", action="append", choices=tuple(CASES), default=None,
+                        help="only this case (repeatable); the table goes to its own block, "
+                             "bench_shapes_subset")
     args = parser.parse_args()
     if args.worker is not None:
         print(json.dumps(worker(args.worker)))
@@ -133,10 +145,12 @@ def main() -> int:
     if args.seeds < 2:
         parser.error(f"--seeds must be >= 2, got {args.seeds}")
     t0 = time.monotonic()
-    new, base = bh.replay_both(__file__, make_recordings, figures, args.seeds,
-                               args.baseline_src)
+    cases = tuple(args.case) if args.case else tuple(CASES)
+    new, base = bh.replay_both(__file__, partial(make_recordings, cases=cases), figures,
+                               args.seeds, args.baseline_src)
     elapsed = time.monotonic() - t0
-    (ROOT / "docs" / "bench_shapes.json").write_text(json.dumps(
+    block = "bench_shapes" if cases == tuple(CASES) else "bench_shapes_subset"
+    (ROOT / "docs" / f"{block}.json").write_text(json.dumps(
         {"seeds": args.seeds, "new": new, "baseline": base}, indent=1) + "\n")
     lines = ["| recording | version | bias | sd | median | p95 | max | run p95 | in 95 % "
              "| best form |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -150,8 +164,9 @@ def main() -> int:
                 f"{_pct(r['run_p95'])} | {_pct(r['coverage'])} | {_best(r['best'])} |")
     text = "\n".join(lines)
     print(text)
-    bh.write_doc_block(ROOT / "docs" / "bench_accuracy.md", "bench_shapes",
-                       f"`bench/bench_shapes.py --seeds {args.seeds}"
+    chosen = "".join(f' --case "{c}"' for c in args.case or ())
+    bh.write_doc_block(ROOT / "docs" / "bench_accuracy.md", block,
+                       f"`bench/bench_shapes.py --seeds {args.seeds}{chosen}"
                        f"{' --baseline-src main' if base else ''}`: headline c_I at the last "
                        f"output (full 60 s window) of {args.seeds} recordings per case, 9 "
                        f"positions each ({elapsed:.0f} s).\n\n{text}")
