@@ -209,6 +209,33 @@ def test_best_form_ore_on_ore_tracks_power_law_otherwise(seed):
         "ore", "ore_free", "power_law"}
 
 
+def test_cells_of_segments_at_one_speed_are_those_of_each_segment_bit_for_bit():
+    """The delay speed gives every segment of the window one speed: their cells are taken
+    together, with the same values as one by one, also beside a segment with a bin that
+    cannot be used (zero, NaN), which keeps its own pairs."""
+    import dataclasses
+
+    from beam_comfort_ros.core.shape_fit import _batch_segment_cells, _segment_cells
+
+    rec = synthesize(seconds=30, rate_hz=200, speed_mps=60.0, seed=5)
+    segs = [seg for _, seg, _ in _items(rec, 60.0)]
+    zero, nan = segs[1].psd.copy(), segs[2].psd.copy()
+    zero[10], nan[20] = 0.0, math.nan
+    segs[1] = dataclasses.replace(segs[1], psd=zero)
+    segs[2] = dataclasses.replace(segs[2], psd=nan)
+    got = _batch_segment_cells(segs, 58.5, (1.0, 30.0), WC, WR)
+    want = [_segment_cells(seg, 58.5, (1.0, 30.0), WC, WR) for seg in segs]
+    assert len(got) == len(want) == len(segs)
+    for g, w in zip(got, want, strict=True):
+        assert g is not None and w is not None
+        np.testing.assert_array_equal(g[0], w[0])
+        assert g[1:] == w[1:]
+    # the unusable bins left their segment's pairs: one pair fewer than a clean segment
+    assert got[1][0][0].sum() == got[2][0][0].sum() == got[0][0][0].sum() - 1
+    # a band with no bin: no pairs for any segment, as one by one
+    assert _batch_segment_cells(segs[:3], 58.5, (200.0, 300.0), WC, WR) == [None] * 3
+
+
 def test_cell_cache_equals_the_reference_cells():
     from beam_comfort_ros.core.shape_fit import CellCache
 

@@ -528,12 +528,20 @@ def _batch_terms(segs: list[WelchSegment], speed_mps: float, band_hz: tuple[floa
     any_cover = bool(np.any(cover))
     log_om = np.log(om)
     g_grid = _grid_shape(omega_c_rad_m, omega_r_rad_m)
+    # the segments whose every in-band value can be gridded (the others: one by one)
+    if om.size >= 2 and bool(np.all(om > 0)):
+        clean = np.all(np.isfinite(sz_all) & (sz_all > 0), axis=1).tolist()
+    else:
+        clean = [False] * len(segs)
+    cell_in = cell[inside]
+    sz_in = sz_all[:, inside]
     out = []
-    for seg, sz, ratio_sum in zip(segs, sz_all, ratio_sums.tolist(), strict=True):
-        if om.size < 2 or not (np.all(np.isfinite(sz)) and np.all(sz > 0) and np.all(om > 0)):
+    for i, (seg, sz, ratio_sum) in enumerate(zip(segs, sz_all, ratio_sums.tolist(),
+                                                 strict=True)):
+        if not clean[i]:
             out.append(_segment_terms(seg, speed_mps, band_hz, omega_c_rad_m, omega_r_rad_m))
             continue
-        s = np.bincount(cell[inside], weights=sz[inside], minlength=ncell)
+        s = np.bincount(cell_in, weights=sz_in[i], minlength=ncell)
         ratio = np.full(ncell, np.nan)
         ratio[have] = s[have] / gs[have]
         if any_cover:

@@ -226,6 +226,36 @@ def _segment_cells(seg: WelchSegment, v: float, band_hz: tuple[float, float], wc
     return sums, float(np.min(om)), float(np.max(om))
 
 
+def _batch_segment_cells(segs: Sequence[WelchSegment], v: float, band_hz: tuple[float, float],
+                         wc: float, wr: float) -> list[_Terms | None]:
+    """:func:`_segment_cells` of segments of one geometry at one speed (the delay speed
+    gives every segment of the window the same one), sharing what depends on the frequency
+    grid only: the same values, each segment's ratio row binned as there."""
+    f = segs[0].freq_hz
+    band = band_mask(f, segs[0].fs_hz, band_hz)
+    if not np.any(band):
+        return [None] * len(segs)
+    om, sz_all = spatial_psd_of_segment(f[band], np.array([s.psd[band] for s in segs]), v)
+    if not (np.all(np.isfinite(om)) and np.all(om > 0)):
+        return [_segment_cells(s, v, band_hz, wc, wr) for s in segs]
+    lom = np.log(om)
+    ncell = OMEGA_GRID_RAD_M.size
+    cell = np.clip(np.searchsorted(_EDGES_LOG, lom) - 1, 0, ncell - 1)
+    count = np.bincount(cell, minlength=ncell).astype(float)
+    log_sum = np.bincount(cell, weights=lom, minlength=ncell)
+    ratios = sz_all / ore_shape(om, wc, wr)
+    clean = np.all(np.isfinite(sz_all) & (sz_all > 0), axis=1)
+    lo, hi = float(np.min(om)), float(np.max(om))
+    out: list[_Terms | None] = []
+    for seg, ok, ratio in zip(segs, clean.tolist(), ratios, strict=True):
+        if not ok:  # a bin to leave out: the segment's own pairs
+            out.append(_segment_cells(seg, v, band_hz, wc, wr))
+            continue
+        out.append((np.stack((count, np.bincount(cell, weights=ratio, minlength=ncell),
+                              log_sum)), lo, hi))
+    return out
+
+
 class CellCache:
     """Per-segment cell sums kept from one output to the next (recomputed when a segment's
     speed, the band or the corners change), and their totals, updated by the segments that
@@ -247,13 +277,26 @@ class CellCache:
         tail = (float(band_hz[0]), float(band_hz[1]), float(omega_c_rad_m),
                 float(omega_r_rad_m))
         old = self._terms
+        # the segments to (re)compute, by speed and geometry: at the delay speed all of them
+        # at every output, each group's shared work done once
+        groups: dict[tuple[float, int, float], list[WelchSegment]] = {}
+        for _, seg, v in items:
+            hit = old.get(seg)
+            if hit is None or hit[0] != (float(v), *tail):
+                groups.setdefault((float(v), seg.nperseg, seg.fs_hz), []).append(seg)
+        made: dict[WelchSegment, _Terms | None] = {}
+        for (v, _, _), segs in groups.items():
+            band = (tail[0], tail[1])
+            terms = (_batch_segment_cells(segs, v, band, tail[2], tail[3]) if len(segs) > 1
+                     else [_segment_cells(segs[0], v, band, tail[2], tail[3])])
+            made.update(zip(segs, terms, strict=True))
         fresh: dict[WelchSegment, tuple[tuple[float, ...], _Terms | None]] = {}
         added: list[_Terms] = []
         for _, seg, v in items:
             key = (float(v), *tail)
             hit = old.get(seg)
-            if hit is None or hit[0] != key:
-                hit = (key, _segment_cells(seg, v, (tail[0], tail[1]), tail[2], tail[3]))
+            if seg in made:
+                hit = (key, made[seg])
                 if seg in old and old[seg][1] is not None:
                     fresh[seg] = hit
                     self._total = None  # a kept segment changed: sum again
