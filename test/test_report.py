@@ -145,11 +145,19 @@ def test_car_body_section_renders_with_measured_comfort(runs, tmp_path: Path) ->
     s["final"]["comfort_index_measured"] = [2.1, 1.7]
     s["final"]["n_mv_vertical_measured"] = [2.4, 1.9]
     s["final"]["n_mv_vertical_predicted"] = [2.5, 2.0]
+    s["final"]["comfort_index_predicted_car_body"] = [2.31, 1.53]
+    s["final"]["validation_ratio"] = [1.1, 0.9]
     page = report.render_report(s, runs["base"])
     assert 'id="car-body"' in page and 'id="fig-car-body"' in page
-    assert 'data-key="final.comfort_index_measured.1" data-value="1.7"' in page
-    predicted = np.interp(6.5, s["positions_m"], s["final"]["comfort_index"])
-    assert f"{predicted:.3f}" in page
+    table = page[page.index('<table id="car-body">'):]
+    table = table[:table.index("</table>")]
+    assert 'data-key="final.comfort_index_measured.1" data-value="1.7"' in table
+    # the prediction shown is the one the validation compared, not the profile at x
+    assert 'data-key="final.comfort_index_predicted_car_body.0" data-value="2.31"' in table
+    assert 'data-key="final.validation_ratio.1" data-value="0.9"' in table
+    assert ">1.530<" in table and ">0.900<" in table
+    profile = np.interp(6.5, s["positions_m"], s["final"]["comfort_index"])
+    assert f">{profile:.3f}<" not in table
 
 
 def test_no_output_run_still_gets_a_page(tmp_path: Path) -> None:

@@ -26,11 +26,13 @@ FIX_TOPIC = "/fix"
 @dataclass(frozen=True)
 class AlongLineSeries:
     """What ``along_line.png`` shows, one row per output: distance run (km), c_I at each
-    position along the car, sigma_D1 (mm). Small and picklable: another process draws it."""
+    position along the car, sigma_D1 (mm), and the outputs' stamps (s; where the outputs
+    pause, None: no pause shown). Small and picklable: another process draws it."""
 
     km: NDArray[np.float64]
     comfort_index: NDArray[np.float64]
     sigma_d1_mm: NDArray[np.float64]
+    stamps_s: NDArray[np.float64] | None = None
 
     @classmethod
     def of(cls, outputs: Sequence[Any]) -> AlongLineSeries:
@@ -39,7 +41,8 @@ class AlongLineSeries:
 
         return cls(np.array([o.distance_m for o in outputs], dtype=float) / 1e3,
                    np.array([np.asarray(o.comfort_index, dtype=float) for o in outputs]),
-                   np.array([o.sigma_d1_mm for o in outputs], dtype=float))
+                   np.array([o.sigma_d1_mm for o in outputs], dtype=float),
+                   np.array([o.stamp_s for o in outputs], dtype=float))
 
 
 def final_fields(last: Any) -> dict[str, Any]:
@@ -136,32 +139,58 @@ def plot_along_line(path: Path, outputs: Sequence[Any]) -> None:
     path.write_bytes(along_line_png(AlongLineSeries.of(outputs)))
 
 
-def along_line_png(series: AlongLineSeries) -> bytes:
-    """The figure of :func:`plot_along_line` as PNG bytes."""
+def along_line_png(series: AlongLineSeries, subtitle: str = "") -> bytes:
+    """The figure of :func:`plot_along_line` as PNG bytes (``subtitle``: the run's settings,
+    :func:`~.report._subtitle`)."""
     from .report import _png
 
-    return _png(along_line_figure(series), dpi=110)
+    return _png(along_line_figure(series, subtitle), dpi=110)
 
 
-def along_line_figure(series: AlongLineSeries) -> Any:
-    """The matplotlib figure of ``along_line.png``."""
+def along_line_figure(series: AlongLineSeries, subtitle: str = "") -> Any:
+    """The matplotlib figure of ``along_line.png``: where the outputs pause the lines break
+    (:func:`~.report.with_gaps`); a point is marked where there are fewer than three."""
     import numpy as np
 
-    from .report import _pyplot, fixed_axes
+    from .report import _pyplot, fixed_axes, title_in, with_gaps
 
     km, ci, s1 = series.km, series.comfort_index, series.sigma_d1_mm
+    if series.stamps_s is not None and series.stamps_s.size == km.size:
+        stamps, (km, ci, s1), _ = with_gaps(series.stamps_s, km, ci, s1)
+        # a pause's rows are NaN; their distance is the interpolated one (the lines break)
+        have = np.isfinite(stamps) & np.isfinite(km)
+        if np.any(have):
+            km = np.interp(stamps, stamps[have], km[have])
+    marker = "o" if series.km.size < 3 else None
+    title = "Along the line: headline comfort and EN 13848-5 longitudinal level"
+    if subtitle:
+        title += "\n" + subtitle
     size = (9.0, 6.0)
     fig, (ax1, ax2) = _pyplot().subplots(2, 1, figsize=size, sharex=True,
-                                         gridspec_kw=fixed_axes(size, left=0.8, top=0.5))
-    ax1.fill_between(km, np.nanmin(ci, axis=1), np.nanmax(ci, axis=1), alpha=0.35,
-                     label="c_I range along the car")
-    ax1.plot(km, np.nanmax(ci, axis=1), lw=1.0, label="worst position")
-    ax1.set_ylabel("comfort index c_I")
-    ax1.legend(fontsize=8)
+                                         gridspec_kw=fixed_axes(
+                                             size, left=0.8,
+                                             top=0.15 + title_in(title, 9)))
+    with np.errstate(all="ignore"):
+        worst = np.nanmax(np.where(np.isfinite(ci), ci, -np.inf), axis=1)
+        best = np.nanmin(np.where(np.isfinite(ci), ci, np.inf), axis=1)
+    worst[~np.isfinite(worst)] = np.nan
+    best[~np.isfinite(best)] = np.nan
+    ax1.fill_between(km, best, worst, alpha=0.35, label="c_I range along the car")
+    ax1.plot(km, worst, lw=1.0, marker=marker, ms=4, label="worst position")
+    ax1.set_ylabel("comfort index c_I [m/s²]")
+    # in the space between the panels, off the data
+    ax1.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.02), ncol=2,
+               frameon=False)
     ax1.grid(True, alpha=0.3)
-    ax2.plot(km, s1, lw=1.2, color="C2")
     ax2.set_ylabel("sigma D1 (3-25 m) [mm]")
     ax2.set_xlabel("distance along the line [km]")
     ax2.grid(True, alpha=0.3)
-    fig.suptitle("Along the line: headline comfort and EN 13848-5 longitudinal level")
+    if np.any(np.isfinite(s1)):
+        ax2.plot(km, s1, lw=1.2, color="C2", marker=marker, ms=4)
+    else:
+        ax2.set_yticks([])
+        ax2.text(0.5, 0.5, "sigma D1 not computed at any output: the band at this speed does "
+                 "not reach the 3-25 m wavelengths\n(summary.json: final.track_quality_notes)",
+                 transform=ax2.transAxes, ha="center", va="center", fontsize=8)
+    fig.suptitle(title, fontsize=9)
     return fig

@@ -474,20 +474,26 @@ def write_tables(out: Path, rows: Sequence[Mapping[str, Any]], grid_names: Seque
     pq.write_table(pa.Table.from_pydict(data, schema=schema), out / "campaign.parquet")
 
 
-def write_plot(out: Path, rows: Sequence[Mapping[str, Any]], variant_names: Sequence[str]
-               ) -> None:
-    """``campaign.png``: ``comfort_index_max`` per variant, box plot with the runs as points."""
+def write_plot(out: Path, rows: Sequence[Mapping[str, Any]], variant_list: Sequence[Variant],
+               grid_names: Sequence[str] = ()) -> None:
+    """``campaign.png``: ``comfort_index_max`` per variant, box plot with the runs as points;
+    each variant labelled by its grid values (the parameters' names on the axis) and with
+    its runs that succeeded out of all."""
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
+    names = [v.name for v in variant_list]
     data = [[float(r["comfort_index_max"]) for r in rows
              if r.get("variant") == v and r.get("status") == "ok"
-             and r.get("comfort_index_max") is not None] for v in variant_names]
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(variant_names) + 2), 4.5))
-    positions = np.arange(1, len(variant_names) + 1)
+             and r.get("comfort_index_max") is not None] for v in names]
+    runs = [sum(r.get("variant") == v for r in rows) for v in names]
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(names) + 2), 4.8))
+    positions = np.arange(1, len(names) + 1)
     kept = [(p, d) for p, d in zip(positions, data, strict=True) if d]
     if kept:
         ax.boxplot([d for _, d in kept], positions=[p for p, _ in kept], widths=0.5,
@@ -495,12 +501,28 @@ def write_plot(out: Path, rows: Sequence[Mapping[str, Any]], variant_names: Sequ
     rng = np.random.default_rng(0)
     for p, d in kept:
         ax.plot(p + rng.uniform(-0.12, 0.12, len(d)), d, "o", ms=4, alpha=0.6, color="C0")
+    # counts above the boxes, in the axes' top strip
+    for p, d, n in zip(positions, data, runs, strict=True):
+        ax.text(float(p), 0.98, f"{len(d)}/{n} ok" if d else f"0/{n} ok:\nno result",
+                transform=ax.get_xaxis_transform(), ha="center", va="top", fontsize=7,
+                color="0.2" if d else "C3")
+    values = [d for d in data if d]
+    if values:
+        lo = min(min(d) for d in values)
+        hi = max(max(d) for d in values)
+        pad = max(0.05 * (hi - lo), 0.05 * max(abs(hi), 1e-3))
+        ax.set_ylim(lo - pad, hi + 4 * pad)  # headroom for the counts
     ax.set_xticks(positions)
-    ax.set_xticklabels([v.replace(",", "\n") for v in variant_names], fontsize=8)
-    ax.set_xlim(0.4, len(variant_names) + 0.6)
-    ax.set_ylabel("max comfort index c_I along the car")
+    ax.set_xticklabels(["\n".join(a.split("=", 1)[1] for a in v.assignments) or v.name
+                        for v in variant_list], fontsize=8)
+    ax.set_xlim(0.4, len(names) + 0.6)
+    ax.set_xlabel("\n".join(textwrap.wrap(" / ".join(grid_names), 90)) if grid_names
+                  else "variant")
+    ax.set_ylabel("max comfort index c_I along the car [m/s²]")
     n_bags = len({r.get("bag") for r in rows})
-    ax.set_title(f"Comfort index per variant ({n_bags} recordings)")
+    ok = sum(len(d) for d in data)
+    ax.set_title(f"Comfort index per variant ({n_bags} recordings; {ok} of {len(rows)} runs "
+                 "with a result)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "campaign.png", dpi=110)
     plt.close(fig)
@@ -589,7 +611,7 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
         row.update(grid_values[spec.variant])
         ordered.append(row)
     write_tables(out, ordered, grid_names)
-    write_plot(out, ordered, [v.name for v in variant_list])
+    write_plot(out, ordered, variant_list, grid_names)
     return CampaignResult(ordered, skipped=len(specs) - len(todo), ran=len(todo),
                           wall_s=time.perf_counter() - t0)
 

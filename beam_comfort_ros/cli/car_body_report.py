@@ -101,9 +101,10 @@ def notes(car_body: Any, tolerance: float) -> list[str]:
 
 @dataclass(frozen=True)
 class CarBodySeries:
-    """What ``validation.png`` shows, one row per output with car-body comfort: data time
-    since the first of them (s), measured and predicted c_I per car-body position. Small and
-    picklable: another process draws it."""
+    """What ``validation.png`` shows, one row per output with car-body comfort: the data time
+    the recording starts at (s; its first journal-box sample, as every replay figure counts
+    time), the outputs' times since then (s), measured and predicted c_I per car-body
+    position. Small and picklable: another process draws it."""
 
     t0_s: float
     t_s: NDArray[np.float64]
@@ -112,39 +113,48 @@ class CarBodySeries:
     positions_m: tuple[float, ...]
 
     @classmethod
-    def of(cls, outputs: Sequence[Any]) -> CarBodySeries | None:
-        """The series of the pipeline's ``outputs`` (None without car-body outputs)."""
+    def of(cls, outputs: Sequence[Any], start_s: float) -> CarBodySeries | None:
+        """The series of the pipeline's ``outputs`` (None without car-body outputs), times
+        counted from ``start_s`` (:func:`~.report.start_s` of the run's summary)."""
         import numpy as np
 
         rows = [o for o in outputs if getattr(o, "car_body", None) is not None]
         if not rows:
             return None
-        t0 = float(rows[0].stamp_s)
+        t0 = float(start_s) if math.isfinite(start_s) else float(rows[0].stamp_s)
         return cls(t0, np.array([o.stamp_s - t0 for o in rows], dtype=float),
                    np.array([o.car_body.comfort_index_measured for o in rows], dtype=float),
                    np.array([o.car_body.comfort_index_predicted for o in rows], dtype=float),
                    tuple(float(x) for x in rows[-1].car_body.positions_m))
 
 
-def validation_png(series: CarBodySeries) -> bytes:
+def validation_png(series: CarBodySeries, subtitle: str = "") -> bytes:
     """``validation.png`` as PNG bytes (:func:`validation_figure`)."""
     from .report import _png
 
-    return _png(validation_figure(series), dpi=110)
+    return _png(validation_figure(series, subtitle), dpi=110)
 
 
-def validation_figure(series: CarBodySeries) -> Any:
-    """Measured (solid) and predicted (dashed) c_I per car-body position over time."""
-    from .report import _pyplot, fixed_axes
+def validation_figure(series: CarBodySeries, subtitle: str = "") -> Any:
+    """Measured (solid) and predicted (dashed) c_I per car-body position over time (time
+    since the start of the recording; ``subtitle``: the run's settings); where the outputs
+    pause the lines break, and a point is marked where there are fewer than three."""
+    from .report import _pyplot, fixed_axes, title_in, with_gaps
 
+    title = "Car body: measured and predicted c_I"
+    if subtitle:
+        title += "\n" + subtitle
+    t, (measured, predicted), _ = with_gaps(series.t_s, series.measured, series.predicted)
+    marker = "o" if series.t_s.size < 3 else None
     size = (8.0, 4.5)
-    fig, ax = _pyplot().subplots(figsize=size, gridspec_kw=fixed_axes(size, top=0.35))
+    fig, ax = _pyplot().subplots(figsize=size, gridspec_kw=fixed_axes(
+        size, top=0.1 + title_in(title, 8)))
     for i, x in enumerate(series.positions_m):
-        line, = ax.plot(series.t_s, series.measured[:, i], label=f"x={x:g} m measured")
-        ax.plot(series.t_s, series.predicted[:, i], "--", color=line.get_color(),
-                label=f"x={x:g} m predicted")
-    ax.set_xlabel(f"data time since {series.t0_s:.3f} s [s]")
+        line, = ax.plot(t, measured[:, i], marker=marker, ms=5, label=f"x={x:g} m measured")
+        ax.plot(t, predicted[:, i], "--", marker=marker, ms=5, mfc="none",
+                color=line.get_color(), label=f"x={x:g} m predicted")
+    ax.set_xlabel("time since the start of the recording [s]")
     ax.set_ylabel("comfort index c_I [m/s²]")
-    ax.set_title("Car body: measured and predicted c_I")
+    ax.set_title(title, fontsize=8)
     ax.legend(fontsize="small", ncol=2)
     return fig

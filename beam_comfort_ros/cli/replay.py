@@ -578,7 +578,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     if plots:
         figure_inputs = replay_figures.FigureInputs(
             written, along_line_files.AlongLineSeries.of(outputs) if outputs else None,
-            car_body_report.CarBodySeries.of(outputs), base)
+            car_body_report.CarBodySeries.of(outputs, report.start_s(written)), base)
         if server is not None:
             drawn = server.draw(figure_inputs, files=True, page=write_html)
         else:

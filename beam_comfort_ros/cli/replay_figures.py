@@ -81,9 +81,11 @@ def plan(inputs: FigureInputs, *, files: bool, page: bool) -> list[FigureJob]:
         jobs += [FigureJob("comfort_heatmap.png", png(lambda: report.figure_heatmap(summary))),
                  FigureJob("a_v.png", png(lambda: report.figure_a_v(summary)))]
     if files and along is not None and along.km.size:
-        jobs.append(FigureJob("along_line.png", lambda: along_line_files.along_line_png(along)))
+        jobs.append(FigureJob("along_line.png", lambda: along_line_files.along_line_png(
+            along, report._subtitle(summary))))
     if files and car_body is not None:
-        jobs.append(FigureJob("validation.png", lambda: car_body_report.validation_png(car_body)))
+        jobs.append(FigureJob("validation.png", lambda: car_body_report.validation_png(
+            car_body, report._subtitle(summary))))
     if page and summary.get("timeline"):
         drawn = {j.key for j in jobs}
         jobs.append(FigureJob("fig-profile",

@@ -320,16 +320,84 @@ _SUPERSCRIPTS = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
 
 def _km_axis(ax: Any, t: Sequence[float] | NDArray[np.float64], d_m: Sequence[float],
              where: str = "top") -> None:
-    """A secondary x axis in km over an axis of elapsed seconds."""
+    """A secondary x axis in km over an axis of elapsed seconds.
+
+    The outputs' (t, distance) pairs, from (0 s, 0 km) (distance is counted from the
+    recording's first journal-box sample) and continued past the last output at its speed:
+    a tick outside the outputs sits where that distance is, not on the first or last one."""
     import numpy as np
 
     tt, kk = np.asarray(t, dtype=float), np.asarray(d_m, dtype=float) / 1e3
-    if tt.size < 2 or not np.all(np.diff(tt) > 0) or not np.all(np.diff(kk) >= 0) \
-            or kk[-1] <= kk[0]:
+    if tt.size == 0 or tt.size != kk.size:
         return
-    sec = ax.secondary_xaxis(where, functions=(lambda x: np.interp(x, tt, kk),
-                                               lambda k: np.interp(k, kk, tt)))
+    if tt[0] > 0 and kk[0] >= 0:
+        tt, kk = np.concatenate(([0.0], tt)), np.concatenate(([0.0], kk))
+    if tt.size < 2 or not np.all(np.diff(tt) > 0) or not np.all(np.diff(kk) >= 0) \
+            or kk[-1] <= kk[0] or not (np.all(np.isfinite(tt)) and np.all(np.isfinite(kk))):
+        return
+    # the speed at each end (km/s), for what lies beyond: at least a tiny one, so that the
+    # inverse exists where the train stood
+    first = max((kk[1] - kk[0]) / (tt[1] - tt[0]), 1e-9)
+    last = max((kk[-1] - kk[-2]) / (tt[-1] - tt[-2]), 1e-9)
+
+    def to_km(x: Any) -> Any:
+        x = np.asarray(x, dtype=float)
+        return np.where(x < tt[0], kk[0] + (x - tt[0]) * first,
+                        np.where(x > tt[-1], kk[-1] + (x - tt[-1]) * last,
+                                 np.interp(x, tt, kk)))
+
+    def to_s(k: Any) -> Any:
+        k = np.asarray(k, dtype=float)
+        return np.where(k < kk[0], tt[0] + (k - kk[0]) / first,
+                        np.where(k > kk[-1], tt[-1] + (k - kk[-1]) / last,
+                                 np.interp(k, kk, tt)))
+
+    sec = ax.secondary_xaxis(where, functions=(to_km, to_s))
     sec.set_xlabel("distance since the start of the recording [km]")
+
+
+#: outputs further apart than this many times their median spacing have a pause between them
+GAP_FACTOR = 1.5
+
+
+def with_gaps(t: Sequence[float] | NDArray[np.float64], *rows: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], list[NDArray[np.float64]],
+                         list[tuple[float, float]]]:
+    """Where the outputs pause (a stop, a dropout: spacing above :data:`GAP_FACTOR` x the
+    median), NaN rows put into ``t`` (increasing) and each of ``rows`` (first axis along
+    ``t``), so that lines break there and a ``pcolormesh(shading="nearest")`` cell spans no
+    more than half a spacing beyond its output; with the pauses as ``(start, end)`` spans,
+    the outputs' half spacing left out at each side. Fewer than 3 outputs: no pause."""
+    import numpy as np
+
+    tt = np.asarray(t, dtype=float)
+    if tt.size < 3:
+        return tt, [np.asarray(r, dtype=float) for r in rows], []
+    dt = np.diff(tt)
+    h = float(np.median(dt))
+    after = np.flatnonzero(dt > GAP_FACTOR * h) if h > 0 else np.empty(0, dtype=int)
+    if after.size == 0:
+        return tt, [np.asarray(r, dtype=float) for r in rows], []
+    cut: list[int] = []
+    put: list[float] = []
+    spans = []
+    for i in after.tolist():
+        a, b = float(tt[i]), float(tt[i + 1])
+        inner = [a + h, b - h] if b - a > 2 * h else [0.5 * (a + b)]
+        cut += [i + 1] * len(inner)
+        put += inner
+        spans.append((a + 0.5 * h, b - 0.5 * h))
+    out_rows = []
+    for r in rows:
+        arr = np.asarray(r, dtype=float)
+        out_rows.append(np.insert(arr, cut, np.nan, axis=0))
+    return np.insert(tt, cut, put), out_rows, spans
+
+
+def _shade_gaps(ax: Any, spans: Sequence[tuple[float, float]], label: bool = True) -> None:
+    for k, (a, b) in enumerate(spans):
+        ax.axvspan(a, b, color="0.85", lw=0, zorder=0,
+                   label="no output (pause in the data)" if label and k == 0 else None)
 
 
 def figure_heatmap(summary: dict[str, Any]) -> Any:
@@ -346,15 +414,18 @@ def figure_heatmap(summary: dict[str, Any]) -> Any:
     label = columns(summary.get("final") or {}).main_label
     title = f"Predicted comfort index along the car ({label})\n{_subtitle(summary)}"
     size = (8.5, 5.0)
+    grid = len(t) > 1 and len(x) > 1 and ci.shape == (len(t), len(x))
+    tg, (cig,), spans = with_gaps(t, ci) if grid else (t, [ci], [])
     fig, ax = plt.subplots(figsize=size, gridspec_kw=fixed_axes(
         size, left=0.75, right=0.8, top=0.08 + title_in(title, 8) + KM_AXIS_IN,
-        bottom=0.75))
-    if len(t) > 1 and len(x) > 1 and ci.shape == (len(t), len(x)):
-        mesh = ax.pcolormesh(t, x, ci.T, shading="nearest", cmap="viridis")
+        bottom=0.75 + (7 * LINE_IN_PER_PT if spans else 0.0)))
+    if grid:
+        _shade_gaps(ax, spans, label=False)
+        mesh = ax.pcolormesh(tg, x, cig.T, shading="nearest", cmap="viridis")
         finite = ci[np.isfinite(ci)]
         levels = [v for v in CLASS_LIMITS if finite.size and finite.min() < v < finite.max()]
         if levels:
-            cs = ax.contour(t, x, ci.T, levels=levels, colors="white", linewidths=0.8)
+            cs = ax.contour(tg, x, cig.T, levels=levels, colors="white", linewidths=0.8)
             ax.clabel(cs, fmt=LIMIT_LABELS, fontsize=7)
     else:
         mesh = ax.scatter(np.repeat(t, len(x)), np.tile(x, len(t)), c=ci.ravel(),
@@ -364,7 +435,8 @@ def figure_heatmap(summary: dict[str, Any]) -> Any:
     ax.set_ylabel("position along the car x [m]")
     _km_axis(ax, t, distances_m(summary))
     ax.set_title(title, fontsize=8)
-    fig.text(0.01, 0.01, "white contours: " + CLASS_CAPTION, fontsize=7)
+    fig.text(0.01, 0.01, "white contours: " + CLASS_CAPTION
+             + ("\ngrey: no output (a pause in the data)" if spans else ""), fontsize=7)
     return fig
 
 
@@ -389,8 +461,14 @@ def figure_a_v(summary: dict[str, Any], baseline: dict[str, Any] | None = None) 
     size = (8.5, 4.2)
     fig, ax = plt.subplots(figsize=size, gridspec_kw=fixed_axes(
         size, left=0.8, right=0.25, top=0.08 + title_in(title, 8) + KM_AXIS_IN))
-    ax.fill_between(t, lo, hi, alpha=0.3, label="95 % interval")
-    ax.plot(t, a_v, label="A_v estimate")
+    tg, (a_vg, log, hig), spans = with_gaps(t, a_v, lo, hi)
+    _shade_gaps(ax, spans)
+    if t.size > 1:
+        ax.fill_between(tg, log, hig, alpha=0.3, label="95 % interval")
+        ax.plot(tg, a_vg, marker="o" if t.size < 3 else None, ms=4, label="A_v estimate")
+    else:  # one output: a point and its interval
+        ax.errorbar(t, a_v, yerr=[a_v - lo, hi - a_v], fmt="o", capsize=4,
+                    label="A_v estimate, 95 % interval")
     if baseline is not None and baseline.get("timeline"):
         ax.plot(elapsed_s(baseline),
                 [_num(e.get("a_v_m_rad")) * 1e6 for e in baseline["timeline"]],
@@ -455,13 +533,14 @@ def figure_profile(summary: dict[str, Any], baseline: dict[str, Any] | None = No
         ax.plot(xs, ys, style, color=colour, label=label, ms=4)
         if np.any(np.isfinite(ys)):
             top = max(top, float(np.nanmax(ys)))
-    top = max(top * 1.15, 1.0)
+    top = max(top * 1.3, 1.0)
     _class_bands(ax, top)
     ax.set_ylim(0, top)
     ax.set_xlabel("position along the car x [m] (from the front support)")
     ax.set_ylabel("comfort index c_I [m/s²]")
     ax.set_title(title, fontsize=8)
-    ax.legend(fontsize=8, loc="upper left")
+    # in the headroom above the data (the ends of a car are its worst places, not its middle)
+    ax.legend(fontsize=8, loc="upper center", ncol=len(series), frameon=False)
     ax.grid(True, alpha=0.3)
     return fig
 
@@ -658,30 +737,69 @@ def _results_section(summary: dict[str, Any], baseline: dict[str, Any] | None) -
     return "".join(parts)
 
 
-def figure_car_body(summary: dict[str, Any]) -> Any | None:
-    """Measured c_I at the car-body accelerometers against the predicted profile (None when
-    the run had none)."""
-    import numpy as np
+@dataclass(frozen=True)
+class _CarBody:
+    """The car-body entries of a summary's ``final``, per accelerometer (NaN where a value is
+    missing): its position, the measured c_I, the c_I predicted there and compared with it
+    (the validation's prediction: from the measured track spectrum, with the identified car
+    when there is one), their ratio (predicted / measured), N_MV measured and predicted; and
+    the headline profile along the car (``positions_m``, ``comfort_index``)."""
 
-    final = summary.get("final") or {}
-    measured = final.get("comfort_index_measured")
-    if not measured:
+    x_m: list[float]
+    measured: list[float]
+    predicted: list[float]
+    ratio: list[float]
+    n_mv_measured: list[float]
+    n_mv_predicted: list[float]
+    profile_x_m: list[float]
+    profile: list[float]
+
+    @classmethod
+    def of(cls, summary: dict[str, Any]) -> _CarBody | None:
+        final = summary.get("final") or {}
+        measured = final.get("comfort_index_measured")
+        if not measured:
+            return None
+        n = len(measured)
+
+        def column(values: Any) -> list[float]:
+            values = list(values or [])
+            return [_num(values[i]) if i < len(values) else math.nan for i in range(n)]
+
+        positions = (final.get("car_body_positions_m")
+                     or (summary.get("parameters") or {}).get("car_body.positions_m"))
+        return cls(x_m=column(positions), measured=column(measured),
+                   predicted=column(final.get("comfort_index_predicted_car_body")),
+                   ratio=column(final.get("validation_ratio")),
+                   n_mv_measured=column(final.get("n_mv_vertical_measured")),
+                   n_mv_predicted=column(final.get("n_mv_vertical_predicted")),
+                   profile_x_m=[_num(v) for v in summary.get("positions_m") or []],
+                   profile=[_num(v) for v in final.get("comfort_index") or []])
+
+
+def figure_car_body(summary: dict[str, Any]) -> Any | None:
+    """Measured c_I at the car-body accelerometers against the c_I predicted there (the
+    validation's comparison), with the headline profile along the car for context (None when
+    the run had no car-body accelerometers)."""
+    body = _CarBody.of(summary)
+    if body is None:
         return None
-    positions = (summary.get("parameters") or {}).get("car_body.positions_m") or []
-    x = np.asarray(summary.get("positions_m") or [], dtype=float)
-    profile = np.asarray([_num(v) for v in final.get("comfort_index") or []], dtype=float)
     title = "Measured against predicted car-body comfort\n" + _subtitle(summary)
     size = (8.5, 4.0)
     fig, ax = _pyplot().subplots(figsize=size, gridspec_kw=fixed_axes(
         size, left=0.7, right=BAND_LABELS_IN, top=0.05 + title_in(title, 8)))
-    xs = [_num(p) for p in positions[:len(measured)]]
-    ax.plot(xs, [_num(m) for m in measured], "o", ms=7, label="measured c_I (car body)")
-    ax.plot(x, profile, "-", label="predicted c_I along the car")
-    _class_bands(ax, max(1.0, 1.15 * max([_num(m) for m in measured] + list(profile))))
+    ax.plot(body.profile_x_m[:len(body.profile)], body.profile[:len(body.profile_x_m)], "-",
+            color="0.55", lw=1.2, label="headline c_I along the car (profile)")
+    ax.plot(body.x_m, body.predicted, "s", ms=8, mfc="none", mew=1.5, color="C1",
+            label="predicted at the accelerometer (compared)")
+    ax.plot(body.x_m, body.measured, "o", ms=6, color="C0", label="measured (car body)")
+    values = [v for v in body.measured + body.predicted + body.profile if math.isfinite(v)]
+    _class_bands(ax, max(1.0, 1.3 * max(values, default=1.0)))
     ax.set_xlabel("position along the car x [m]")
     ax.set_ylabel("comfort index c_I [m/s²]")
     ax.set_title(title, fontsize=8)
-    ax.legend(fontsize=8)
+    # above the data: the y range holds 30 % of headroom for it
+    ax.legend(fontsize=7, loc="upper center", ncol=3, frameon=False)
     return fig
 
 
@@ -689,41 +807,39 @@ def _car_body_section(summary: dict[str, Any], figures: bool = True,
                       png: bytes | None = None) -> str:
     """Measured against predicted car-body comfort, when the run had car-body accelerometers
     (``final.comfort_index_measured``)."""
-    import numpy as np
-
-    final = summary.get("final") or {}
-    measured = final.get("comfort_index_measured")
+    body = _CarBody.of(summary)
     head = "<h2>Measured against predicted car-body comfort</h2>"
-    if not measured:
+    if body is None:
         return (head + '<p class="note" id="car-body-none">No car-body accelerometers in this '
                 "run (summary.json has no comfort_index_measured).</p>")
-    positions = (summary.get("parameters") or {}).get("car_body.positions_m") or []
-    x = np.asarray(summary.get("positions_m") or [], dtype=float)
-    profile = np.asarray([_num(v) for v in final.get("comfort_index") or []], dtype=float)
-    n_meas = final.get("n_mv_vertical_measured") or []
-    n_pred = final.get("n_mv_vertical_predicted") or []
     rows = ["<tr><th>x [m]</th><th>c_I measured</th><th>EN 12299 class</th>"
-            "<th>c_I predicted (profile at x)</th><th>EN 12299 class</th>"
+            "<th>c_I predicted there</th><th>EN 12299 class</th>"
+            "<th>predicted / measured</th>"
             "<th>N_MV vertical measured</th><th>N_MV vertical predicted</th></tr>"]
-    pred_list = []
-    for i, m in enumerate(measured):
-        xi = _num(positions[i]) if i < len(positions) else math.nan
-        pred = float(np.interp(xi, x, profile)) if x.size and math.isfinite(xi) else math.nan
-        pred_list.append(pred)
-        rows.append("<tr>" + _cell(xi, ".3f", f"parameters.car_body.positions_m.{i}")
-                    + _cell(m, ".3f", f"final.comfort_index_measured.{i}") + _class_cell(m)
-                    + _cell(pred, ".3f", None) + _class_cell(pred)
-                    + _cell(n_meas[i] if i < len(n_meas) else None, ".3f",
-                            f"final.n_mv_vertical_measured.{i}" if i < len(n_meas) else None)
-                    + _cell(n_pred[i] if i < len(n_pred) else None, ".3f",
-                            f"final.n_mv_vertical_predicted.{i}" if i < len(n_pred) else None)
-                    + "</tr>")
+    keys = ("parameters.car_body.positions_m", "final.comfort_index_measured",
+            "final.comfort_index_predicted_car_body", "final.validation_ratio",
+            "final.n_mv_vertical_measured", "final.n_mv_vertical_predicted")
+    if (summary.get("final") or {}).get("car_body_positions_m"):
+        keys = ("final.car_body_positions_m", *keys[1:])
+    for i in range(len(body.measured)):
+        x, m, p, r = body.x_m[i], body.measured[i], body.predicted[i], body.ratio[i]
+        rows.append("<tr>" + _cell(x, ".3f", f"{keys[0]}.{i}")
+                    + _cell(m, ".3f", f"{keys[1]}.{i}") + _class_cell(m)
+                    + _cell(p, ".3f", f"{keys[2]}.{i}") + _class_cell(p)
+                    + _cell(r, ".3f", f"{keys[3]}.{i}")
+                    + _cell(body.n_mv_measured[i], ".3f", f"{keys[4]}.{i}")
+                    + _cell(body.n_mv_predicted[i], ".3f", f"{keys[5]}.{i}") + "</tr>")
     table = head + f'<table id="car-body">{"".join(rows)}</table>'
+    table += ('<p class="note">Predicted there: the c_I the validation compares with the '
+              "measured one (summary.json comfort_index_predicted_car_body): the car model "
+              "(the identified car with car_body.use_identified) on the measured track "
+              "spectrum, at the accelerometer's position. The headline profile in the figure "
+              "is the same car on the best-fitting spectrum form.</p>")
     if not figures:
         return table
     return (table + _img(png or figure_car_body(summary), "measured and predicted c_I",
-                         "Measured c_I at the car-body accelerometers against the predicted "
-                         "profile.", "fig-car-body"))
+                         "Measured c_I at the car-body accelerometers against the c_I "
+                         "predicted there, with the headline profile.", "fig-car-body"))
 
 
 #: the page's figures (their ``id``) that depend on the run alone and equal the PNG files

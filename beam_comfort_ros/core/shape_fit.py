@@ -293,16 +293,16 @@ class CellCache:
         fresh: dict[WelchSegment, tuple[tuple[float, ...], _Terms | None]] = {}
         added: list[_Terms] = []
         for _, seg, v in items:
-            key = (float(v), *tail)
-            hit = old.get(seg)
-            if seg in made:
-                hit = (key, made[seg])
-                if seg in old and old[seg][1] is not None:
-                    fresh[seg] = hit
-                    self._total = None  # a kept segment changed: sum again
-                    continue
-                if hit[1] is not None:
-                    added.append(hit[1])
+            if seg not in made:
+                fresh[seg] = old[seg]  # known, at this speed
+                continue
+            hit = ((float(v), *tail), made[seg])
+            if seg in old and old[seg][1] is not None:
+                fresh[seg] = hit
+                self._total = None  # a kept segment changed: sum again
+                continue
+            if hit[1] is not None:
+                added.append(hit[1])
             fresh[seg] = hit
         removed = [t for seg, (_, t) in old.items() if seg not in fresh and t is not None]
         self._terms = fresh
