@@ -184,3 +184,77 @@ def test_replay_figure_subtitle_names_a_whatif_change(runs) -> None:
     assert "changed from the defaults: " in sub
     assert "structure.loss_factor=0.05 (default 0.01)" in " ".join(sub.split())
     assert "loss_factor" not in report._subtitle(_summary(runs["base"]))
+
+
+def test_with_gaps_breaks_the_series_where_the_outputs_pause() -> None:
+    t = np.array([1.0, 2.0, 3.0, 4.0, 10.0, 11.0, 12.0, 14.0])
+    rows = np.arange(16.0).reshape(8, 2)
+    tg, (rg,), spans = report.with_gaps(t, rows)
+    # 6 s between 4 and 10 (median spacing 1 s): NaN rows one spacing inside each end,
+    # and the pause between the outputs' half spacings; 2 s (14 - 12) is a pause as well
+    assert spans == [(4.5, 9.5), (12.5, 13.5)]
+    np.testing.assert_array_equal(tg, [1, 2, 3, 4, 5, 9, 10, 11, 12, 13, 14])
+    assert np.isnan(rg[[4, 5, 9]]).all() and np.isfinite(np.delete(rg, [4, 5, 9], 0)).all()
+    np.testing.assert_array_equal(rg[~np.isnan(rg[:, 0])], rows)  # nothing else moved
+    # even spacing, or fewer than three outputs: nothing to break
+    for even in (np.arange(5.0), np.array([0.0, 7.0])):
+        tg, (rg,), spans = report.with_gaps(even, even)
+        assert spans == [] and np.array_equal(tg, even) and np.array_equal(rg, even)
+
+
+def _timeline_summary(stamps: list[float], speed_mps: float) -> dict:
+    """A summary with A_v outputs at ``stamps`` (s after the recording's start at 100 s) at a
+    constant speed: distance = speed x time."""
+    return {"bag": {"first_stamp_s": 100.0}, "parameters": Settings().to_flat(),
+            "timeline": [{"stamp_s": 100.0 + t, "a_v_m_rad": 6e-7,
+                          "a_v_ci95": [5e-7, 7e-7], "speed_mps": speed_mps,
+                          "distance_m": speed_mps * t} for t in stamps]}
+
+
+def test_a_v_figure_breaks_its_line_at_a_pause_and_shows_one_output() -> None:
+    fig = report.figure_a_v(_timeline_summary([6, 7, 8, 9, 20, 21, 22], 50.0))
+    ax = fig.axes[0]
+    line = next(ln for ln in ax.get_lines() if ln.get_label() == "A_v estimate")
+    x, y = line.get_xdata(), line.get_ydata()
+    assert np.isnan(y).sum() == 2 and not np.any(np.isfinite(y) & (x > 9) & (x < 20))
+    assert any(p.get_label().startswith("no output") for p in ax.patches)
+    one = report.figure_a_v(_timeline_summary([6.0], 50.0)).axes[0]
+    marks = [ln for ln in one.get_lines() if ln.get_marker() == "o"]
+    assert marks and np.allclose(marks[0].get_ydata(), 0.6)  # the point, µm rad
+
+
+def test_km_axis_ticks_stand_at_their_distance_beyond_the_outputs() -> None:
+    """At 50 m/s from the start of the recording, the km tick k stands at k / 0.05 s, also
+    before the first output (6 s) and after the last: not on the first or last output."""
+    fig = report.figure_a_v(_timeline_summary([6, 7, 8, 9, 10, 11, 12], 50.0))
+    ax = fig.axes[0]
+    ax.set_xlim(0, 20)
+    sec = ax.child_axes[0]
+    fig.canvas.draw()
+    to_px = ax.transData.transform
+    placed = [(float(label.get_text().replace("−", "-")), label.get_window_extent())
+              for label in sec.get_xticklabels() if label.get_text()]
+    assert len(placed) >= 4
+    for km, box in placed:
+        want_px = to_px((km / 0.05, 0.0))[0]
+        assert abs((box.x0 + box.x1) / 2 - want_px) < 1.5, (km, box, want_px)
+    lefts = [box.x0 for _, box in placed]
+    assert lefts == sorted(lefts) and all(
+        a.x1 < b.x0 for (_, a), (_, b) in zip(placed, placed[1:]))
+
+
+def test_validation_times_count_from_the_start_of_the_recording() -> None:
+    from types import SimpleNamespace
+
+    from beam_comfort_ros.cli.car_body_report import CarBodySeries
+
+    def out(stamp: float, body: bool) -> SimpleNamespace:
+        cb = SimpleNamespace(comfort_index_measured=[1.0], comfort_index_predicted=[1.1],
+                             positions_m=[6.5]) if body else None
+        return SimpleNamespace(stamp_s=stamp, car_body=cb)
+
+    # the first car-body output comes 6 s into the recording, as the other figures count
+    series = CarBodySeries.of([out(105.0, False), out(106.0, True), out(107.0, True)], 100.0)
+    assert series is not None and series.t0_s == 100.0
+    np.testing.assert_array_equal(series.t_s, [6.0, 7.0])
+    assert CarBodySeries.of([out(105.0, False)], 100.0) is None
