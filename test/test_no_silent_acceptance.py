@@ -110,6 +110,32 @@ def test_out_dir_in_use_is_refused_without_overwrite(tmp_path: Path, capsys) -> 
     assert json.loads((out / "summary.json").read_text())["timeline"]
 
 
+def test_overwrite_keeps_the_earlier_outputs_when_the_replay_is_refused(
+        tmp_path: Path, capsys) -> None:
+    """--overwrite replaces an earlier replay's outputs only once the new one can run: a
+    mistyped option, a missing baseline, a bag that cannot be read or lacks a journal box
+    leave them as they were."""
+    _synth(tmp_path / "bag", 8.0, 200.0)
+    out = tmp_path / "o"
+    args = ["replay", str(tmp_path / "bag"), "--out", str(out), "--no-plots"]
+    assert main(args) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    refused = [
+        [*args, "--overwrite", "--baseline", str(tmp_path / "no_such_run")],
+        [*args, "--overwrite", "--jobs", "3"],
+        [*args, "--overwrite", "--front-topic", "/speed"],
+        [*args, "--overwrite", "--rear-topic", "/no/such/topic"],
+        ["replay", str(tmp_path / "no_such_bag"), "--out", str(out), "--no-plots",
+         "--overwrite"],
+    ]
+    for call in refused:
+        assert main(call) in (1, 2), call
+        capsys.readouterr()
+        now = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+        assert now == before, call
+        assert (out / "comfort").is_dir(), call
+
+
 def test_out_dir_empty_or_new_is_fine_and_a_file_is_refused(tmp_path: Path, capsys) -> None:
     _synth(tmp_path / "bag", 8.0, 200.0)
     (tmp_path / "empty").mkdir()

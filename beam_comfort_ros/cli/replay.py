@@ -102,36 +102,41 @@ def load_settings(params: str | None, assignments: list[str]) -> Settings:
     return settings
 
 
-#: what replay writes into its output directory (removed first by ``--overwrite``)
+#: what replay writes into its output directory (with ``--overwrite``, removed once the
+#: options, the recording and its topics have been checked)
 OUTPUT_NAMES = ("summary.json", "comfort", "comfort_heatmap.png", "a_v.png", "report.html",
                 "sections.csv", "sections.geojson", "along_line.png", "validation.png")
 
 
 def check_out_dir(out: str | Path, overwrite: bool) -> None:
-    """Refuse an output directory that holds files unless ``overwrite``; with it, remove the
-    outputs of an earlier replay (:data:`OUTPUT_NAMES`) so that none is left stale.
+    """Refuse an output directory that holds files unless ``overwrite`` (nothing is removed
+    here: :func:`replay` with ``clear`` removes an earlier replay's outputs once the
+    recording and the options have been checked, so that a mistyped option costs nothing).
 
     Raises
     ------
     ParameterError
         ``--out`` names a file, or a directory in use without ``overwrite``.
     """
-    import shutil
-
     path = Path(out)
     if path.exists() and not path.is_dir():
         raise ParameterError("--out", str(path), "is a file, not a directory")
     if not path.is_dir():
         return
     entries = sorted(e.name for e in path.iterdir())
-    if not entries:
-        return
-    if not overwrite:
+    if entries and not overwrite:
         shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
         raise ParameterError("--out", str(path), f"directory is in use (holds {shown}); "
                              "choose a new one or pass --overwrite")
+
+
+def clear_outputs(out: Path) -> None:
+    """Remove the outputs of an earlier replay (:data:`OUTPUT_NAMES`) from ``out``, so that
+    none is left stale beside the new ones; other files stay."""
+    import shutil
+
     for name in OUTPUT_NAMES:
-        target = path / name
+        target = out / name
         if target.is_dir() and not target.is_symlink():
             shutil.rmtree(target)
         elif target.exists() or target.is_symlink():
@@ -295,8 +300,12 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
            on_progress: Callable[[int, int, int], None] | None = None,
            jobs: int | None = None,
            pipeline_factory: Callable[[Settings], ComfortPipeline] = make_pipeline,
-           report_html: bool = True, baseline: str | Path | None = None) -> ReplayResult:
+           report_html: bool = True, baseline: str | Path | None = None,
+           clear: bool = False) -> ReplayResult:
     """Replay ``bag`` through the pipeline and write the outputs to ``out_dir``.
+
+    ``clear``: remove an earlier replay's outputs from ``out_dir`` (:func:`clear_outputs`)
+    once the options, the recording and its topics have been checked, before writing.
 
     ``on_progress(done_messages, total_messages, outputs)`` is called after every group of
     chunks (:data:`GROUP_MESSAGES`). ``jobs=2`` reads and decodes the recording in a second
@@ -356,6 +365,8 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
+        if clear:
+            clear_outputs(out)
     except OSError as exc:
         raise BagError(f"{out}: cannot create output directory: {exc}") from None
 
@@ -648,7 +659,8 @@ def run(args: argparse.Namespace) -> int:
         result = replay(args.bag, args.out, settings, front_topic=args.front_topic,
                         rear_topic=args.rear_topic, speed_topic=args.speed_topic,
                         plots=not args.no_plots, on_progress=on_progress, jobs=args.jobs,
-                        report_html=not args.no_report, baseline=args.baseline)
+                        report_html=not args.no_report, baseline=args.baseline,
+                        clear=args.overwrite)
     finally:
         for bar in bars:
             bar.__exit__(None, None, None)
