@@ -110,6 +110,21 @@ def test_replay_truncated_mid_chunk_reads_every_chunk_before_the_cut(good_bag, t
     assert summary["timeline"], "the readable part gives outputs"
 
 
+def test_replay_truncated_in_its_first_chunk_says_so(good_bag, tmp_path, capsys) -> None:
+    """Cut before any message could be read: the error is the damage (where, what was
+    read), not a wrong choice of topics."""
+    chunks = chunk_table(mcap_of(good_bag))
+    start, length, _ = chunks[0]
+    bag = tmp_path / "cut"
+    shutil.copytree(good_bag, bag)
+    with open(mcap_of(bag), "r+b") as fh:
+        fh.truncate(start + length // 2)
+    assert cli_main.main(["replay", str(bag), "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "--front-topic" not in err
+    assert f"truncated at byte {start + length // 2}" in err and "read 0 messages" in err
+
+
 def test_play_truncated_says_so_and_exits_0(good_bag, tmp_path) -> None:
     chunks = chunk_table(mcap_of(good_bag))
     bag = tmp_path / "cut"

@@ -350,9 +350,14 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
     missing = [t for t, inp in inputs.items()
                if registry.stream(inp.channel).required and t not in reader.topics]
     if missing:
+        if not reader.topics and reader.problems:
+            # a recording damaged before its first message: say so, not "wrong topic"
+            raise BagError(f"{bag}: no message could be read: {'; '.join(reader.problems)}")
         listed = ", ".join(sorted(reader.topics)) or "none"
+        damaged = f" (the recording: {'; '.join(reader.problems)})" if reader.problems else ""
         raise BagError(f"{bag}: no topic {' or '.join(missing)} in the recording "
-                       f"(topics: {listed}); choose them with --front-topic/--rear-topic")
+                       f"(topics: {listed}){damaged}; choose them with "
+                       "--front-topic/--rear-topic")
     if speed_topic not in reader.topics:
         notes.append(f"no topic {speed_topic} in the recording; speed.source="
                      f"{settings.speed.source}")
