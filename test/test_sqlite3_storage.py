@@ -118,6 +118,39 @@ def test_damaged_message_table_and_huge_message_are_reported(tmp_path: Path, mon
                for p in reader.problems)
 
 
+def test_rows_rosbag2_does_not_write_are_counted_and_skipped(tmp_path: Path) -> None:
+    """A message row whose timestamp is text, or whose data is text (a database edited or
+    written by another tool), is skipped and counted; the rest reads. Without rosbag2's NOT
+    NULL constraints, NULL stamps and data the same."""
+    bag = tmp_path / "talker"
+    shutil.copytree(DATA / "talker", bag)
+    con = sqlite3.connect(bag / "talker.db3")
+    for stamp, data in (("'abc'", "x'00'"), ("1585866239999999999", "'text'")):
+        con.execute(f"INSERT INTO messages(topic_id, timestamp, data) VALUES (3, {stamp}, "
+                    f"{data})")
+    con.commit()
+    con.close()
+    reader = open_bag(bag)
+    assert isinstance(reader.end_time_ns, int)  # only integer stamps bound the bag
+    assert len(list(reader.messages(["/topic"]))) == 10
+    assert any("2 message rows with a timestamp that is not an integer or data that is not "
+               "a blob; skipped" in p for p in reader.problems), reader.problems
+    loose = tmp_path / "loose.db3"
+    con = sqlite3.connect(loose)
+    con.execute("CREATE TABLE topics(id INTEGER, name TEXT, type TEXT, serialization_format "
+                "TEXT, offered_qos_profiles TEXT)")
+    con.execute("CREATE TABLE messages(id INTEGER, topic_id INTEGER, timestamp INTEGER, "
+                "data BLOB)")
+    con.execute("INSERT INTO topics VALUES (1, '/topic', 'std_msgs/msg/String', 'cdr', '')")
+    con.execute("INSERT INTO messages VALUES (1, 1, NULL, x'0001'), (2, 1, 5, NULL), "
+                "(3, 1, 7, x'0001')")
+    con.commit()
+    con.close()
+    reader = open_bag(loose)
+    assert [m.log_time_ns for m in reader.messages()] == [7]
+    assert any("2 message rows" in p for p in reader.problems), reader.problems
+
+
 @pytest.fixture(scope="module")
 def twins(tmp_path_factory) -> tuple[Path, Path]:
     """A synthetic journal-box recording in MCAP, and the same messages in sqlite3."""

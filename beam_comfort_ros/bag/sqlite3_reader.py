@@ -151,10 +151,15 @@ class Sqlite3Reader(ReaderTotals[_DbFile]):
                 state.topics[int(tid)] = _Topic(int(tid), str(name), str(msgtype or ""),
                                                 str(fmt or ""), str(qos or ""),
                                                 str(thash or ""))
+            # (only integer stamps bound the bag: a row with another one is skipped when read)
             for tid, count, lo, hi in con.execute(
-                    "SELECT topic_id, count(*), min(timestamp), max(timestamp) FROM messages "
-                    "GROUP BY topic_id"):
+                    "SELECT topic_id, count(*), "
+                    "min(CASE WHEN typeof(timestamp) = 'integer' THEN timestamp END), "
+                    "max(CASE WHEN typeof(timestamp) = 'integer' THEN timestamp END) "
+                    "FROM messages WHERE typeof(topic_id) = 'integer' GROUP BY topic_id"):
                 state.counts[int(tid)] = int(count)
+                if lo is None or hi is None:
+                    continue
                 state.start_ns = int(lo) if state.start_ns is None else min(state.start_ns,
                                                                              int(lo))
                 state.end_ns = int(hi) if state.end_ns is None else max(state.end_ns, int(hi))
@@ -248,6 +253,7 @@ class Sqlite3Reader(ReaderTotals[_DbFile]):
                  f"length(data) FROM messages WHERE topic_id IN ({marks}) "
                  "ORDER BY timestamp, id")
         read = 0
+        malformed = 0
         con = None
         try:
             # a connection per pass: a reader may be iterated in a forked process
@@ -259,6 +265,10 @@ class Sqlite3Reader(ReaderTotals[_DbFile]):
                     break
                 block = []
                 for tid, stamp, data, size in rows:
+                    if not isinstance(stamp, int) or not isinstance(data, bytes | None) or (
+                            data is None and not isinstance(size, int)):
+                        malformed += 1  # a row rosbag2 does not write: counted, skipped
+                        continue
                     if data is None:
                         self.problems.append(
                             f"{state.path}: message of topic {state.topics[int(tid)].name} at "
@@ -274,6 +284,11 @@ class Sqlite3Reader(ReaderTotals[_DbFile]):
         finally:
             if con is not None:
                 con.close()
+            if malformed:
+                self.problems.append(
+                    f"{state.path}: {malformed} message row{'s' if malformed > 1 else ''} "
+                    "with a timestamp that is not an integer or data that is not a blob; "
+                    "skipped")
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
         """Messages (of ``topics``, or all) one by one, in timestamp order per file."""
