@@ -328,6 +328,27 @@ def test_bad_calls():
         ComfortPipeline({"car.length_m": 13})  # type: ignore[arg-type]
 
 
+def test_one_stamp_far_behind_loses_nothing_else():
+    """One journal-box or speed stamp 2-5 s behind (a glitch of one sample) is an
+    out_of_order drop of that stream: the other streams and the outputs go on."""
+    rec = synthesize(seconds=30.0, rate_hz=200.0, seed=12)
+    ref = _feed_interleaved(ComfortPipeline(Settings().replace(FAST)), rec, seed=1)
+    imu = rec.imu_stamps_s.copy()
+    imu[2000] -= 2.0
+    spd = rec.speed_stamps_s.copy()
+    spd[100] -= 5.0
+    bad = type(rec)(**{**rec.__dict__, "imu_stamps_s": imu, "speed_stamps_s": spd})
+    p = ComfortPipeline(Settings().replace(FAST))
+    p.push_imu("front", bad.imu_stamps_s, bad.front_mps2)
+    p.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+    p.push_speed(bad.speed_stamps_s, bad.speed_mps)
+    got = p.pop_outputs()
+    drops = p.drops
+    assert "time_jump" not in drops["front"] and "time_jump" not in drops["rear"]
+    assert drops["front"]["out_of_order"] >= 1 and drops["speed"] == {"out_of_order": 1}
+    assert len(got) >= len(ref) - 2 and got[-1].stamp_s == ref[-1].stamp_s
+
+
 def test_stamps_jumping_back_restart_the_estimation():
     """A recording played twice (stamps jump back): the second pass gives the first pass's
     outputs again, and the jump is counted."""

@@ -310,6 +310,33 @@ def test_time_jump_back_restarts_the_stream():
     assert w.fs_hz == FS
 
 
+def test_one_stamp_far_behind_is_out_of_place_not_a_new_time_line():
+    """A single stamp 2 s behind, followed by the stream going on: an out_of_order sample
+    (the segment in progress dropped), not a restart; the same wherever the chunks end,
+    the odd sample last of a chunk included (the next chunk decides)."""
+    t, x = _signal(2000)
+    near = t.copy()
+    near[700] -= 0.5  # behind, within TIME_JUMP_S: an ordinary out-of-order sample
+    ordinary = StreamingWelch(1.0, 0.5)
+    ref = _push(ordinary, near, x, [2000])
+    t = t.copy()
+    t[700] -= 2.0
+    whole = StreamingWelch(1.0, 0.5)
+    assert [g.start_s for g in _push(whole, t, x, [2000])] == [g.start_s for g in ref]
+    assert whole.restarts == 0 and whole.drops == ordinary.drops == {"out_of_order": 1}
+    assert whole.samples_discarded == 1
+    for chunks in ([700, 1, 1299], [701, 1299], [64] * 40, [1] * 2000):
+        w = StreamingWelch(1.0, 0.5)
+        segs = _push(w, t, x, chunks)
+        assert w.restarts == 0 and w.drops == whole.drops, chunks
+        assert [g.start_s for g in segs] == [g.start_s for g in ref], chunks
+    # two stamps behind in a row: a new time line
+    t[701] -= 2.0
+    w = StreamingWelch(1.0, 0.5)
+    _push(w, t, x, [701, 1299])
+    assert w.restarts == 1 and w.drops.get("time_jump") == 1
+
+
 def test_finite_median_is_np_median() -> None:
     """The period estimate's median (no ``numpy.ma`` import) gives np.median's value bit for bit,
     odd and even counts, ties included."""

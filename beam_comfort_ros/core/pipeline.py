@@ -247,6 +247,8 @@ class ComfortPipeline:
         self._speed_t = np.empty(0)
         self._speed_v = np.empty(0)
         self._speed_last_t = -math.inf
+        #: a last speed sample more than TIME_JUMP_S behind, held for the next one to decide
+        self._speed_suspect: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._speed_received = 0
         self._speed_drops: dict[str, int] = {}
         self._seg_drops: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
@@ -373,19 +375,33 @@ class ComfortPipeline:
         if t.size == 0:
             return
         self._speed_received += t.size
+        if self._speed_suspect is not None:
+            t = np.concatenate((self._speed_suspect[0], t))
+            v = np.concatenate((self._speed_suspect[1], v))
+            self._speed_suspect = None
+        self._push_speed_stamped(t, v)
+
+    def _push_speed_stamped(self, t: NDArray[np.float64], v: NDArray[np.float64]) -> None:
+        """:meth:`push_speed` after the counting: a stamp more than ``TIME_JUMP_S`` behind
+        the ones before it starts a new time line when the next one is behind as well; one
+        followed by a stamp on the old line was out of place (an ``out_of_order`` drop)."""
         fin = np.isfinite(t)
         run_max = np.maximum.accumulate(np.concatenate(([self._speed_last_t],
                                                         np.where(fin, t, -np.inf))))[:-1]
-        jump = np.flatnonzero(fin & (t < run_max - TIME_JUMP_S))
-        if jump.size:
-            i = int(jump[0])
+        for i in np.flatnonzero(fin & (t < run_max - TIME_JUMP_S)).tolist():
+            if i + 1 == t.size:  # the next sample decides
+                self._speed_suspect = (t[i:], v[i:])
+                t, v = t[:i], v[:i]
+                break
+            if not t[i + 1] < run_max[i] - TIME_JUMP_S:
+                continue  # out of place: counted as out_of_order below
             self._push_speed_samples(t[:i], v[:i])
             self._count_speed("time_jump", 1)
             self._speed_t = np.empty(0)
             self._speed_v = np.empty(0)
             self._speed_last_t = -math.inf
             self._restart_stream("speed", t[i:])
-            self.push_speed(t[i:], v[i:])
+            self._push_speed_stamped(t[i:], v[i:])
             return
         if self._stream_epoch["speed"] < self._epoch:
             self._count_speed("time_jump", int(t.size))

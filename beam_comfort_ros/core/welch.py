@@ -42,10 +42,12 @@ Drops (counted per reason in :attr:`StreamingWelch.drops`, in segments)
     ``"rate_change"``
         see above.
     ``"time_jump"``
-        a stamp more than :data:`TIME_JUMP_S` earlier than the last accepted one (a recording
-        played again, a clock reset): the segments in progress are dropped and the stream
-        restarts from that sample, keeping its sample rate (:attr:`StreamingWelch.restarts`
-        counts these).
+        a stamp more than :data:`TIME_JUMP_S` earlier than the last accepted one, the next
+        stamp too (a recording played again, a clock reset): the segments in progress are
+        dropped and the stream restarts from that sample, keeping its sample rate
+        (:attr:`StreamingWelch.restarts` counts these). One such stamp followed by a stamp
+        on the old time line is ``"out_of_order"`` (a last sample of a chunk that far behind
+        is held until the next one decides).
 
 Memory is bounded by one segment plus the chunk being pushed.
 """
@@ -312,6 +314,9 @@ class StreamingWelch:
         #: the mark (nothing but the last gap's sample added since)
         self._gap_streak = [0, 0]
         self._gap_streak_mark = -1
+        #: a last sample that lies more than TIME_JUMP_S behind: a jump back or a sample out
+        #: of place, told apart by the sample after it (held until it comes)
+        self._suspect: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
 
     # -- public --------------------------------------------------------------------------
     @property
@@ -355,6 +360,10 @@ class StreamingWelch:
                     continue
                 self._pre_t, self._pre_x, self._pre_n = [], [], 0
                 self._set_rate(estimate_period_s(d))
+        if self._suspect is not None:
+            t = np.concatenate((self._suspect[0], t))
+            x = np.concatenate((self._suspect[1], x))
+            self._suspect = None
         self._process(t, x)
         out, self._out = self._out, []
         return out
@@ -418,7 +427,13 @@ class StreamingWelch:
             if kind == "reject":
                 self._gap_streak_mark = -1
                 ti = t[event]
-                if math.isfinite(ti) and ti < self._last_t - TIME_JUMP_S:
+                if math.isfinite(ti) and ti < self._last_t - TIME_JUMP_S and event + 1 == t.size:
+                    self._suspect = (t[event:], x[event:])  # the next sample decides
+                    return
+                if math.isfinite(ti) and ti < self._last_t - TIME_JUMP_S and (
+                        t[event + 1] < self._last_t - TIME_JUMP_S):
+                    # the next sample is behind as well: a new time line (a recording played
+                    # again, a clock reset); one that is not was a sample out of place
                     self._break("time_jump")
                     self.restarts += 1
                     self._last_t = -math.inf
