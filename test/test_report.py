@@ -240,7 +240,7 @@ def test_km_axis_ticks_stand_at_their_distance_beyond_the_outputs() -> None:
         assert abs((box.x0 + box.x1) / 2 - want_px) < 1.5, (km, box, want_px)
     lefts = [box.x0 for _, box in placed]
     assert lefts == sorted(lefts) and all(
-        a.x1 < b.x0 for (_, a), (_, b) in zip(placed, placed[1:]))
+        a.x1 < b.x0 for (_, a), (_, b) in zip(placed[:-1], placed[1:], strict=True))
 
 
 def test_validation_times_count_from_the_start_of_the_recording() -> None:

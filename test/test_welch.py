@@ -337,6 +337,39 @@ def test_one_stamp_far_behind_is_out_of_place_not_a_new_time_line():
     assert w.restarts == 1 and w.drops.get("time_jump") == 1
 
 
+def test_a_value_beyond_any_accelerometer_drops_only_its_segments():
+    """A corrupt sample (1e6 m/s^2, 1e160, beyond PLAUSIBLE_MPS2) is dropped like a NaN:
+    the segments holding it, counted as out_of_range; the other segments are those of the
+    clean signal, and it does not move the running extremes of the clipping rule."""
+    from beam_comfort_ros.core.welch import PLAUSIBLE_MPS2
+
+    t, x = _signal(2000)
+    clean = _push(StreamingWelch(1.0, 0.5), t, x, [2000])
+    for spike in (1e6, -1e160, 2 * PLAUSIBLE_MPS2):
+        bad = x.copy()
+        bad[700] = spike
+        w = StreamingWelch(1.0, 0.5)
+        segs = _push(w, t, bad, [333] * 6)
+        assert w.drops == {"out_of_range": 2} and w.samples_flagged == {"out_of_range": 1}
+        kept = {g.start_s: g for g in segs}
+        for g in clean:
+            if g.start_s in kept:
+                np.testing.assert_array_equal(kept[g.start_s].psd, g.psd)
+        assert len(kept) == len(clean) - 2
+        # a run of equal values at the signal's own extreme is still clipping after it
+        tail = bad.copy()
+        tail[1500:1510] = x.max() + 1.0
+        w = StreamingWelch(1.0, 0.5)
+        _push(w, t, tail, [2000])
+        assert w.drops.get("clipped", 0) >= 1
+    # a value within the limit is data
+    ok = x.copy()
+    ok[700] = 0.5 * PLAUSIBLE_MPS2
+    w = StreamingWelch(1.0, 0.5)
+    _push(w, t, ok, [2000])
+    assert "out_of_range" not in w.drops
+
+
 def test_finite_median_is_np_median() -> None:
     """The period estimate's median (no ``numpy.ma`` import) gives np.median's value bit for bit,
     odd and even counts, ties included."""

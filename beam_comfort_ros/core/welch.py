@@ -29,8 +29,9 @@ Drops (counted per reason in :attr:`StreamingWelch.drops`, in segments)
         dropped and the grid restarts with the next sample later than the last accepted one.
     ``"bad_stamp"``
         a non-finite stamp: handled like a duplicate.
-    ``"nan"``, ``"inf"``
-        a segment holding a NaN or an infinite value (the grid goes on; only the segments that
+    ``"nan"``, ``"inf"``, ``"out_of_range"``
+        a segment holding a NaN, an infinite value, or one of magnitude above
+        :data:`PLAUSIBLE_MPS2` (a corrupt sample: the grid goes on; only the segments that
         hold the sample are lost).
     ``"clipped"``
         a segment holding a clipped sample. A sample is clipped when it is the
@@ -65,7 +66,11 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import DataError, ParameterError
 
 DROP_REASONS: tuple[str, ...] = ("gap", "duplicate", "out_of_order", "bad_stamp", "nan", "inf",
-                                 "clipped", "rate_change", "time_jump")
+                                 "out_of_range", "clipped", "rate_change", "time_jump")
+
+#: no accelerometer on a journal box or a car body measures this much (about 1000 g): a value
+#: beyond it is a corrupt sample (m/s^2), dropped as ``"out_of_range"`` like a NaN
+PLAUSIBLE_MPS2 = 1.0e4
 
 #: a stamp this much earlier than the last accepted one restarts the stream, s
 TIME_JUMP_S = 1.0
@@ -74,8 +79,8 @@ TIME_JUMP_S = 1.0
 GAP_FACTOR = 1.5
 _HISTORY = 16
 
-_OK, _NAN, _INF, _CLIP = 0, 1, 2, 3
-_VALUE_REASON = {_NAN: "nan", _INF: "inf", _CLIP: "clipped"}
+_OK, _NAN, _INF, _RANGE, _CLIP = 0, 1, 2, 3, 4
+_VALUE_REASON = {_NAN: "nan", _INF: "inf", _RANGE: "out_of_range", _CLIP: "clipped"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -285,8 +290,8 @@ class StreamingWelch:
         self.rate_samples = int(rate_samples)
         self.rate_tolerance = float(rate_tolerance)
         self.drops: dict[str, int] = {}
-        #: samples flagged "nan", "inf" or "clipped" as they arrive (the segments holding
-        #: them are counted in ``drops`` once they are complete)
+        #: samples flagged "nan", "inf", "out_of_range" or "clipped" as they arrive (the
+        #: segments holding them are counted in ``drops`` once they are complete)
         self.samples_flagged: dict[str, int] = {}
         self.samples_in = 0
         self.samples_discarded = 0
@@ -485,7 +490,12 @@ class StreamingWelch:
         inf = np.isinf(x)
         flag[nan] = _NAN
         flag[inf] = _INF
-        fin = ~(nan | inf)
+        with np.errstate(invalid="ignore"):
+            big = np.abs(x) > PLAUSIBLE_MPS2
+        big &= ~inf
+        flag[big] = _RANGE
+        # (an out-of-range value is kept out of the running extremes, as a non-finite one)
+        fin = ~(nan | inf | big)
         runmax = np.fmax.accumulate(np.concatenate(([self._max], np.where(fin, x, -np.inf))))[1:]
         runmin = np.fmin.accumulate(np.concatenate(([self._min], np.where(fin, x, np.inf))))[1:]
         prev = np.concatenate(([self._last_x], x[:-1]))
@@ -529,7 +539,7 @@ class StreamingWelch:
         worst = fl.max(axis=1)
         good = worst == _OK
         for code, reason in _VALUE_REASON.items():
-            # a segment holding several kinds counts once, under clipped > inf > nan
+            # a segment holding several kinds counts once: clipped > out_of_range > inf > nan
             self._count(reason, int(np.sum(worst == code)))
         if np.any(good):
             fs = 1.0 / self.dt_s  # type: ignore[operator]
