@@ -142,3 +142,46 @@ def test_cli_speed_profile_and_existing_output(tmp_path, capsys):
     # writing over an existing bag is refused with a one-line error, not a traceback
     assert main(["synth", str(out), "--seconds", "1"]) == 1
     assert "error" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("options", "words"), [
+    (["--seed", "-1"], "--seed=-1: must be an integer >= 0"),
+    (["--start-stamp", "nan"], "--start-stamp=nan: must be a number of seconds"),
+    (["--start-stamp", "inf"], "--start-stamp=inf: must be"),
+    (["--start-stamp", "1e20"], "--start-stamp=1e+20: must be"),
+    (["--start-stamp", "-1"], "within [0, 2147483557]"),
+    (["--seconds", "1", "--start-stamp", "2147483647"], "within [0, 2147483646]"),
+    (["--seconds", "nan"], "--seconds=nan: must be a finite number > 0 s"),
+    (["--rate-hz", "inf"], "--rate-hz=inf: must be a finite number > 0 Hz"),
+    (["--rate-hz", "1e9"], "--rate-hz=1000000000.0: 90 s at 1e+09 Hz is 9e+10 samples per "
+     "channel, more than the 5e+06 synth writes"),
+    (["--seconds", "1e9"], "--seconds=1000000000.0: 1e+09 s at 500 Hz is 5e+11 samples"),
+    (["--fix", "--fix-rate-hz", "1e9"], "--fix-rate-hz=1000000000.0: 90 s at 1e+09 Hz is "
+     "9e+10 fixes"),
+    (["--body-positions", "20"], "--body-positions='20': every position must lie within the "
+     "car [0, 13] m"),
+    (["--body-positions", "1,nan"], "--body-positions='1,nan'"),
+    (["--body-positions", "15", "--set", "car.length_m=14"], "[0, 14] m"),
+    (["--body-positions", "5", "--car-length-m", "14", "--set", "car.length_m=abc"],
+     "car.length_m='abc': must be a number"),
+])
+def test_cli_option_errors_name_the_option_and_exit_2(tmp_path, capsys, options, words):
+    out = tmp_path / "run"
+    assert main(["synth", str(out), *options]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err, err
+    assert "comfort.positions_m" not in err
+    assert not out.exists()
+
+
+def test_cli_start_stamp_at_the_edges_of_the_range(tmp_path):
+    from beam_comfort_ros.cli.synth import MAX_SAMPLES, MAX_STAMP_S
+
+    assert MAX_STAMP_S == 2**31 - 1 and MAX_SAMPLES == 5_000_000
+    for stamp in ("0", str(MAX_STAMP_S - 1)):
+        out = tmp_path / f"run_{stamp}"
+        assert main(["synth", str(out), "--seconds", "1", "--rate-hz", "50",
+                     "--start-stamp", stamp]) == 0
+        _, msgs = _read(out)
+        front, _ = msgs["/journal_box/front/imu"]
+        assert front.stamps_ns[0] == int(stamp) * 10**9

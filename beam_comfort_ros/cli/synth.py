@@ -48,6 +48,14 @@ def _positions(text: str) -> tuple[float, ...]:
 
 #: parameter groups synth takes from --set: the car the car-body channels are computed with
 CAR_GROUPS = ("car", "suspension", "structure")
+#: most IMU samples per channel (and fixes) synth writes: it holds about 2 kB per sample in
+#: memory (the track grid, the channels and their messages), so 5e6 need about 10 GB
+MAX_SAMPLES = 5_000_000
+#: latest stamp a recording may reach, s: builtin_interfaces/Time holds int32 seconds
+MAX_STAMP_S = 2**31 - 1
+#: defaults of the options whose product bounds the size of the recording
+DEFAULT_SECONDS = 90.0
+DEFAULT_RATE_HZ = 500.0
 
 
 def body_topic(index: int) -> str:
@@ -70,10 +78,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help="constant speed, m/s (default 83.333 = 300 km/h)")
     speed.add_argument("--speed-profile", metavar="FILE", default=None,
                        help="CSV time_s,speed_mps (piecewise linear, held outside its range)")
-    p.add_argument("--seconds", type=float, default=90.0, metavar="T",
-                   help="duration, s (default 90)")
-    p.add_argument("--rate-hz", type=float, default=500.0, metavar="F",
-                   help="IMU sample rate, Hz (default 500)")
+    p.add_argument("--seconds", type=float, default=DEFAULT_SECONDS, metavar="T",
+                   help=f"duration, s (default {DEFAULT_SECONDS:g})")
+    p.add_argument("--rate-hz", type=float, default=DEFAULT_RATE_HZ, metavar="F",
+                   help=f"IMU sample rate, Hz (default {DEFAULT_RATE_HZ:g}); --seconds times "
+                   f"--rate-hz at most {MAX_SAMPLES:.0e} samples")
     p.add_argument("--noise", type=float, default=0.02, metavar="X",
                    help="white measurement noise, m/s^2 rms (default 0.02)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
@@ -205,6 +214,61 @@ def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
     return out
 
 
+def check_options(args: argparse.Namespace) -> None:
+    """Check the options that would otherwise fail deep in the synthesis, by option name.
+
+    ``--seconds`` and ``--rate-hz`` must be finite and positive and give at most
+    :data:`MAX_SAMPLES` samples per channel (``--fix-rate-hz`` at most as many fixes);
+    ``--seed`` must be >= 0; ``--start-stamp`` must keep every stamp of the recording
+    within [0, :data:`MAX_STAMP_S`] s.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options of ``beam-comfort synth``.
+
+    Raises
+    ------
+    ParameterError
+        Naming the option and its value.
+    """
+    import math
+
+    from ..core.errors import ParameterError
+
+    for option, value, unit in (("--seconds", args.seconds, "s"),
+                                ("--rate-hz", args.rate_hz, "Hz")):
+        if not (math.isfinite(value) and value > 0):
+            raise ParameterError(option, value, f"must be a finite number > 0 {unit}")
+    samples = args.seconds * args.rate_hz
+    if samples > MAX_SAMPLES:
+        option, value = (("--rate-hz", args.rate_hz) if args.rate_hz > DEFAULT_RATE_HZ
+                         else ("--seconds", args.seconds))
+        raise ParameterError(option, value,
+                             f"{args.seconds:g} s at {args.rate_hz:g} Hz is {samples:.3g} "
+                             f"samples per channel, more than the {MAX_SAMPLES:.0e} synth "
+                             f"writes (lower --seconds or --rate-hz)")
+    if args.fix:
+        rate = args.fix_rate_hz
+        if not (math.isfinite(rate) and rate > 0):
+            raise ParameterError("--fix-rate-hz", rate, "must be a finite number > 0 Hz")
+        if args.seconds * rate > MAX_SAMPLES:
+            raise ParameterError("--fix-rate-hz", rate,
+                                 f"{args.seconds:g} s at {rate:g} Hz is "
+                                 f"{args.seconds * rate:.3g} fixes, more than the "
+                                 f"{MAX_SAMPLES:.0e} synth writes")
+    if args.seed < 0:
+        raise ParameterError("--seed", args.seed, "must be an integer >= 0")
+    if args.start_stamp is not None:
+        latest = MAX_STAMP_S - args.seconds
+        if not (math.isfinite(args.start_stamp) and 0 <= args.start_stamp <= latest):
+            raise ParameterError("--start-stamp", args.start_stamp,
+                                 f"must be a number of seconds since the epoch within "
+                                 f"[0, {latest:.0f}], so that every stamp of the "
+                                 f"{args.seconds:g} s recording fits builtin_interfaces/Time "
+                                 f"(int32 seconds)")
+
+
 def run(args: argparse.Namespace) -> int:
     import sys
     import time
@@ -212,6 +276,7 @@ def run(args: argparse.Namespace) -> int:
     from ..core.synth import DEFAULT_START_STAMP_S, load_speed_profile, synth_fix, synthesize
 
     t0 = time.monotonic()
+    check_options(args)
     profile = load_speed_profile(args.speed_profile) if args.speed_profile else None
     spectrum = spectrum_from_args(args.spectrum)
     kwargs: dict[str, Any] = dict(
@@ -251,9 +316,11 @@ def run(args: argparse.Namespace) -> int:
 
 def _with_body(args: argparse.Namespace, kwargs: dict[str, Any]) -> tuple[Any, Any]:
     """The recording and its car-body channels for ``--body-positions`` and ``--set``."""
+    import math
+
     from ..core.car_body_synth import synthesize_with_car_body
     from ..core.errors import ParameterError
-    from ..core.params import Settings, parse_assignment
+    from ..core.params import PARAMETERS, Settings, parse_assignment
 
     values: dict[str, str] = {}
     for text in args.sets:
@@ -263,12 +330,21 @@ def _with_body(args: argparse.Namespace, kwargs: dict[str, Any]) -> tuple[Any, A
                                  + ", ".join(g + ".*" for g in CAR_GROUPS) + ")")
         values[name] = value
     if "car.length_m" in values:
-        if args.car_length_m != 13.0 and float(values["car.length_m"]) != args.car_length_m:
+        given = PARAMETERS["car.length_m"].coerce(values["car.length_m"])
+        if args.car_length_m != 13.0 and given != args.car_length_m:
             raise ParameterError("car.length_m", values["car.length_m"],
                                  f"disagrees with --car-length-m {args.car_length_m:g}")
     else:
         values["car.length_m"] = str(args.car_length_m)
     settings = Settings().replace(values)
+    length = settings.car.length_m
+    for x in args.body_positions:
+        if not (math.isfinite(x) and 0 <= x <= length):
+            raise ParameterError("--body-positions", ",".join(f"{v:g}" for v in
+                                                              args.body_positions),
+                                 f"every position must lie within the car [0, {length:g}] m "
+                                 f"(its length from --car-length-m or --set car.length_m), "
+                                 f"{x:g} m does not")
     kwargs.pop("car_length_m")
     return synthesize_with_car_body(settings, args.body_positions,
                                     body_noise_mps2=args.body_noise, **kwargs)

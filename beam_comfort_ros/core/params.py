@@ -2,9 +2,10 @@
 
 One table, :data:`PARAMETERS`, lists every parameter of the package under its contract name
 (``group.name_unit``, SI units), with its default, range and description. The ROS node declares
-its parameters from it, the command line parses ``--set NAME=VALUE`` against it, and
-``config/comfort.yaml`` mirrors it. The values themselves travel as frozen dataclasses, one per
-group (:class:`CarParams`, :class:`SuspensionParams`, ...), gathered in :class:`Settings`.
+its parameters from it, the command line parses ``--set NAME=VALUE`` against it, the names of a
+params file are checked against it (:func:`load_params_file`), and ``config/comfort.yaml``
+mirrors it. The values themselves travel as frozen dataclasses, one per group
+(:class:`CarParams`, :class:`SuspensionParams`, ...), gathered in :class:`Settings`.
 Every constructor validates its values and raises :class:`~.errors.ParameterError` naming the
 parameter and the offending value.
 """
@@ -537,14 +538,94 @@ def parse_assignment(text: str) -> tuple[str, str]:
 
 
 def flatten_ros_parameters(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Flatten nested ``{"car": {"length_m": 13}}`` into ``{"car.length_m": 13}``."""
+    """Flatten nested ``{"car": {"length_m": 13}}`` into ``{"car.length_m": 13}``.
+
+    An empty mapping stays as the value of its name (``{"car": {}}``), so that it cannot
+    vanish unseen.
+    """
     out: dict[str, Any] = {}
     for key, value in tree.items():
         name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
+        if isinstance(value, Mapping) and value:
             out.update(flatten_ros_parameters(value, name + "."))
         else:
             out[name] = value
+    return out
+
+
+#: Parameters rclpy declares on every node itself: a params file for this node may set them,
+#: although they are not settings of the package.
+ROS_NODE_PARAMETERS: tuple[str, ...] = ("use_sim_time", "start_type_description_service")
+#: Prefixes of the parameters rclpy declares for QoS overrides
+#: (``qos_overrides./speed.subscription.depth``); accepted in a params file like the above.
+ROS_PARAMETER_PREFIXES: tuple[str, ...] = ("qos_overrides.",)
+
+
+def is_ros_parameter(name: str) -> bool:
+    """Whether ``name`` is one of the parameters rclpy itself gives a node.
+
+    Parameters
+    ----------
+    name : str
+        A parameter name as a params file or ``-p`` gives it (dotted).
+
+    Returns
+    -------
+    bool
+        True for :data:`ROS_NODE_PARAMETERS` and names under :data:`ROS_PARAMETER_PREFIXES`.
+    """
+    return name in ROS_NODE_PARAMETERS or name.startswith(ROS_PARAMETER_PREFIXES)
+
+
+def _type_name(value: object) -> str:
+    """What a YAML value is, in words: ``a list ([1, 2])``, ``a string ('abc')``."""
+    kinds = {list: "a list", str: "a string", bool: "a boolean", int: "an integer",
+             float: "a number"}
+    kind = kinds.get(type(value), f"a {type(value).__name__}")
+    shown = repr(value)
+    return f"{kind} ({shown if len(shown) <= 40 else shown[:37] + '...'})"
+
+
+def _section_parameters(path: Path, key: object, section: Any) -> dict[str, Any]:
+    """The parameters of one ``ros__parameters`` section by dotted name, names checked.
+
+    An empty section (every parameter commented out) and a group left without parameters
+    (``car:`` alone) mean no overrides. A name the package does not know is refused, unless it
+    is one of rclpy's own (:func:`is_ros_parameter`); in a wildcard section (``/**``,
+    ``/ns/*``), which applies to every node, only names in one of the package's groups
+    (``car.*``, ``structure.*``, ...) are checked, the others being left to the other nodes.
+
+    Raises
+    ------
+    ParameterError
+        ``section`` is not a mapping, or holds a name the package does not know (with the
+        closest names, as ``--set`` gives them).
+    """
+    if section is None:
+        return {}
+    if not isinstance(section, Mapping):
+        raise ParameterError("--params", str(path),
+                             f"'{key}': ros__parameters must map parameter names to values, "
+                             f"found {_type_name(section)}")
+    wildcard = str(key).strip("/").split("/")[-1] in ("*", "**")
+    out: dict[str, Any] = {}
+    for name, value in flatten_ros_parameters(section).items():
+        if name in _GROUPS and (value is None or value == {}):
+            continue  # a group whose parameters are all left out
+        mapping = isinstance(value, Mapping)
+        if ((name in PARAMETERS and not mapping) or is_ros_parameter(name)
+                or (wildcard and name.split(".")[0] not in _GROUPS)):
+            out[name] = value
+            continue
+        owner = next((p for p in PARAMETERS if name == p or name.startswith(p + ".")), None)
+        if owner == name:
+            raise ParameterError("--params", str(path),
+                                 f"{name} takes a value, not a mapping")
+        note = (f" ({owner} takes a value, not a mapping)" if owner else
+                f" ({name} is a group of parameters, not a parameter)" if name in _GROUPS
+                else "")
+        unknown = UnknownParameterError(name, [*PARAMETERS, *ROS_NODE_PARAMETERS])
+        raise ParameterError("--params", str(path), f"{unknown}{note}")
     return out
 
 
@@ -553,26 +634,47 @@ def load_params_file(path: str | Path, node_name: str = "beam_comfort") -> dict[
 
     A top-level key applies when its last name is the node's (any namespace: ``beam_comfort``,
     ``/train/beam_comfort``, ``/**/beam_comfort``) or a wildcard (``/**``, ``/ns/*``); nested or
-    dotted parameter names under ``ros__parameters``. Parameters this package does not own
-    (``use_sim_time``, ...) are returned too; callers that build :class:`Settings` keep only
-    the names of :data:`PARAMETERS`. Sections for other nodes beside the node's are skipped,
-    as ROS does.
+    dotted parameter names under ``ros__parameters``. Sections for other nodes beside the
+    node's are skipped, as ROS does. The parameters rclpy gives every node (``use_sim_time``,
+    ``start_type_description_service``, ``qos_overrides.*``: :func:`is_ros_parameter`) are
+    returned too, and so are, in a wildcard section, names outside the package's groups (the
+    parameters of other nodes); callers that build :class:`Settings` keep only the names of
+    :data:`PARAMETERS`. An empty ``ros__parameters`` section means no overrides.
+
+    Parameters
+    ----------
+    path : str or Path
+        The params file (UTF-8 YAML).
+    node_name : str
+        The node's name, without namespace.
+
+    Returns
+    -------
+    dict
+        Parameter values by dotted name, as the file gives them (not yet validated).
 
     Raises
     ------
     ParameterError
-        The file cannot be read or parsed, a section of the node has no ``ros__parameters``,
-        or no top-level key applies to the node (the message names the node names found:
-        the node itself only warns, as rclpy would take nothing from such a file; offline
-        a run on the defaults would look like a run on the file).
+        The file cannot be read (or is not UTF-8 text) or parsed, a section of the node has no
+        ``ros__parameters`` or one that is not a mapping, a name in it is not a parameter of
+        the package (the message names it and the closest names: a misspelt name would
+        otherwise leave its parameter at the default without a word), or no top-level key
+        applies to the node (the message names the node names found: the node itself only
+        warns, as rclpy would take nothing from such a file; offline a run on the defaults
+        would look like a run on the file).
     """
     import yaml
 
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ParameterError("--params", str(path), f"cannot read params file: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError("--params", str(path),
+                             f"cannot read params file: not UTF-8 text (byte "
+                             f"0x{exc.object[exc.start]:02x} at offset {exc.start})") from None
     except yaml.YAMLError as exc:
         raise ParameterError("--params", str(path),
                              f"cannot read params file: {_yaml_problem(exc)}") from None
@@ -586,7 +688,7 @@ def load_params_file(path: str | Path, node_name: str = "beam_comfort") -> dict[
         matched = True
         if not isinstance(body, Mapping) or "ros__parameters" not in body:
             raise ParameterError("--params", str(path), f"'{key}' has no ros__parameters")
-        out.update(flatten_ros_parameters(body["ros__parameters"]))
+        out.update(_section_parameters(path, key, body["ros__parameters"]))
     if not matched:
         found = ", ".join(f"'{k}'" for k in doc) or "none"
         raise ParameterError("--params", str(path),
@@ -608,6 +710,7 @@ def _yaml_problem(exc: Exception) -> str:
 
 
 def settings_from_params_file(path: str | Path) -> Settings:
-    """:class:`Settings` from a params file, ignoring parameters the package does not own."""
+    """:class:`Settings` from a params file (:func:`load_params_file`), ignoring the
+    parameters the package does not own (rclpy's, other nodes' in a wildcard section)."""
     values = load_params_file(path)
     return Settings.from_flat({k: v for k, v in values.items() if k in PARAMETERS})
