@@ -187,3 +187,17 @@ def test_default_positions_follow_car_length_explicit_ones_do_not() -> None:
     assert explicit.replace({"car.length_m": 20.0}).comfort.positions_m == (0.0, 6.5)
     with pytest.raises(ParameterError, match="outside the car"):
         explicit.replace({"car.length_m": 5.0})
+
+
+def test_positions_given_twice_and_empty_list_items_are_refused() -> None:
+    """A position twice would be one column of sections.csv for two of the outputs; an
+    empty item of a list is a typo, not a value."""
+    with pytest.raises(ParameterError, match="position 3 m is given twice"):
+        Settings().replace({"comfort.positions_m": "[3, 3, 3]"})
+    with pytest.raises(ParameterError, match="car_body.positions_m.*given twice"):
+        Settings().replace({"car_body.positions_m": [1.0, 6.5, 1.0]})
+    for text in ("[1,,2]", "[1, 2,]", "[,1]"):
+        with pytest.raises(ParameterError, match="empty item"):
+            Settings().replace({"comfort.positions_m": text})
+    assert Settings().replace({"car_body.positions_m": "[]"}).car_body.positions_m == ()
+    assert Settings().replace({"car_body.positions_m": " [ ] "}).car_body.positions_m == ()

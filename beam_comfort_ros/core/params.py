@@ -129,8 +129,14 @@ def _to_float(name: str, value: Any) -> float:
 
 def _parse_array(name: str, value: Any) -> list[Any]:
     if isinstance(value, str):
-        text = value.strip().removeprefix("[").removesuffix("]")
-        return [v for v in (p.strip() for p in text.split(",")) if v]
+        text = value.strip().removeprefix("[").removesuffix("]").strip()
+        if not text:
+            return []
+        items = [p.strip() for p in text.split(",")]
+        if not all(items):
+            raise ParameterError(name, value, "has an empty item (two commas in a row, or one "
+                                 "at an end)")
+        return items
     if isinstance(value, Iterable):
         return list(value)
     raise ParameterError(name, value, "must be a list of numbers")
@@ -426,18 +432,17 @@ class Settings:
             PARAMETERS["publish_period_s"].coerce(self.publish_period_s),
         )
         length = self.car.length_m
-        for x in self.comfort.positions_m:
-            if x > length:
-                raise ParameterError(
-                    "comfort.positions_m", list(self.comfort.positions_m),
-                    f"position {x:g} m lies outside the car [0, car.length_m={length:g}] m",
-                )
-        for x in self.car_body.positions_m:
-            if x > length:
-                raise ParameterError(
-                    "car_body.positions_m", list(self.car_body.positions_m),
-                    f"position {x:g} m lies outside the car [0, car.length_m={length:g}] m",
-                )
+        for name, positions in (("comfort.positions_m", self.comfort.positions_m),
+                                ("car_body.positions_m", self.car_body.positions_m)):
+            for i, x in enumerate(positions):
+                if x > length:
+                    raise ParameterError(
+                        name, list(positions),
+                        f"position {x:g} m lies outside the car [0, car.length_m={length:g}] m")
+                if x in positions[:i]:
+                    # each position is a column of the outputs (sections.csv, topics)
+                    raise ParameterError(name, list(positions), f"position {x:g} m is given "
+                                         "twice")
 
     # -- flat (contract-name) view ---------------------------------------------------------
     def to_flat(self) -> dict[str, Value]:
