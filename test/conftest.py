@@ -40,6 +40,8 @@ DOMAIN_IDS = {
     "test_node_fix": 54,
     "test_fork_after_ros": 55,
     "test_executors": 56,
+    # rclpy.init only (refused arguments): no participant is made
+    "test_params_file": 59,
 }
 
 # Property-based tests draw the same examples on every run ("repeatable", the default: a red

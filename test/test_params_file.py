@@ -174,3 +174,21 @@ def test_empty_mappings_do_not_vanish(tmp_path: Path) -> None:
     with pytest.raises(ParameterError, match="unknown parameter 'cars'"):
         load_params_file(_file(tmp_path, "    cars: {}\n"))
     assert load_params_file(_file(tmp_path, "    car: {}\n    structure: {}\n")) == {}
+
+
+def test_node_with_a_file_rcl_cannot_parse_says_so_in_one_line(tmp_path: Path) -> None:
+    """An empty section is the defaults offline, but rcl refuses to parse it: the node
+    stops with exit 2 and says what ROS refused, not a traceback."""
+    import subprocess
+
+    from conftest import BEAM_COMFORT, DOMAIN_IDS, ros_env
+
+    path = _file(tmp_path, "")
+    proc = subprocess.run([BEAM_COMFORT, "node", "--params", str(path)],
+                          env=ros_env(DOMAIN_IDS["test_params_file"]), capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    ours = [ln for ln in proc.stderr.splitlines() if ln.startswith("beam_comfort:")]
+    assert len(ours) == 1 and "ROS refused the arguments" in ours[0]
+    assert str(path) in ours[0] and "params file" in ours[0], ours

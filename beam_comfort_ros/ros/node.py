@@ -621,6 +621,11 @@ class _Terminated(Exception):
     """Raised in the main thread by the SIGTERM handler."""
 
 
+class _RosArgumentsError(Exception):
+    """rclpy.init refused the command line (rcl's error, first line: a params file it cannot
+    parse, a malformed remapping)."""
+
+
 def _on_sigterm(signum, frame) -> None:
     raise _Terminated()
 
@@ -650,7 +655,13 @@ def main(args: Sequence[str] | None = None, *, executor: str = DEFAULT_EXECUTOR)
     spinner: Any = None
     code = 0
     try:
-        rclpy.init(args=argv)
+        try:
+            rclpy.init(args=argv)
+        except (KeyboardInterrupt, _Terminated):
+            raise
+        except Exception as exc:  # rcl's RCLError is not part of rclpy's public API
+            raise _RosArgumentsError(str(exc).splitlines()[0] if str(exc) else
+                                     type(exc).__name__) from None
         spinner = make_executor(executor)
         node = ComfortNode(global_args=argv)
         spinner.add_node(node)
@@ -659,6 +670,9 @@ def main(args: Sequence[str] | None = None, *, executor: str = DEFAULT_EXECUTOR)
         code = 0
     except ParameterError as exc:
         print(f"beam_comfort: invalid parameters: {exc}", file=sys.stderr)
+        code = 2
+    except _RosArgumentsError as exc:
+        print(f"beam_comfort: ROS refused the arguments: {exc}", file=sys.stderr)
         code = 2
     except Exception as exc:
         from rclpy.exceptions import (
