@@ -25,8 +25,12 @@ import pytest
 from sqlite3_bags import convert_to_sqlite3
 
 from beam_comfort_ros.cli.campaign import (
+    MAX_FOLDER_NAME,
+    bag_files,
     bag_labels,
+    check_scheduler_address,
     find_bags,
+    folder_name,
     read_table,
     rows_by_run,
     split_values,
@@ -34,7 +38,7 @@ from beam_comfort_ros.cli.campaign import (
 )
 from beam_comfort_ros.cli.main import main
 from beam_comfort_ros.cli.synth import write_bag
-from beam_comfort_ros.core.errors import ParameterError
+from beam_comfort_ros.core.errors import BagError, ParameterError
 from beam_comfort_ros.core.params import Settings
 from beam_comfort_ros.core.synth import synthesize
 
@@ -202,10 +206,16 @@ def test_local_cluster_campaign_resume_and_force(bags: Path, tmp_path: Path, cap
     assert "8 runs; 6 already done, 2 to run" in err
     assert (run_dir / "summary.json").stat().st_mtime_ns == stamp
     assert read_table(out / "campaign.csv") == rows
-    # --force redoes every run, with the same figures
+    # --force redoes every run, with the same figures, each in an emptied folder
+    (run_dir / "sections.geojson").write_text("{}")  # left by an earlier bag with a fix topic
+    (run_dir / "comfort_heatmap.png").write_bytes(b"old plot")
+    (run_dir.parent / "notes.txt").write_text("not a run's file")
     assert main([*args, "--force"]) == 1
     assert "8 runs; 0 already done, 8 to run" in capsys.readouterr().err
     assert (run_dir / "summary.json").stat().st_mtime_ns != stamp
+    assert not (run_dir / "sections.geojson").exists()
+    assert not (run_dir / "comfort_heatmap.png").exists()
+    assert (run_dir.parent / "notes.txt").read_text() == "not a run's file"
     again = read_table(out / "campaign.csv")
     assert [{k: v for k, v in r.items()} for r in again] == rows
     # another --set is another campaign: nothing is taken from the runs done before
@@ -213,6 +223,225 @@ def test_local_cluster_campaign_resume_and_force(bags: Path, tmp_path: Path, cap
                  "--set", "estimation.window_s=10", "--set", "estimation.segment_s=2",
                  "--workers", "1", "--no-plots"]) == 0
     assert "2 runs; 0 already done, 2 to run" in capsys.readouterr().err
+
+
+def test_bag_labels_are_unique_for_every_bag_path(tmp_path: Path) -> None:
+    d = tmp_path / "d"
+    cases = (
+        ([d / "v1" / "run7", d / "v1" / "run7.mcap"], ["run7", "run7.mcap"]),
+        ([d / "x.mcap", d / "x.db3"], ["x.mcap", "x.db3"]),
+        ([d / "a" / "x", d / "b" / "x", d / "a__x"], None),
+        ([d / "a" / "x.mcap", d / "b" / "x.db3", d / "a__x.mcap", d / "a" / "x"], None),
+    )
+    for bags, want in cases:
+        labels = bag_labels(bags)
+        assert list(labels) == bags
+        assert len(set(labels.values())) == len(bags), labels
+        if want is not None:
+            assert [labels[b] for b in bags] == want
+        # the same for the same bags, whatever their order
+        assert bag_labels(bags[::-1]) == labels
+    labels = bag_labels([d / "a" / "x", d / "b" / "x", d / "a__x"])
+    assert labels[d / "b" / "x"] == "b__x"  # what is unique stays as it was
+    assert labels[d / "a" / "x"].startswith("a__x~")
+    assert labels[d / "a__x"].startswith("a__x~")
+    # a path too long for a folder name
+    deep = d / ("p" * 120) / ("q" * 120) / "x"
+    labels = bag_labels([deep, d / "x"])
+    assert labels[d / "x"] == "x"
+    assert len(labels[deep].encode()) <= MAX_FOLDER_NAME and labels[deep].startswith("ppp")
+
+
+def test_variant_folders_are_short_and_safe() -> None:
+    positions = "[" + ",".join(f"{13 * i / 49:.2f}" for i in range(50)) + "]"
+    assert len(positions) > 255
+    names, vs = variants([f"comfort.positions_m={positions},[0,6.5,13]",
+                          "car.length_m=13,14"], Settings())
+    long, short = vs[0], vs[2]
+    assert long.name == f"comfort.positions_m={positions},car.length_m=13"
+    assert long.assignments == (f"comfort.positions_m={positions}", "car.length_m=13")
+    assert len(long.folder.encode()) <= MAX_FOLDER_NAME
+    assert long.folder.startswith("comfort.positions_m=[0.00,0.27,0.53")
+    assert len({v.folder for v in vs}) == 4
+    assert folder_name(long.name) == long.folder  # the same at every call
+    # short names stay as they were
+    assert short.folder == short.name == "comfort.positions_m=[0,6.5,13],car.length_m=13"
+    assert [v.folder for v in variants([GRID], Settings())[1]] == [
+        "car.length_m=20", "car.length_m=24"]
+    assert folder_name("base") == "base"
+    assert folder_name("comfort.positions_m=[0, 13]") == "comfort.positions_m=[0, 13]"
+    for bad in ("a:b", "a/b", "x\\y", "..", ".", "", "tab\there", ".hidden"):
+        name = folder_name(bad)
+        assert name != bad and "~" in name and "/" not in name and ":" not in name, name
+        assert name not in (".", "..") and not name.startswith(".")
+
+
+def test_scheduler_address_is_checked_on_entry(bags: Path, tmp_path: Path, capsys) -> None:
+    for good in ("tcp://127.0.0.1:8786", "tcp://scheduler.local:1", "tcp://[::1]:65535",
+                 "tls://10.0.0.5:8786"):
+        assert check_scheduler_address(good) == good
+    out = tmp_path / "o"
+    for bad, words in (("tcp://", "no HOST:PORT"), ("foo://bar", "unknown scheme 'foo'"),
+                       ("tcp://127.0.0.1:99999", "port '99999' is not a number from 1 to "
+                        "65535"), ("tcp://127.0.0.1:0", "port '0'"),
+                       ("tcp://:8786", "no host"), ("tcp://127.0.0.1", "no port"),
+                       ("tcp://127.0.0.1:", "no port"), ("tcp://host:87a", "port '87a'"),
+                       ("tcp://::1:8786", "not a host name"), ("127.0.0.1:8786", "no scheme"),
+                       ("tcp://127.0.0.1:8786/x", "port '8786/x'")):
+        t0 = time.monotonic()
+        assert main(["campaign", str(bags / "train_a"), "--out", str(out),
+                     "--scheduler", bad]) == 2, bad
+        assert time.monotonic() - t0 < 5.0  # rejected, not tried
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(
+            f"beam-comfort campaign: error: --scheduler={bad!r}: "), err
+        assert words in err[0] and err[0].endswith("expected tcp://HOST:PORT"), err
+    assert not out.exists()  # nothing ran
+
+
+def test_bags_of_one_name_and_a_long_variant(tmp_path: Path, capsys) -> None:
+    """Bags whose labels collided (a bag folder and a bare .mcap of one name, x.mcap and x.db3,
+    a/x, b/x and a__x): each its own row and folder; a grid value of 50 positions: a short
+    folder, the full assignment in run.json and the csv."""
+    root = tmp_path / "bags"
+    names = ["v1/run7", "v1/run7.mcap", "v1/x.mcap", "v1/x.db3", "d/a/x", "d/b/x", "d/a__x"]
+    a_v = {name: 3e-7 * 1.5 ** i for i, name in enumerate(names)}
+    for name in names:
+        rec = synthesize(seconds=20.0, rate_hz=200.0, seed=3, a_v_m_rad=a_v[name])
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        if name.endswith(".db3"):
+            convert_to_sqlite3(write_bag(rec, tmp_path / "src.mcap", bare_mcap=True),
+                               tmp_path / "conv", metadata_yaml=False)
+            (tmp_path / "conv" / "conv_0.db3").rename(root / name)
+        else:
+            write_bag(rec, root / name, bare_mcap=name.endswith(".mcap"))
+    bags = [str(root / name) for name in names]
+    positions = "[" + ",".join(f"{13 * i / 49:.2f}" for i in range(50)) + "]"
+    short = "[0,6.5,13]"
+    out = tmp_path / "campaign"
+    code = main(["campaign", *bags, "--out", str(out), "--grid",
+                 f"comfort.positions_m={positions},{short}", *_set_args(), "--workers", "2",
+                 "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    rows = read_table(out / "campaign.csv")
+    variant_names = [f"comfort.positions_m={positions}", f"comfort.positions_m={short}"]
+    assert [(r["bag"], r["variant"]) for r in rows] == [
+        (bag, v) for bag in bags for v in variant_names]
+    assert len(rows_by_run(rows)) == 14 and all(r["status"] == "ok" for r in rows)
+    assert json.loads(rows[0]["comfort.positions_m"]) == json.loads(positions)
+    # each bag's own result (1.5 x the track level from one bag to the next)
+    for r in rows:
+        want = a_v[Path(r["bag"]).relative_to(root).as_posix()]
+        assert abs(float(r["a_v_m_rad"]) / want - 1) < 0.15, (r["bag"], r["a_v_m_rad"])
+    # each run in its own folder, with its own run.json
+    docs = {}
+    for path in sorted((out / "runs").glob("*/*/run.json")):
+        doc = json.loads(path.read_text())
+        docs[doc["row"]["bag"], doc["row"]["variant"]] = (path.parent, doc)
+    assert len(docs) == 14
+    labels = {folder.parent.name for folder, _ in docs.values()}
+    assert len(labels) == 7 and {"v1__run7", "v1__run7.mcap", "v1__x.mcap", "v1__x.db3",
+                                 "d__b__x"} < labels
+    for r in rows:
+        folder, doc = docs[r["bag"], r["variant"]]
+        assert doc["row"]["a_v_m_rad"] == float(r["a_v_m_rad"])
+        assert doc["variant"] == [r["variant"]]
+        summary = json.loads((folder / "summary.json").read_text())
+        if r["variant"].endswith(short):
+            assert folder.name == f"comfort.positions_m={short}"  # short names as they were
+            assert len(summary["final"]["comfort_index"]) == 3
+        else:
+            assert folder.name.startswith("comfort.positions_m=[0.00,0.27,")
+            assert len(folder.name.encode()) <= MAX_FOLDER_NAME
+            assert len(doc["inputs"]["settings"]["comfort.positions_m"]) == 50
+            assert len(summary["final"]["comfort_index"]) == 50
+
+
+def test_bag_files_are_keyed_on_size_and_mtime(tmp_path: Path) -> None:
+    bag = tmp_path / "b"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("m")
+    (bag / "b_0.mcap").write_bytes(b"12345")
+    st = (bag / "b_0.mcap").stat()
+    assert bag_files(bag) == [["b_0.mcap", 5, st.st_mtime_ns],
+                              ["metadata.yaml", 1, (bag / "metadata.yaml").stat().st_mtime_ns]]
+    before = bag_files(bag)
+    (bag / "b_0.mcap").write_bytes(b"54321")  # the same size
+    os.utime(bag / "b_0.mcap", ns=(st.st_atime_ns, st.st_mtime_ns + 1))
+    assert bag_files(bag) != before
+    bare = tmp_path / "x.mcap"
+    bare.write_bytes(b"abc")
+    assert bag_files(bare) == [["x.mcap", 3, bare.stat().st_mtime_ns]]
+    with pytest.raises(BagError, match="cannot examine"):
+        bag_files(tmp_path / "gone.mcap")
+
+
+def _params_file(path: Path, window_s: float) -> str:
+    path.write_text("beam_comfort:\n  ros__parameters:\n    estimation:\n"
+                    f"      window_s: {window_s}\n      segment_s: 2.0\n")
+    return str(path)
+
+
+def test_resume_redoes_runs_whose_inputs_changed(tmp_path: Path, capsys) -> None:
+    """A bag re-recorded in place, a params file edited in place: their runs are redone, each
+    from an empty folder; what did not change is skipped and left as it is."""
+    bags = tmp_path / "bags"
+    bags.mkdir()
+    write_bag(synthesize(seconds=20.0, rate_hz=200.0, seed=5, a_v_m_rad=4.032e-7),
+              bags / "r1")
+    write_bag(synthesize(seconds=20.0, rate_hz=200.0, seed=6, a_v_m_rad=6e-7),
+              bags / "r2.mcap", bare_mcap=True)
+    params = _params_file(tmp_path / "p.yaml", 12.0)
+    out = tmp_path / "campaign"
+    args = ["campaign", str(bags), "--out", str(out), "--params", params, "--workers", "2",
+            "--no-plots"]
+    assert main(args) == 0
+    assert "2 runs; 0 already done, 2 to run\n" in capsys.readouterr().err
+    first = {Path(r["bag"]).name: r for r in read_table(out / "campaign.csv")}
+    r1, r2 = out / "runs" / "r1" / "base", out / "runs" / "r2" / "base"
+    stamp2 = (r2 / "summary.json").stat().st_mtime_ns
+    (r1 / "sections.geojson").write_text("{}")  # what an earlier run of r1 left
+    (r2 / "kept.txt").write_text("r2's run is not redone")
+    (r1.parent / "notes.txt").write_text("beside the run folders")
+
+    # r1 recorded again (another track): its run alone is redone
+    write_bag(synthesize(seconds=20.0, rate_hz=200.0, seed=5, a_v_m_rad=1.08e-6),
+              bags / "r1", overwrite=True)
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "2 runs; 1 already done, 1 to run (1 of them because their inputs changed)" in err
+    assert "campaign: 2 ok, 0 failed, 1 skipped (done before), 1 redone (inputs changed) of " \
+        "2 runs" in err
+    second = {Path(r["bag"]).name: r for r in read_table(out / "campaign.csv")}
+    assert second["r2.mcap"] == first["r2.mcap"]
+    assert float(second["r1"]["a_v_m_rad"]) > 2 * float(first["r1"]["a_v_m_rad"])
+    assert not (r1 / "sections.geojson").exists() and (r1 / "summary.json").is_file()
+    assert (r2 / "kept.txt").is_file() and (r2 / "summary.json").stat().st_mtime_ns == stamp2
+    assert (r1.parent / "notes.txt").is_file()
+    doc = json.loads((r1 / "run.json").read_text())
+    assert doc["inputs"]["settings"]["estimation.window_s"] == 12.0
+    assert [f[0] for f in doc["inputs"]["bag_files"]] == ["metadata.yaml", "r1_0.mcap"]
+
+    # nothing changed: nothing to run
+    assert main(args) == 0
+    assert "2 runs; 2 already done, 0 to run\n" in capsys.readouterr().err
+
+    # the params file edited in place (the same path): every run is redone
+    _params_file(tmp_path / "p.yaml", 10.0)
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "2 runs; 0 already done, 2 to run (2 of them because their inputs changed)" in err
+    assert not (r2 / "kept.txt").exists()
+    third = {Path(r["bag"]).name: r for r in read_table(out / "campaign.csv")}
+    assert third["r2.mcap"]["a_v_m_rad"] != first["r2.mcap"]["a_v_m_rad"]
+    assert json.loads((r2 / "run.json").read_text())["inputs"]["settings"][
+        "estimation.window_s"] == 10.0
+    # the same settings from --set instead of the file: the runs are done
+    assert main(["campaign", str(bags), "--out", str(out), "--set", "estimation.window_s=10",
+                 "--set", "estimation.segment_s=2", "--no-plots"]) == 0
+    assert "2 runs; 2 already done, 0 to run\n" in capsys.readouterr().err
+    assert read_table(out / "campaign.csv") == list(third.values())
 
 
 # -- a real Dask cluster --------------------------------------------------------------------

@@ -12,8 +12,13 @@ Written to ``DIR``:
 
 ``runs/<bag>/<variant>/``
     the run's replay outputs (``summary.json``, ``comfort/``, plots) and ``run.json``, its row
-    of the table, written last: a run whose ``run.json`` says ``ok`` is done, and a second
-    call with the same ``--out`` skips it (``--force`` redoes every run).
+    of the table and the inputs it ran on (size and ``mtime_ns`` of each of the bag's files,
+    the run's flat settings), written last: a run whose ``run.json`` says ``ok`` for the same
+    inputs is done, and a second call with the same ``--out`` skips it; a run whose inputs
+    changed is redone, as every run with ``--force``. A run that is redone starts from an empty
+    folder. ``<bag>`` and ``<variant>`` are folder names unique per bag path and per variant
+    (:func:`bag_labels`, :func:`folder_name`); the full assignments are in ``run.json`` and in
+    the table's ``variant`` column.
 ``campaign.csv``, ``campaign.parquet``
     one row per run: ``bag, variant, status`` (``ok``/``failed``), ``error``, one column per
     grid parameter (its contract name), ``a_v_m_rad, speed_mps, comfort_index_max,
@@ -33,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import itertools
 import json
 import math
@@ -53,6 +59,18 @@ RUN_FILE = "run.json"
 CONNECT_TIMEOUT_S = 20.0
 #: name of the variant when there is no ``--grid``
 BASE_VARIANT = "base"
+#: longest folder name (bytes of UTF-8) used as it is under ``runs/``; longer names are
+#: shortened (:func:`folder_name`)
+MAX_FOLDER_NAME = 120
+#: bytes of a shortened folder name's readable prefix
+SHORT_PREFIX = 80
+#: hex digits of the hash that ends a shortened folder name
+FOLDER_HASH = 12
+#: characters never put in a variant's folder name: path separators, and those that Windows
+#: and SMB shares refuse
+UNSAFE_CHARS = frozenset('/\\:*?"<>|')
+#: schemes of a ``--scheduler`` address (``tls`` for a cluster configured with TLS)
+SCHEDULER_SCHEMES = ("tcp", "tls")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -102,6 +120,51 @@ def split_values(text: str) -> list[str]:
     return out
 
 
+def _digest(text: str, digits: int) -> str:
+    return hashlib.sha256(text.encode("utf-8", "surrogateescape")).hexdigest()[:digits]
+
+
+def _utf8_len(text: str) -> int:
+    return len(text.encode("utf-8", "surrogateescape"))
+
+
+def folder_name(text: str, *, strict: bool = True) -> str:
+    """``text`` as the name of a folder under ``runs/``.
+
+    ``text`` itself when it is at most :data:`MAX_FOLDER_NAME` bytes long and safe; else a
+    readable prefix of it (:data:`SHORT_PREFIX` bytes at most, unsafe characters replaced by
+    ``_``), ``~`` and the first :data:`FOLDER_HASH` hex digits of the SHA-256 of ``text``: the
+    same text always gives the same name, different texts different names.
+
+    Parameters
+    ----------
+    text : str
+        A variant's name (``NAME=VALUE,...``) or a bag's label.
+    strict : bool
+        Also refuse the characters of :data:`UNSAFE_CHARS`, control characters and a leading
+        ``.`` (variants). Without it (a bag's label, made of its own file names) only a name
+        that no file system takes (empty, ``.``, ``..``, with ``/`` or NUL) is shortened.
+
+    Returns
+    -------
+    str
+        The folder name.
+    """
+    def bad(ch: str) -> bool:
+        return ch in "/\0" or (strict and (ch in UNSAFE_CHARS or not ch.isprintable()))
+
+    safe = (text not in ("", ".", "..") and not any(bad(ch) for ch in text)
+            and not (strict and text.startswith(".")))
+    if safe and _utf8_len(text) <= MAX_FOLDER_NAME:
+        return text
+    prefix = ""
+    for ch in "".join("_" if bad(ch) else ch for ch in text).lstrip("."):
+        if _utf8_len(prefix + ch) > SHORT_PREFIX:
+            break
+        prefix += ch
+    return f"{prefix}~{_digest(text, FOLDER_HASH)}"
+
+
 @dataclass(frozen=True)
 class Variant:
     """One combination of grid values: its name and its ``NAME=VALUE`` assignments."""
@@ -110,6 +173,11 @@ class Variant:
     assignments: tuple[str, ...]
     #: grid parameter -> its value as the settings hold it
     values: tuple[tuple[str, Any], ...]
+
+    @property
+    def folder(self) -> str:
+        """The name of the variant's folders (:func:`folder_name` of :attr:`name`)."""
+        return folder_name(self.name)
 
 
 def variants(grid: Sequence[str], base: Any) -> tuple[list[str], list[Variant]]:
@@ -182,21 +250,106 @@ def find_bags(inputs: Sequence[str], exclude: Path | None = None) -> list[Path]:
     return list(unique)
 
 
+def _sharing(labels: Mapping[Path, str]) -> list[Path]:
+    """The bags whose label another bag has too."""
+    count: dict[str, int] = {}
+    for label in labels.values():
+        count[label] = count.get(label, 0) + 1
+    return [p for p, label in labels.items() if count[label] > 1]
+
+
 def bag_labels(bags: Sequence[Path]) -> dict[Path, str]:
-    """A short unique name per bag for ``runs/<bag>/``: its name without suffix, or, where
-    two share it, its path with ``__`` between the parts below their common folder."""
+    """A unique folder name per bag for ``runs/<bag>/``, the same for the same bags at every
+    call.
+
+    Its name without ``.mcap``/``.db3``; where two bags share it, for every bag, its path
+    with ``__`` between the parts below the bags' common folder. Where that is still shared,
+    what makes the bags distinct is added, to those that share it: first their suffix
+    (``run7`` and ``run7.mcap``, ``x.mcap`` and ``x.db3``), then ``~`` and a hash of their
+    absolute path (``a/x`` and ``a__x``). A label too long for a folder is shortened
+    (:func:`folder_name`).
+
+    Raises
+    ------
+    BagError
+        Two bags that would still share a folder (a hash collision; never seen).
+    """
     def stem(p: Path) -> str:
         return p.stem if p.suffix in (".mcap", ".db3") else p.name
 
-    names = [stem(p) for p in bags]
-    if len(set(names)) == len(names):
-        return dict(zip(bags, names, strict=True))
-    common = Path(os.path.commonpath([str(p.parent) for p in bags]))
-    labels = {}
-    for p in bags:
-        rel = p.relative_to(common)
-        labels[p] = "__".join((*rel.parts[:-1], stem(p)))
+    labels = {p: stem(p) for p in bags}
+    if _sharing(labels):
+        common = Path(os.path.commonpath([str(p.parent) for p in labels]))
+        labels = {p: "__".join((*p.relative_to(common).parts[:-1], stem(p))) for p in labels}
+    for p in _sharing(labels):
+        if p.suffix in (".mcap", ".db3"):
+            labels[p] += p.suffix
+    for p in _sharing(labels):
+        labels[p] += f"~{_digest(str(p), 8)}"
+    labels = {p: folder_name(label, strict=False) for p, label in labels.items()}
+    shared = _sharing(labels)
+    if shared:
+        raise BagError(f"{shared[0]} and {shared[1]}: cannot give them distinct folders "
+                       f"(both {labels[shared[0]]!r})")
     return labels
+
+
+def bag_files(bag: str | Path) -> list[list[Any]]:
+    """What a run of ``bag`` is keyed on: ``[name, size, mtime_ns]`` of each file the bag is
+    read from (every file of a bag directory, by path inside it, sorted; a bare file by its
+    name).
+
+    Raises
+    ------
+    BagError
+        If a file of the bag cannot be examined.
+    """
+    path = Path(bag)
+    try:
+        if path.is_dir():
+            files = sorted((f.relative_to(path).as_posix(), f) for f in path.rglob("*")
+                           if f.is_file())
+        else:
+            files = [(path.name, path)]
+        out: list[list[Any]] = []
+        for name, f in files:
+            st = f.stat()
+            out.append([name, st.st_size, st.st_mtime_ns])
+    except OSError as exc:
+        raise BagError(f"{path}: cannot examine the bag's files: {exc}") from None
+    return out
+
+
+def check_scheduler_address(address: str) -> str:
+    """``address`` if it is a scheduler address ``tcp://HOST:PORT`` (or ``tls://``): a
+    non-empty host (an IPv6 one in brackets) and a port from 1 to 65535.
+
+    Raises
+    ------
+    ParameterError
+        Naming the address and what is wrong with it.
+    """
+    def fail(why: str) -> ParameterError:
+        return ParameterError("--scheduler", address, f"{why}; expected tcp://HOST:PORT")
+
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        raise fail("no scheme")
+    if scheme not in SCHEDULER_SCHEMES:
+        raise fail(f"unknown scheme {scheme!r} (only {' and '.join(SCHEDULER_SCHEMES)})")
+    if not rest:
+        raise fail("no HOST:PORT")
+    host, colon, port = rest.rpartition(":")
+    if not colon or not port:
+        raise fail("no port")
+    if not (port.isascii() and port.isdigit()) or not 1 <= int(port) <= 65535:
+        raise fail(f"port {port!r} is not a number from 1 to 65535")
+    name = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    if not name:
+        raise fail("no host")
+    if any(ch in "/@?#[]" or ch.isspace() for ch in name) or (":" in name and name == host):
+        raise fail(f"host {host!r} is not a host name or address (IPv6 in brackets)")
+    return address
 
 
 @dataclass(frozen=True)
@@ -238,16 +391,51 @@ def row_from_summary(summary: Mapping[str, Any], outputs: int) -> dict[str, Any]
             "outputs": int(outputs)}
 
 
+def plain(value: Any) -> Any:
+    """``value`` as it reads back from JSON (lists for tuples), to compare with ``run.json``."""
+    return json.loads(json.dumps(value))
+
+
+def run_inputs(bag: str | Path, settings: Any) -> dict[str, Any]:
+    """What a run depends on: its bag's files (:func:`bag_files`) and its flat settings."""
+    return {"bag_files": bag_files(bag), "settings": plain(settings.to_flat())}
+
+
+def empty_run_dir(out: Path) -> None:
+    """Make the run folder ``out`` an empty folder (what an earlier run left is removed).
+
+    Raises
+    ------
+    BagError
+        If it cannot be emptied or made.
+    """
+    import shutil
+
+    try:
+        if out.is_symlink() or out.is_file():
+            out.unlink()
+        elif out.is_dir():
+            shutil.rmtree(out)
+        out.mkdir(parents=True)
+    except OSError as exc:
+        raise BagError(f"{out}: cannot empty the run folder: {exc}") from None
+
+
 def run_one(spec: RunSpec, params: str | None, assignments: Sequence[str]) -> dict[str, Any]:
-    """Replay one bag with one variant (what a worker runs); returns the run's row and writes
-    it to ``run.json`` in the run's folder. Never raises for a bad bag: the row says why."""
+    """Replay one bag with one variant (what a worker runs) in its emptied run folder; returns
+    the run's row and writes it to ``run.json`` with the inputs the run depended on
+    (:func:`run_inputs`, taken before the bag is read). Never raises for a bad bag: the row
+    says why."""
     from .replay import load_settings, replay
 
     t0 = time.perf_counter()
     out = Path(spec.out_dir)
     row: dict[str, Any] = {"bag": spec.bag, "variant": spec.variant}
+    inputs: dict[str, Any] | None = None
     try:
+        empty_run_dir(out)
         settings = load_settings(params, [*assignments, *spec.assignments])
+        inputs = run_inputs(spec.bag, settings)
         result = replay(spec.bag, out, settings, plots=spec.plots, jobs=1)
         row.update(status="ok", error="")
         row.update(row_from_summary(result.summary, result.outputs))
@@ -265,12 +453,13 @@ def run_one(spec: RunSpec, params: str | None, assignments: Sequence[str]) -> di
     try:
         out.mkdir(parents=True, exist_ok=True)
         tmp = out / f".{RUN_FILE}.{os.getpid()}"
-        tmp.write_text(json.dumps({"row": row, "assignments": list(assignments),
-                                   "params": params, "variant": list(spec.assignments)},
+        tmp.write_text(json.dumps({"row": row, "inputs": inputs,
+                                   "assignments": list(assignments), "params": params,
+                                   "variant": list(spec.assignments)},
                                   indent=1, allow_nan=False) + "\n")
         tmp.replace(out / RUN_FILE)
-    except OSError as exc:
-        row.update(status="failed", error=f"{out}: cannot write: {exc}")
+    except (OSError, ValueError) as exc:
+        row.update(status="failed", error=f"{out}: cannot write {RUN_FILE}: {exc}")
     return row
 
 
@@ -284,22 +473,23 @@ def _worker_address() -> str:
         return ""
 
 
-def done_row(spec: RunSpec, params: str | None, assignments: Sequence[str]
-             ) -> dict[str, Any] | None:
-    """The row of a run already done with the same inputs (``run.json`` says ok), else None."""
+def previous_run(spec: RunSpec, inputs: Mapping[str, Any] | None
+                 ) -> tuple[str, dict[str, Any] | None]:
+    """What the run folder holds of an earlier run of ``spec``: ``("done", row)`` for a run
+    that is ok (its ``run.json``) with the same bag and the same ``inputs``
+    (:func:`run_inputs`), ``("changed", None)`` for one that is ok with the same bag but other
+    inputs (or none recorded), ``("new", None)`` for anything else (no run, a failed or
+    interrupted one, another bag's)."""
     try:
         doc = json.loads((Path(spec.out_dir) / RUN_FILE).read_text())
     except (OSError, ValueError):
-        return None
-    if not isinstance(doc, dict):
-        return None
-    row = doc.get("row")
+        return "new", None
+    row = doc.get("row") if isinstance(doc, dict) else None
     if not isinstance(row, dict) or row.get("status") != "ok" or row.get("bag") != spec.bag:
-        return None
-    if doc.get("assignments") != list(assignments) or doc.get("params") != params or \
-            doc.get("variant") != list(spec.assignments):
-        return None
-    return row
+        return "new", None
+    if inputs is None or doc.get("inputs") != plain(inputs):
+        return "changed", None
+    return "done", row
 
 
 # -- the cluster ----------------------------------------------------------------------------
@@ -474,6 +664,15 @@ def write_tables(out: Path, rows: Sequence[Mapping[str, Any]], grid_names: Seque
     pq.write_table(pa.Table.from_pydict(data, schema=schema), out / "campaign.parquet")
 
 
+def _tick_text(value: str, width: int = 24) -> str:
+    """A grid value as a tick label: itself, or its start and end around an ellipsis when it
+    is longer than ``width`` characters (a long array)."""
+    if len(value) <= width:
+        return value
+    tail = width // 3
+    return f"{value[:width - tail - 1]}\u2026{value[-tail:]}"
+
+
 def write_plot(out: Path, rows: Sequence[Mapping[str, Any]], variant_list: Sequence[Variant],
                grid_names: Sequence[str] = ()) -> None:
     """``campaign.png``: ``comfort_index_max`` per variant, box plot with the runs as points;
@@ -513,8 +712,8 @@ def write_plot(out: Path, rows: Sequence[Mapping[str, Any]], variant_list: Seque
         pad = max(0.05 * (hi - lo), 0.05 * max(abs(hi), 1e-3))
         ax.set_ylim(lo - pad, hi + 4 * pad)  # headroom for the counts
     ax.set_xticks(positions)
-    ax.set_xticklabels(["\n".join(a.split("=", 1)[1] for a in v.assignments) or v.name
-                        for v in variant_list], fontsize=8)
+    ax.set_xticklabels(["\n".join(_tick_text(a.split("=", 1)[1]) for a in v.assignments)
+                        or v.name for v in variant_list], fontsize=8)
     ax.set_xlim(0.4, len(names) + 0.6)
     ax.set_xlabel("\n".join(textwrap.wrap(" / ".join(grid_names), 90)) if grid_names
                   else "variant")
@@ -535,6 +734,8 @@ class CampaignResult:
     skipped: int
     ran: int
     wall_s: float
+    #: runs done before that were redone because their inputs changed
+    redone: int = 0
 
     @property
     def failed(self) -> int:
@@ -551,7 +752,8 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
     Raises
     ------
     ParameterError
-        For a bad ``--grid``/``--set``/``--workers`` value (before anything runs).
+        For a bad ``--grid``/``--set``/``--workers``/``--scheduler`` value (before anything
+        runs).
     BagError
         An INPUT that does not exist or holds no bag, an output folder that cannot be
         written, a scheduler that cannot be reached.
@@ -564,9 +766,8 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
     if workers is not None and scheduler:
         raise ParameterError("--workers", workers, "applies to the local cluster only; the "
                              "cluster of --scheduler has its own workers")
-    if scheduler is not None and "://" not in scheduler:
-        raise ParameterError("--scheduler", scheduler, "expected an address like "
-                             "tcp://HOST:PORT")
+    if scheduler is not None:
+        check_scheduler_address(scheduler)
     base = load_settings(params, list(assignments))
     grid_names, variant_list = variants(grid, base)
     out = Path(out_dir).resolve()
@@ -574,7 +775,7 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
     labels = bag_labels(bags)
     params_path = str(Path(params).resolve()) if params else None
     specs = [RunSpec(str(bag), labels[bag], v.name, v.assignments,
-                     str(out / "runs" / labels[bag] / v.name), plots)
+                     str(out / "runs" / labels[bag] / v.folder), plots)
              for bag in bags for v in variant_list]
     grid_values = {v.name: dict(v.values) for v in variant_list}
     try:
@@ -584,15 +785,21 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
 
     rows: dict[str, dict[str, Any]] = {}
     todo = []
+    changed = 0
+    expected = {} if force else _expected_inputs(bags, variant_list, params_path, assignments)
     for spec in specs:
-        row = None if force else done_row(spec, params_path, list(assignments))
+        state, row = "new", None
+        if not force:
+            state, row = previous_run(spec, expected[spec.bag, spec.variant])
         if row is not None:
             rows[spec.key] = row
         else:
             todo.append(spec)
+            changed += state == "changed"
     stream = stream if stream is not None else sys.stderr
+    why = f" ({changed} of them because their inputs changed)" if changed else ""
     print(f"campaign: {len(bags)} bags x {len(variant_list)} variants = {len(specs)} runs; "
-          f"{len(rows)} already done, {len(todo)} to run", file=stream, flush=True)
+          f"{len(rows)} already done, {len(todo)} to run{why}", file=stream, flush=True)
     if todo:
         progress = progress if progress is not None else RunProgress(len(todo), stream)
         t_cluster = time.perf_counter()
@@ -613,7 +820,28 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
     write_tables(out, ordered, grid_names)
     write_plot(out, ordered, variant_list, grid_names)
     return CampaignResult(ordered, skipped=len(specs) - len(todo), ran=len(todo),
-                          wall_s=time.perf_counter() - t0)
+                          wall_s=time.perf_counter() - t0, redone=changed)
+
+
+def _expected_inputs(bags: Sequence[Path], variant_list: Sequence[Variant],
+                     params: str | None, assignments: Sequence[str]
+                     ) -> dict[tuple[str, str], dict[str, Any] | None]:
+    """The inputs (:func:`run_inputs`) of each run, by ``(bag, variant name)``, as they are
+    now; None for a bag whose files cannot be examined (its run says why)."""
+    from .replay import load_settings
+
+    settings = {v.name: plain(load_settings(params, [*assignments, *v.assignments]).to_flat())
+                for v in variant_list}
+    out: dict[tuple[str, str], dict[str, Any] | None] = {}
+    for bag in bags:
+        try:
+            files: list[list[Any]] | None = bag_files(bag)
+        except BagError:
+            files = None
+        for v in variant_list:
+            out[str(bag), v.name] = None if files is None else \
+                {"bag_files": files, "settings": settings[v.name]}
+    return out
 
 
 def _run_all(client: Any, todo: Sequence[RunSpec], params: str | None,
@@ -651,9 +879,9 @@ def run(args: argparse.Namespace) -> int:
                       params=args.params, scheduler=args.scheduler, workers=args.workers,
                       force=args.force, plots=not args.no_plots)
     ok = len(result.rows) - result.failed
-    print(f"campaign: {ok} ok, {result.failed} failed, {result.skipped} skipped (done before) "
-          f"of {len(result.rows)} runs in {result.wall_s:.1f} s -> {args.out}/campaign.csv",
-          file=sys.stderr)
+    print(f"campaign: {ok} ok, {result.failed} failed, {result.skipped} skipped (done before), "
+          f"{result.redone} redone (inputs changed) of {len(result.rows)} runs in "
+          f"{result.wall_s:.1f} s -> {args.out}/campaign.csv", file=sys.stderr)
     for row in result.rows:
         if row.get("status") != "ok":
             print(f"beam-comfort campaign: failed: {row.get('bag')} {row.get('variant')}: "
