@@ -85,7 +85,7 @@ def _single(bag: str, variant: str, tmp: Path) -> dict:
     return {"a_v_m_rad": final["a_v_m_rad"], "speed_mps": final["speed_mps"],
             "comfort_index_max": max(final["comfort_index"]),
             "sigma_d1_mm": final["sigma_d1_mm"], "distance_m": final["distance_m"],
-            "outputs": len(summary["timeline"])}
+            "outputs": len(summary["timeline"]), "notes": " | ".join(summary["notes"])}
 
 
 def _check_equal_to_single_replays(rows: list[dict], tmp: Path) -> None:
@@ -96,6 +96,7 @@ def _check_equal_to_single_replays(rows: list[dict], tmp: Path) -> None:
         for name in FIGURES:
             assert float(row[name]) == want[name], (row, name)  # bit for bit (repr in csv)
         assert int(row["outputs"]) == want["outputs"]
+        assert (row["notes"] or "") == want["notes"]  # what the replay noted, in the table
 
 
 def test_grid_values_and_bag_discovery(bags: Path, tmp_path: Path) -> None:
@@ -172,7 +173,7 @@ def test_local_cluster_campaign_resume_and_force(bags: Path, tmp_path: Path, cap
     rows = read_table(out / "campaign.csv")
     assert list(rows[0]) == ["bag", "variant", "status", "error", "car.length_m", "a_v_m_rad",
                              "speed_mps", "comfort_index_max", "sigma_d1_mm", "distance_m",
-                             "outputs"]
+                             "outputs", "notes"]
     assert len(rows) == 8 and len(rows_by_run(rows)) == 8
     failed = [r for r in rows if r["status"] == "failed"]
     assert [Path(r["bag"]).name for r in failed] == ["broken.mcap"] * 2

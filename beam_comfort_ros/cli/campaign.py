@@ -54,6 +54,9 @@ from ..core.errors import BagError, BeamComfortError, ParameterError
 
 RESULT_COLUMNS = ("a_v_m_rad", "speed_mps", "comfort_index_max", "sigma_d1_mm", "distance_m",
                   "outputs")
+#: the last column: what the replay noted about its recording (the summary's ``notes``, joined
+#: by `` | ``): a run can be ``ok`` on a truncated bag or with segments dropped
+NOTES_COLUMN = "notes"
 RUN_FILE = "run.json"
 #: how long to try to reach the scheduler of ``--scheduler``, s
 CONNECT_TIMEOUT_S = 20.0
@@ -388,7 +391,8 @@ def row_from_summary(summary: Mapping[str, Any], outputs: int) -> dict[str, Any]
             "comfort_index_max": max(ci) if ci else None,
             "sigma_d1_mm": _number(final.get("sigma_d1_mm")),
             "distance_m": _number(final.get("distance_m")),
-            "outputs": int(outputs)}
+            "outputs": int(outputs),
+            NOTES_COLUMN: " | ".join(str(n) for n in summary.get("notes") or [])}
 
 
 def plain(value: Any) -> Any:
@@ -609,7 +613,7 @@ class RunProgress:
 
 # -- outputs --------------------------------------------------------------------------------
 def table_columns(grid_names: Sequence[str]) -> list[str]:
-    return ["bag", "variant", "status", "error", *grid_names, *RESULT_COLUMNS]
+    return ["bag", "variant", "status", "error", *grid_names, *RESULT_COLUMNS, NOTES_COLUMN]
 
 
 def _cell(value: Any) -> str:
@@ -635,7 +639,7 @@ def write_tables(out: Path, rows: Sequence[Mapping[str, Any]], grid_names: Seque
         for row in rows:
             writer.writerow([_cell(row.get(c)) for c in columns])
     types = {"bag": pa.string(), "variant": pa.string(), "status": pa.string(),
-             "error": pa.string(), "outputs": pa.int64()}
+             "error": pa.string(), "outputs": pa.int64(), NOTES_COLUMN: pa.string()}
     fields = []
     for c in columns:
         if c in types:
