@@ -110,6 +110,9 @@ def test_grid_values_and_bag_discovery(bags: Path, tmp_path: Path) -> None:
     assert dict(vs[-1].values) == {"car.length_m": 24.0, "speed.fixed_mps": 70.0}
     for bad, words in (("car.length_m=20,,24", "no empty value"),
                        ("car.length_m=20,20", "given twice"),
+                       ("car.mass_kg=10000,1e4", "10000 and 1e4 are the same value"),
+                       ("structure.rigid=true,True", "true and True are the same value"),
+                       ("comfort.positions_m=[0,6.5],[0.0, 6.50]", "are the same value"),
                        ("car.lenght_m=20", "car.lenght_m"),
                        ("car.length_m=-3", "car.length_m")):
         with pytest.raises(ParameterError, match=words):

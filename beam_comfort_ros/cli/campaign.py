@@ -198,6 +198,14 @@ def variants(grid: Sequence[str], base: Any) -> tuple[list[str], list[Variant]]:
             raise ParameterError("--grid", item, "expected NAME=V1,V2,... with no empty value")
         if len(set(values)) != len(values):
             raise ParameterError("--grid", item, "a value is given twice")
+        # the same value written twice (10000 and 1e4, true and True): one variant, not two
+        seen: dict[str, str] = {}
+        for text in values:
+            key = json.dumps(plain(base.replace({name: text}).to_flat()[name]))
+            if key in seen:
+                raise ParameterError("--grid", item, f"{seen[key]} and {text} are the same "
+                                     "value")
+            seen[key] = text
         axes.append((name, values))
     names = [n for n, _ in axes]
     if not axes:
