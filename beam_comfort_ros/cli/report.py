@@ -816,19 +816,30 @@ def _car_body_section(summary: dict[str, Any], figures: bool = True,
             "<th>c_I predicted there</th><th>EN 12299 class</th>"
             "<th>predicted / measured</th>"
             "<th>N_MV vertical measured</th><th>N_MV vertical predicted</th></tr>"]
-    keys = ("parameters.car_body.positions_m", "final.comfort_index_measured",
-            "final.comfort_index_predicted_car_body", "final.validation_ratio",
-            "final.n_mv_vertical_measured", "final.n_mv_vertical_predicted")
-    if (summary.get("final") or {}).get("car_body_positions_m"):
-        keys = ("final.car_body_positions_m", *keys[1:])
+    final = summary.get("final") or {}
+    params = summary.get("parameters") or {}
+
+    def key(where: dict[str, Any], prefix: str, name: str, i: int) -> str | None:
+        """The summary.json path of item ``i`` of ``name``, None where the summary has none
+        (a cell then carries no key)."""
+        values = where.get(name)
+        return f"{prefix}{name}.{i}" if isinstance(values, list) and i < len(values) else None
+
     for i in range(len(body.measured)):
         x, m, p, r = body.x_m[i], body.measured[i], body.predicted[i], body.ratio[i]
-        rows.append("<tr>" + _cell(x, ".3f", f"{keys[0]}.{i}")
-                    + _cell(m, ".3f", f"{keys[1]}.{i}") + _class_cell(m)
-                    + _cell(p, ".3f", f"{keys[2]}.{i}") + _class_cell(p)
-                    + _cell(r, ".3f", f"{keys[3]}.{i}")
-                    + _cell(body.n_mv_measured[i], ".3f", f"{keys[4]}.{i}")
-                    + _cell(body.n_mv_predicted[i], ".3f", f"{keys[5]}.{i}") + "</tr>")
+        x_key = (key(final, "final.", "car_body_positions_m", i)
+                 or key(params, "parameters.", "car_body.positions_m", i))
+        rows.append("<tr>" + _cell(x, ".3f", x_key)
+                    + _cell(m, ".3f", key(final, "final.", "comfort_index_measured", i))
+                    + _class_cell(m)
+                    + _cell(p, ".3f",
+                            key(final, "final.", "comfort_index_predicted_car_body", i))
+                    + _class_cell(p)
+                    + _cell(r, ".3f", key(final, "final.", "validation_ratio", i))
+                    + _cell(body.n_mv_measured[i], ".3f",
+                            key(final, "final.", "n_mv_vertical_measured", i))
+                    + _cell(body.n_mv_predicted[i], ".3f",
+                            key(final, "final.", "n_mv_vertical_predicted", i)) + "</tr>")
     table = head + f'<table id="car-body">{"".join(rows)}</table>'
     table += ('<p class="note">Predicted there: the c_I the validation compares with the '
               "measured one (summary.json comfort_index_predicted_car_body): the car model "
