@@ -258,3 +258,35 @@ def test_validation_times_count_from_the_start_of_the_recording() -> None:
     assert series is not None and series.t0_s == 100.0
     np.testing.assert_array_equal(series.t_s, [6.0, 7.0])
     assert CarBodySeries.of([out(105.0, False)], 100.0) is None
+
+
+@pytest.mark.parametrize(("lo", "hi", "want"), [
+    (0.5, 0.85, {"5×10⁻¹", "6×10⁻¹", "7×10⁻¹", "8×10⁻¹"}),  # under half a decade: all
+    (0.15, 0.9, {"2×10⁻¹", "3×10⁻¹", "5×10⁻¹"}),  # under a decade: 2, 3 and 5
+    (0.05, 5.0, {"10⁻¹", "10⁰"}),  # decades only
+])
+def test_spectrum_axis_narrower_than_a_decade_is_labelled(lo: float, hi: float,
+                                                          want: set[str]) -> None:
+    """Ω axis of a narrow band: its ticks carry plain-text labels (no mathtext), enough of
+    them to read it."""
+    om = np.geomspace(lo, hi, 12)
+    s = _summary_with_spectrum(om)
+    fig = report.figure_spectrum(s)
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    ticks = ax.xaxis.get_majorticklabels() + ax.xaxis.get_minorticklabels()
+    labels = {t.get_text() for t in ticks if t.get_text() and lo <= t.get_position()[0] <= hi}
+    assert labels == want
+    every = [t.get_text() for a in (ax.xaxis, ax.yaxis)
+             for t in a.get_majorticklabels() + a.get_minorticklabels()]
+    assert not any("$" in t for t in every)
+
+
+def _summary_with_spectrum(om: np.ndarray) -> dict:
+    shape = ore_shape(om, 0.8246, 0.0206)
+    return {"bag": {"first_stamp_s": 0.0}, "parameters": Settings().to_flat(),
+            "spectrum": {"omega_rad_m": om.tolist(),
+                         "measured_m2_per_rad_m": (6e-7 * shape * 1.1).tolist(),
+                         "ore_fit_m2_per_rad_m": (6e-7 * shape).tolist(), "stamp_s": 60.0,
+                         "a_v_m_rad": 6e-7, "omega_c_rad_m": 0.8246,
+                         "omega_r_rad_m": 0.0206, "speed_mps": 83.3}}

@@ -318,6 +318,37 @@ def decade_label(value: float, _pos: object = None) -> str:
 _SUPERSCRIPTS = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
 
 
+def mantissa_label(value: float, _pos: object = None, every: bool = False) -> str:
+    """``2×10⁻¹``: a label for the minor ticks 2, 3 and 5 of a decade (``every``: all of
+    them; the others stay blank), for a log axis spanning less than a decade
+    (:func:`log_labels`)."""
+    if not value > 0:
+        return ""
+    exponent = math.floor(math.log10(value) + 1e-9)
+    mantissa = value / 10.0 ** exponent
+    m = round(mantissa)
+    if not (every or m in (2, 3, 5)) or abs(mantissa - m) > 1e-6 * m:
+        return ""
+    return f"{m}×10" + str(exponent).translate(_SUPERSCRIPTS)
+
+
+def log_labels(axis: Any, lo: float, hi: float) -> None:
+    """Decade labels (:func:`decade_label`) on a log ``axis`` viewing ``[lo, hi]``; where it
+    spans less than a decade (one decade tick or none) its 2, 3 and 5 labelled too, and
+    every minor tick where it spans less than half a decade (:func:`mantissa_label`); never
+    matplotlib's mathtext labels."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    axis.set_major_formatter(FuncFormatter(decade_label))
+    span = math.log10(hi / lo) if lo > 0 and hi > lo else math.inf
+    if span < 1.0:
+        every = span < 0.5
+        axis.set_minor_formatter(FuncFormatter(
+            lambda v, pos: mantissa_label(v, pos, every=every)))
+    else:
+        axis.set_minor_formatter(NullFormatter())
+
+
 def _km_axis(ax: Any, t: Sequence[float] | NDArray[np.float64], d_m: Sequence[float],
              where: str = "top") -> None:
     """A secondary x axis in km over an axis of elapsed seconds.
@@ -560,8 +591,8 @@ def figure_spectrum(summary: dict[str, Any]) -> Any | None:
     fig, ax = plt.subplots(figsize=size, gridspec_kw=fixed_axes(size, left=0.9, top=0.35))
     ax.loglog(om, meas, "o-", ms=3, label="measured S_z(Ω), both journal boxes")
     ax.loglog(om, fit, "-", lw=2, label="ORE B176 fit")
-    ax.xaxis.set_major_formatter(decade_label)
-    ax.yaxis.set_major_formatter(decade_label)
+    log_labels(ax.xaxis, *ax.get_xlim())
+    log_labels(ax.yaxis, *ax.get_ylim())
     ax.set_xlabel("spatial frequency Ω [rad/m]")
     ax.set_ylabel("S_z(Ω) [m²/(rad/m)]")
     ax.grid(True, which="both", alpha=0.3)
