@@ -84,9 +84,15 @@ def test_short_recording_names_the_segment_limit(tmp_path: Path, capsys) -> None
     assert main(["replay", str(tmp_path / "bag"), "--out", str(tmp_path / "o"),
                  "--no-plots"]) == 1
     err = capsys.readouterr().err
-    assert "3 Welch segments" in err and "at least 6 s of data" in err
+    assert "3 Welch segments" in err and "more than 6 s of data" in err
+    assert "up to 7 s as outputs fall on the publish_period_s=1 s grid" in err
     assert "too few segments in the window (2 < 3)" in err
     assert "never completed" not in err
+    # the limit as stated: 6 s exactly is not enough, a sample more is
+    for seconds, code in ((6.0, 1), (6.01, 0)):
+        _synth(tmp_path / f"bag{seconds}", seconds, 200.0)
+        assert main(["replay", str(tmp_path / f"bag{seconds}"), "--out",
+                     str(tmp_path / f"o{seconds}"), "--no-plots"]) == code, seconds
 
 
 # -- output directory in use -------------------------------------------------------------------

@@ -637,9 +637,12 @@ def no_output_note(settings: Any, reason: str | None) -> str:
     est = settings.estimation
     per_box = math.ceil(MIN_SEGMENTS / 2)
     need_s = est.segment_s + (per_box - 1) * est.hop_s
+    period = settings.publish_period_s
     text = (f"no output: an estimate needs {MIN_SEGMENTS} Welch segments of the two journal "
             f"boxes together with a usable speed (estimation.segment_s={est.segment_s:g} s, "
-            f"one every {est.hop_s:g} s: at least {need_s:g} s of data from both boxes)")
+            f"one every {est.hop_s:g} s: more than {need_s:g} s of data from both boxes, up "
+            f"to {need_s + period:g} s as outputs fall on the publish_period_s={period:g} s "
+            "grid)")
     return text + (f"; last reason: {reason}" if reason else "")
 
 
