@@ -23,6 +23,11 @@ penalised spline (issue 11, shapes): regenerated after checking that only
 free-corner residuals, BIC and parameters by < 2e-15 relative, from reordered sums), the
 headline and everything else bit-identical (every golden case is an ORE track).
 
+The Welch drop count became one per hop of data lost instead of one per break (issue 13's
+bad-input work): in the out-of-order, duplicate and 10 x burst cases only the
+``segments_dropped`` counts and the notes that print them were changed, by hand, in those
+three files; a full regeneration on this machine changed nothing else beyond 1e-12.
+
 Regenerate (only from code whose outputs are known right):
 ``.venv/bin/python test/golden_cases.py``.
 """

@@ -246,8 +246,10 @@ def test_rate_change_counted_once_whatever_the_chunking(new_hz, dropped):
 
 
 def test_gaps_without_a_rate_change_stay_gaps():
-    """Three single missing samples in a row, then the old rate again: three gaps, each
-    dropping what was in progress (the segment started at 4.5 s, then one-sample runs)."""
+    """Three single missing samples in a row, then the old rate again: gaps, no rate change.
+    The first drops the segment in progress (started at 4.5 s); of the one-sample runs the
+    next two break, the first starts a hop after it and counts, the second a sample later
+    (the same data) does not: 2 in all."""
     t = T0 + np.arange(2000) / 200.0
     keep = np.ones(t.size, bool)
     keep[[1000, 1002, 1004]] = False
@@ -255,7 +257,7 @@ def test_gaps_without_a_rate_change_stay_gaps():
     x = np.random.default_rng(5).normal(size=t.size)
     for size in (1, 50, t.size):
         w, _ = _by_chunks(t, x, size)
-        assert w.drops == {"gap": 1 + 1 + 1} and w.rate_changes == 0 and w.fs_hz == 200.0
+        assert w.drops == {"gap": 2} and w.rate_changes == 0 and w.fs_hz == 200.0
 
 
 def test_rate_from_the_first_samples_when_they_hold_no_spacing():

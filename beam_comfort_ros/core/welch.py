@@ -322,6 +322,8 @@ class StreamingWelch:
         #: a last sample that lies more than TIME_JUMP_S behind: a jump back or a sample out
         #: of place, told apart by the sample after it (held until it comes)
         self._suspect: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        #: start of the last segment in progress counted as dropped (:meth:`_break`)
+        self._drop_mark = -math.inf
 
     # -- public --------------------------------------------------------------------------
     @property
@@ -388,9 +390,22 @@ class StreamingWelch:
 
     def _break(self, reason: str, count: bool = True) -> int:
         """Drop the segments in progress and start a new grid; return how many were dropped
-        (counted under ``reason`` unless ``count`` is false)."""
+        (counted under ``reason`` unless ``count`` is false).
+
+        A segment in progress counts when it starts a hop or more after the last one counted:
+        runs broken again and again (every other stamp a duplicate, a sample out of order
+        each second) start segments a sample apart, which hold the same stretch of data and
+        count once per hop of it, not once per break.
+        """
         n = self._run.t.size
-        dropped = (n - 1) // self.hop + 1 if n > 0 else 0
+        dropped = 0
+        if n > 0:
+            dt = self.dt_s if self.dt_s is not None else 0.0
+            span = self.hop * dt - 0.5 * dt
+            for start in self._run.t[::self.hop][:(n - 1) // self.hop + 1].tolist():
+                if start >= self._drop_mark + span:
+                    dropped += 1
+                    self._drop_mark = start
         if count:
             self._count(reason, dropped)
         self._run = _Run()
@@ -441,6 +456,7 @@ class StreamingWelch:
                     # again, a clock reset); one that is not was a sample out of place
                     self._break("time_jump")
                     self.restarts += 1
+                    self._drop_mark = -math.inf  # the new time line starts its own count
                     self._last_t = -math.inf
                     self._hist = np.empty(0)
                     self._max, self._min = -math.inf, math.inf
