@@ -213,6 +213,40 @@ def test_distance_segment_needs_its_samples_and_a_moving_train():
         distance_segment(seg, ts, 40.0 - 20.0 * (ts - seg.start_s))
 
 
+def test_a_segment_from_standstill_stays_in_time_and_finite():
+    """A train starting from a stop: the speed is 0 at the segment's first sample, and the
+    distance weights (v_bar / v)^2 would be infinite there (the periodogram NaN, the window's
+    A_v with it for a whole window). It is kept in time; the pipeline's outputs go on."""
+    from beam_comfort_ros.core.distance import DISTANCE_MIN_SPEED_FRACTION, distance_segment
+    from beam_comfort_ros.core.params import Settings
+    from beam_comfort_ros.core.pipeline import ComfortPipeline
+
+    seg = _one_segment(9.8 + np.random.default_rng(7).standard_normal(800))
+    ts = seg.start_s + np.arange(-10, 60) * 0.1
+    start = np.clip(20.0 / 3.0 * (ts - seg.start_s), 0.0, 20.0)  # 0 -> 20 m/s in 3 s
+    with pytest.raises(DataError, match="a start or a stop"):
+        distance_segment(seg, ts, start)
+    # just above the limit: taken in distance, finite
+    low = DISTANCE_MIN_SPEED_FRACTION * 1.2
+    ramp = 20.0 * (low + (1 - low) * np.clip((ts - seg.start_s) / 4.0, 0.0, 1.0))
+    got, v_bar = distance_segment(seg, ts, ramp)
+    assert np.all(np.isfinite(got.psd)) and 0 < v_bar < 20.0
+    est = _estimator()
+    est.add("front", seg, 10.0, speed_samples=(ts, start))
+    assert not est.kept[0].in_distance and est.distance_counts["kept_in_time"] == 1
+    # from a stop to 20 m/s in 3 s, then on: outputs from the first window, A_v finite
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=3,
+                     speed_profile=(np.array([0.0, 3.0, 40.0]), np.array([0.0, 20.0, 20.0])))
+    p = ComfortPipeline(Settings().replace({"estimation.window_s": 20.0}))
+    p.push_speed(rec.speed_stamps_s, rec.speed_mps)
+    p.push_imu("front", rec.imu_stamps_s, rec.front_mps2)
+    p.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+    outs = p.pop_outputs()
+    assert len(outs) > 25
+    assert all(np.isfinite(o.estimate.a_v_m_rad) for o in outs)
+    assert outs[0].stamp_s - rec.imu_stamps_s[0] < 8.0
+
+
 def _estimator(**kw):
     from beam_comfort_ros.core.estimator import TrackEstimator
     from beam_comfort_ros.core.params import EstimationParams, TrackParams

@@ -54,6 +54,11 @@ LANCZOS_TAPS = 8
 #: spatial frequency smeared over +-0.5 % (a fifth of a bin of a 4 s segment at 10 Hz), 0.2
 #: m/s^2 over 4 s at 80 m/s; far above the jitter of a speed sensor at constant speed.
 DISTANCE_SPEED_CHANGE = 0.01
+#: lowest speed over a segment, as a fraction of its mean, that it is taken in distance at:
+#: the samples are weighted by (v_bar / v)^2, which grows without bound as the train comes to
+#: a stop (a segment that starts or ends at standstill); below it the segment stays in time.
+#: Trains accelerate at under 1.5 m/s^2: only a start or a stop brings a 4 s segment this low.
+DISTANCE_MIN_SPEED_FRACTION = 0.5
 
 
 def _arrays(name: str, t: ArrayLike, v: ArrayLike) -> tuple[NDArray[np.float64],
@@ -272,7 +277,8 @@ def distance_segment(segment: WelchSegment, speed_stamps_s: ArrayLike,
     Raises
     ------
     DataError
-        If the segment kept no samples, or the speed is not > 0 over it.
+        If the segment kept no samples, or the speed is not > 0 over it, or falls below
+        :data:`DISTANCE_MIN_SPEED_FRACTION` of its mean (a start or a stop).
     """
     if segment.samples is None or segment.samples.size != segment.nperseg:
         raise DataError("distance segment: the segment kept no raw samples")
@@ -291,8 +297,15 @@ def distance_segment(segment: WelchSegment, speed_stamps_s: ArrayLike,
     u = np.interp(grid, s, np.arange(n, dtype=float))
     x = np.asarray(segment.samples, dtype=float) - segment.mean
     v_at = np.interp(u / fs, trel, vs)
+    if not (np.all(np.isfinite(v_at)) and float(np.min(v_at)) >= (
+            DISTANCE_MIN_SPEED_FRACTION * v_bar)):
+        raise DataError(f"speed: falls to {float(np.min(v_at)):g} m/s over the segment, "
+                        f"below {DISTANCE_MIN_SPEED_FRACTION:g} x its mean {v_bar:g} m/s "
+                        "(a start or a stop): not taken in distance")
     equiv = _lanczos(x, u, LANCZOS_TAPS) * (v_bar / v_at) ** 2
     freq, spectra, psd, _ = segment_periodograms(equiv[None, :], fs)
+    if not np.all(np.isfinite(psd)):
+        raise DataError("distance segment: the resampled periodogram is not finite")
     return (WelchSegment(start_s=segment.start_s, end_s=segment.end_s, fs_hz=fs,
                          freq_hz=freq, psd=psd[0], spectrum=spectra[0], mean=segment.mean,
                          nperseg=n, samples=segment.samples), v_bar)
