@@ -28,6 +28,11 @@ bad-input work): in the out-of-order, duplicate and 10 x burst cases only the
 ``segments_dropped`` counts and the notes that print them were changed, by hand, in those
 three files; a full regeneration on this machine changed nothing else beyond 1e-12.
 
+With the delay speed taken per front/rear pair (each segment at its own pair's delay speed,
+not the window's), ``synth_delay_speed`` was regenerated: its A_v and speeds now follow those
+of ``synth_speed_changes`` (the same recording with the speed topic: at 36 s A_v 5.97 against
+5.95 with the topic, 4.88 before), every other case unchanged.
+
 Regenerate (only from code whose outputs are known right):
 ``.venv/bin/python test/golden_cases.py``.
 """

@@ -364,3 +364,52 @@ def test_stamps_jumping_back_restart_the_estimation():
     drops = p.drops
     assert drops["front"]["time_jump"] >= 1 and drops["rear"]["time_jump"] >= 1
     assert drops["speed"]["time_jump"] == 1
+
+
+def _outputs(rec, settings):
+    p = ComfortPipeline(settings)
+    p.push_speed(rec.speed_stamps_s, rec.speed_mps)
+    p.push_imu("front", rec.imu_stamps_s, rec.front_mps2)
+    p.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+    return p, p.pop_outputs()
+
+
+def test_delay_speed_follows_a_braking_train_segment_by_segment():
+    """speed.source = delay while braking 300 -> 150 km/h: each segment takes its own
+    front/rear pair's delay speed, so A_v follows the speed topic's (one window speed for
+    every segment read 45 % low and a speed twice the train's at the end), and the speed at
+    the stamp the train's."""
+    t = np.array([0.0, 10.0, 55.0, 70.0])
+    v = np.array([83.33, 83.33, 41.67, 41.67])
+    rec = synthesize(seconds=70.0, rate_hz=200.0, seed=21, speed_profile=(t, v))
+    _, topic = _outputs(rec, Settings().replace({"estimation.window_s": 30.0}))
+    _, delay = _outputs(rec, Settings().replace({"estimation.window_s": 30.0,
+                                                 "speed.source": "delay"}))
+    assert len(delay) == len(topic) > 50
+    for a, b in zip(topic, delay, strict=True):
+        assert a.stamp_s == b.stamp_s
+        assert b.estimate.a_v_m_rad == pytest.approx(a.estimate.a_v_m_rad, rel=0.03)
+        truth = float(np.interp(b.stamp_s - rec.imu_stamps_s[0], t, v))
+        assert b.estimate.speed_mps == pytest.approx(truth, rel=0.05)
+    braking = [b for b in delay if 20.0 < b.stamp_s - rec.imu_stamps_s[0] < 53.0]
+    assert braking and all(abs(b.estimate.speed_mps / float(np.interp(
+        b.stamp_s - rec.imu_stamps_s[0], t, v)) - 1) < 0.015 for b in braking)
+
+
+def test_delay_speed_gives_no_output_where_there_is_no_delay_to_measure():
+    """A stop, and a speed below 2 l / T (6.5 m/s with 4 s segments): no front/rear pair's
+    phase follows a delay, so no output says a speed there (one window speed published the
+    stop at 40 m/s, and 5.5 m/s as 7.9 m/s with A_v a third of the truth)."""
+    t = np.array([0.0, 20.0, 30.0, 50.0, 60.0, 90.0])
+    v = np.array([40.0, 40.0, 0.0, 0.0, 40.0, 40.0])
+    rec = synthesize(seconds=90.0, rate_hz=200.0, seed=22, speed_profile=(t, v))
+    p, outs = _outputs(rec, Settings().replace({"estimation.window_s": 20.0,
+                                                "speed.source": "delay"}))
+    t0 = rec.imu_stamps_s[0]
+    assert outs and not [o for o in outs if 32.0 < o.stamp_s - t0 < 50.0]
+    for o in outs:
+        assert o.estimate.speed_mps > 5.0
+        assert 0.85 < o.estimate.a_v_m_rad / 6e-7 < 1.2
+    slow = synthesize(seconds=40.0, rate_hz=200.0, seed=23, speed_mps=5.5)
+    p, outs = _outputs(slow, Settings().replace({"speed.source": "delay"}))
+    assert outs == [] and "2 l / T = 6.5 m/s" in (p.status().reason or "")

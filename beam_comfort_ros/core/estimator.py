@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from operator import attrgetter
@@ -795,10 +795,13 @@ class TrackEstimator:
         self._window_memo = (kept, len(kept), stamp_s, window_s, win)
         return list(win)
 
-    def usable(self, stamp_s: float, speed_override_mps: float | None = None,
+    def usable(self, stamp_s: float,
+               speed_override_mps: float | Mapping[WelchSegment, float] | None = None,
                ) -> list[tuple[str, WelchSegment, float]]:
         """``(channel, segment, speed)`` of the window's segments whose speed can be used:
         at least ``estimation.min_speed_mps`` (and > 0), at most :data:`~.params.MAX_SPEED_MPS`.
+        ``speed_override_mps``: one speed for every segment, or a speed per segment (a
+        segment missing from it has none).
         """
         kept, vmin = self._kept, self.estimation.min_speed_mps
         key: tuple[object, ...] = (len(kept), stamp_s, self.estimation.window_s, vmin,
@@ -808,13 +811,19 @@ class TrackEstimator:
             return list(memo[2])
         out = []
         for k in self.window(stamp_s):
-            v = k.speed_mps if speed_override_mps is None else speed_override_mps
+            if speed_override_mps is None:
+                v = k.speed_mps
+            elif isinstance(speed_override_mps, Mapping):
+                v = speed_override_mps.get(k.segment, math.nan)
+            else:
+                v = speed_override_mps
             if v >= vmin and 0 < v <= MAX_SPEED_MPS:  # False for NaN
                 out.append((k.channel, k.segment, v))
         self._usable_memo = (kept, key, out)
         return list(out)
 
-    def estimate(self, stamp_s: float, *, speed_override_mps: float | None = None,
+    def estimate(self, stamp_s: float, *,
+                 speed_override_mps: float | Mapping[WelchSegment, float] | None = None,
                  speed_source: str = "topic", delay_speed_mps: float = math.nan,
                  delay_coherence: float = math.nan,
                  speed_mps: float | None = None) -> TrackEstimate | NoEstimate:

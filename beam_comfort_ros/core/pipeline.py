@@ -58,7 +58,7 @@ Settings changes (:meth:`ComfortPipeline.apply_settings`)
 from __future__ import annotations
 
 import math
-from collections.abc import Collection
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol
 
@@ -69,9 +69,9 @@ from . import readiness
 from .along_line import AlongLine, AlongLineResult, speed_at_stamp
 from .car_body import CarBodyAnalysis, CarBodyOutput
 from .errors import DataError, ParameterError
-from .estimator import CHANNELS, NoEstimate, TrackEstimate, TrackEstimator
+from .estimator import CHANNELS, KeptSegment, NoEstimate, TrackEstimate, TrackEstimator
 from .params import EstimationParams, Settings, TrackParams
-from .speed_estimation import DelayCache, DelayEstimate, estimate_delay
+from .speed_estimation import DelayCache, DelayEstimate, estimate_delay, pair_segments
 from .streams import Role, StreamSpec, car_body_index, car_body_name, merge_counts, stream, streams
 from .welch import TIME_JUMP_S, StreamingWelch, WelchSegment
 
@@ -96,6 +96,13 @@ SPEED_STALE_S = 2.0
 #: a boundary t_k uses the speed samples stamped at or before t_k - this, s (>= the period of
 #: the speed source, so that a boundary never waits for the speed topic)
 SPEED_LOOKBACK_S = 0.25
+#: speed.source = delay: a front/rear pair's own delay speed is its segments' speed when the
+#: pair's cross-spectrum phase follows the delay's line (phase consistency at least this;
+#: unrelated channels reach about 0.26 at the best lag, a pair at 40 m/s and above 0.86, at
+#: 10 m/s 0.3-0.5); a segment without such a pair has no speed (not used)
+PAIR_MIN_PHASE_CONSISTENCY = 0.35
+#: speed.source = delay: the pairs the speed at the stamp is extrapolated from
+DELAY_TREND_PAIRS = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -262,6 +269,10 @@ class ComfortPipeline:
         self._reason: str | None = "no data yet"
         self._delay: DelayEstimate | None = None
         self._delay_cache: DelayCache | None = DelayCache() if self._cache else None
+        #: speed.source = delay: each front/rear pair's own delay speed (NaN: not reliable),
+        #: kept while the pair is in the window, and the segments' speeds of the last boundary
+        self._pair_speeds: dict[tuple[WelchSegment, WelchSegment], float] = {}
+        self._segment_delay_speeds: dict[WelchSegment, float] = {}
         self._model: CarBodyModel | None = None
         self._model_key: tuple[object, ...] | None = None
         self._epoch = 0
@@ -709,9 +720,57 @@ class ComfortPipeline:
         if self._settled_stamp is None:
             return math.nan
         if self._settings.speed.source == "delay":
+            near = [v for seg, v in self._segment_delay_speeds.items()
+                    if seg.start_s < b and seg.end_s > a]
+            if near:
+                return float(np.mean(near))
             d = self._delay
             return math.nan if d is None else float(d.speed_mps)
         return self._span_speed(a, b, self._settled_stamp)
+
+    def _delay_speed_at(self, t_k: float, latest: float) -> float:
+        """``speed.source = delay``: the speed at the stamp ``t_k``, the line through the
+        reliable pair speeds of the last :data:`DELAY_TREND_PAIRS` pairs (at their segments'
+        middles) taken to ``t_k``: a segment's middle lies half a segment before the stamp,
+        2 s of braking at 1 m/s^2. ``latest`` (the most recent segment's speed) with fewer."""
+        recent = sorted(((0.5 * (f.start_s + f.end_s), v) for (f, _), v in
+                         self._pair_speeds.items() if math.isfinite(v)))[-DELAY_TREND_PAIRS:]
+        # consecutive pairs only (not one from before a stop)
+        reach = 1.5 * (DELAY_TREND_PAIRS - 1) * self._settings.estimation.hop_s
+        recent = [(m, v) for m, v in recent if recent[-1][0] - m <= reach]
+        if len(recent) < 2:
+            return latest
+        t = np.array([m for m, _ in recent])
+        v = np.array([x for _, x in recent])
+        if float(t[-1] - t[0]) <= 0:
+            return latest
+        slope, at = np.polyfit(t - t[-1], v, 1)
+        return float(at + slope * (t_k - t[-1]))
+
+    def _delay_speeds(self, win: Sequence[KeptSegment], band: tuple[float, float],
+                      ) -> dict[WelchSegment, float]:
+        """``speed.source = delay``: the speed of each segment of the window from the delay
+        of its own front/rear pair, so that a train braking or accelerating over the window
+        has each segment at its own speed; a segment without a pair whose phase follows its
+        delay (:data:`PAIR_MIN_PHASE_CONSISTENCY`: a standstill, a speed below the method's
+        2 l / T, noise) has none, and is not used."""
+        length = self._settings.car.length_m
+        known = self._pair_speeds
+        pairs: dict[tuple[WelchSegment, WelchSegment], float] = {}
+        out: dict[WelchSegment, float] = {}
+        for pair in pair_segments([k.segment for k in win if k.channel == "front"],
+                                  [k.segment for k in win if k.channel == "rear"]):
+            v = known.get(pair)
+            if v is None:
+                one = estimate_delay([pair[0]], [pair[1]], length, band)
+                v = (one.speed_mps if one is not None and math.isfinite(one.speed_mps)
+                     and one.phase_consistency >= PAIR_MIN_PHASE_CONSISTENCY else math.nan)
+            pairs[pair] = v
+            if math.isfinite(v):
+                out[pair[0]] = out[pair[1]] = v
+        self._pair_speeds = pairs
+        self._segment_delay_speeds = out
+        return out
 
     def _span_speed(self, a: float, b: float, t_k: float) -> float:
         s = self._settings.speed
@@ -762,7 +821,7 @@ class ComfortPipeline:
         d = self._delay
         d_speed = d.speed_mps if d is not None else math.nan
         d_coh = d.coherence if d is not None else math.nan
-        override: float | None = None
+        override: dict[WelchSegment, float] | None = None
         src = settings.speed.source
         if src == "topic":
             usable, usable_v = self._speed_samples(t_k)
@@ -780,14 +839,29 @@ class ComfortPipeline:
             if d is None or not math.isfinite(d.speed_mps):
                 self._fail("no front/rear segment pairs for the delay speed")
                 return
-            override = d.speed_mps
-            self._along.add_speed([t_k], [d.speed_mps])
+            by_segment = self._delay_speeds(win, band)
+            newest = max(self._pair_speeds, key=lambda p: p[0].end_s, default=None)
+            if newest is None or not math.isfinite(self._pair_speeds[newest]):
+                # no delay: the train stands or runs below 2 l / T; the distance counts it
+                # as standing (rather than running on at the last speed through a stop)
+                self._along.add_speed([t_k], [0.0])
+                limit = 2.0 * settings.car.length_m / settings.estimation.segment_s
+                self._fail("delay speed: the most recent front/rear pair's phase does not "
+                           f"follow a delay (phase consistency < {PAIR_MIN_PHASE_CONSISTENCY:g}"
+                           f": a standstill, a speed below 2 l / T = {limit:.3g} m/s, or "
+                           "noise)")
+                return
+            override = by_segment
+            v_delay = self._delay_speed_at(t_k, self._pair_speeds[newest])
+            self._along.add_speed([t_k], [v_delay])
         else:
             self._along.add_speed([t_k], [settings.speed.fixed_mps])
         if src == "topic":
             v_stamp = speed_at_stamp(usable, usable_v, t_k)
+        elif src == "delay":
+            v_stamp = v_delay
         else:
-            v_stamp = float(override if override is not None else settings.speed.fixed_mps)
+            v_stamp = float(settings.speed.fixed_mps)
         est = self._estimator.estimate(t_k, speed_override_mps=override, speed_source=src,
                                        delay_speed_mps=d_speed, delay_coherence=d_coh,
                                        speed_mps=v_stamp)

@@ -53,6 +53,11 @@ class DelayEstimate:
         Standard deviation of ``speed_mps``, m/s.
     pairs : int
         Number of front/rear segment pairs averaged.
+    phase_consistency : float
+        ``|mean over the band of exp(i (phase(G) + 2 pi f delay))|``: 1 when the
+        cross-spectrum's phase is the line of the delay at every bin, about 0.2 for unrelated
+        channels (the largest over the lags searched). Unlike ``coherence``, it means
+        something for a single pair (whose coherence is 1 by construction).
     """
 
     delay_s: float
@@ -61,6 +66,7 @@ class DelayEstimate:
     delay_std_s: float
     speed_std_mps: float
     pairs: int
+    phase_consistency: float = math.nan
 
 
 def pair_segments(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
@@ -279,8 +285,13 @@ def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
         tau += float(-(wfb * resid).sum() / (2 * np.pi * den))
     var_tau = 1.0 / (4 * np.pi ** 2 * 2 * n * den)
     std = math.sqrt(var_tau) if math.isfinite(var_tau) else math.inf
+    turned = g_band * np.exp(1j * two_pi_fb * tau)
+    size = np.abs(turned)
+    consistency = float(np.abs(np.mean(np.divide(turned, size, out=np.zeros_like(turned),
+                                                 where=size > 0))))
     if tau == 0:
-        return DelayEstimate(tau, math.inf, float(np.mean(cb)), std, math.inf, n)
+        return DelayEstimate(tau, math.inf, float(np.mean(cb)), std, math.inf, n, consistency)
     speed = car_length_m / abs(tau)
     return DelayEstimate(delay_s=tau, speed_mps=speed, coherence=float(coh_band.mean()),
-                         delay_std_s=std, speed_std_mps=speed * std / abs(tau), pairs=n)
+                         delay_std_s=std, speed_std_mps=speed * std / abs(tau), pairs=n,
+                         phase_consistency=consistency)
