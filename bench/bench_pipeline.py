@@ -148,8 +148,8 @@ def main() -> int:
     worst = max(worst, _worst_difference(dref, dnew))
     lines += [
         "",
-        f"With `speed.source: delay` (one speed for the whole window, new at every output, so "
-        f"the per-segment terms are recomputed at every output, batched per geometry): "
+        f"With `speed.source: delay` (each segment at its own front/rear pair's delay speed, "
+        f"found once per pair; the window's delay over all pairs as well, the cross-check): "
         f"reference {dref_pop / len(dref) * 1e3:.2f} ms, cached "
         f"{dnew_pop / len(dnew) * 1e3:.2f} ms per output.",
         "",
