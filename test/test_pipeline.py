@@ -4,6 +4,7 @@ drops and status."""
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -413,3 +414,26 @@ def test_delay_speed_gives_no_output_where_there_is_no_delay_to_measure():
     slow = synthesize(seconds=40.0, rate_hz=200.0, seed=23, speed_mps=5.5)
     p, outs = _outputs(slow, Settings().replace({"speed.source": "delay"}))
     assert outs == [] and "2 l / T = 6.5 m/s" in (p.status().reason or "")
+
+
+def test_a_low_sample_rate_clips_the_headline_and_sigma_band_as_the_a_v_fit():
+    """50 Hz journal boxes: the A_v fit uses 1-20 Hz (0.4 x the rate), and so must the
+    headline's spectrum, the delay and sigma_D1. The headline used the bins up to 25 Hz,
+    where the recording holds only noise: 24 % low at 3.25 m with its interval off the
+    truth at 6 of 9 positions, and sigma_D1 published where 3 m (27.8 Hz at 300 km/h) is
+    beyond the band."""
+    from beam_comfort_ros.core.model import CarBodyModel
+    from beam_comfort_ros.core.spectra import OreSpectrum
+
+    s = Settings()
+    model = CarBodyModel(s.car, s.suspension, s.structure, s.comfort.positions_m, 30.0)
+    rec = synthesize(seconds=80.0, rate_hz=50.0, seed=1)
+    _, outs = _outputs(rec, s)
+    last = outs[-1]
+    truth = np.asarray(model.comfort_index(last.estimate.speed_mps,
+                                           OreSpectrum()).comfort_index)
+    lo, hi = (np.asarray(b) for b in last.comfort_index_ci95)
+    np.testing.assert_allclose(last.comfort_index, truth, rtol=0.04)
+    assert np.all((lo <= truth) & (truth <= hi))
+    assert math.isnan(last.sigma_d1_mm)
+    assert any("20 Hz" in n for n in last.along.quality.notes)

@@ -67,6 +67,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import readiness
 from .along_line import AlongLine, AlongLineResult, speed_at_stamp
+from .band import usable_band
 from .car_body import CarBodyAnalysis, CarBodyOutput
 from .errors import DataError, ParameterError
 from .estimator import CHANNELS, KeptSegment, NoEstimate, TrackEstimate, TrackEstimator
@@ -815,6 +816,12 @@ class ComfortPipeline:
         self._settled_stamp = t_k
         win = self._estimator.window(t_k)
         band = (float(settings.estimation.band_hz[0]), float(settings.estimation.band_hz[1]))
+        if win:
+            # the band the recording supports (the A_v fit clips it by the same rule): the
+            # delay, the headline's cells and sigma must not read the bins above it either
+            clipped = usable_band(band, min(k.segment.fs_hz for k in win)).band_hz
+            if clipped is not None:
+                band = clipped
         self._delay = estimate_delay([k.segment for k in win if k.channel == "front"],
                                      [k.segment for k in win if k.channel == "rear"],
                                      settings.car.length_m, band, cache=self._delay_cache)
