@@ -88,3 +88,20 @@ def test_demo_car_body_part_prints_measured_beside_predicted(tmp_path, capsys) -
     measured, configured, identified = (float(v) for v in rows[0][1:4])
     assert abs(identified / measured - 1) < 0.06 < abs(configured / measured - 1)
     assert "identified structure.first_bending_frequency_hz = 10.5" in text
+
+
+def test_a_low_car_body_rate_compares_both_c_i_over_what_was_measured(tmp_path) -> None:
+    """Car-body accelerometers at 50 Hz measure up to 20 Hz (0.4 x the rate): the measured
+    c_I was summed to comfort.f_max_hz = 30 Hz and the prediction too, so the synthetic car,
+    exactly the model, read 1.22 predicted/measured and raised the mismatch alarm. Both are
+    now taken to 20 Hz, and the notes say so, and why N_MV is not measured."""
+    bag = tmp_path / "bag"
+    assert main(["synth", str(bag), "--seconds", "40", "--rate-hz", "50",
+                 "--body-positions", "0,6.5,13", "--seed", "1"]) == 0
+    s = _replay(bag, tmp_path / "out", "car_body.positions_m=[0.0,6.5,13.0]")
+    ratio = s["final"]["validation_ratio"]
+    assert all(abs(r - 1.0) < 0.1 for r in ratio), ratio
+    notes = " | ".join(s["notes"])
+    assert "predicted/measured c_I beyond" not in notes
+    assert "car-body c_I measured and predicted up to 20 Hz" in notes
+    assert notes.count("not measured: a digital weighting needs a sample rate above") == 3

@@ -91,6 +91,7 @@ def notes(car_body: Any, tolerance: float) -> list[str]:
            if math.isfinite(float(r)) and abs(float(r) - 1.0) > tolerance]
     if far:
         out.append(f"predicted/measured c_I beyond 1 +- {tolerance:g} at " + ", ".join(far))
+    out.extend(getattr(car_body, "notes", ()))
     ident = car_body.identification
     if ident is not None:
         for v in ident.values:

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .band import USABLE_FRACTION
 from .body_comfort import (
     BLOCK_S,
     BlockRms,
@@ -93,6 +94,12 @@ class CarBodyOutput:
         Welch segments of each measured c_I.
     identification : Identification or None
         The latest finished fit.
+    comfort_band_hz : float
+        Upper end of both c_I, measured and predicted, Hz: ``comfort.f_max_hz``, or
+        :data:`~.band.USABLE_FRACTION` of the car-body sample rate when that is lower (what
+        the accelerometers measured: the two c_I compared over the same band).
+    notes : tuple of str
+        What limits the comparison (a band cut by the sample rate, an N_MV not measured).
     """
 
     stamp_s: float
@@ -104,6 +111,8 @@ class CarBodyOutput:
     n_mv_blocks: NDArray[np.int64]
     segments: NDArray[np.int64]
     identification: Identification | None = None
+    comfort_band_hz: float = math.nan
+    notes: tuple[str, ...] = ()
 
     @property
     def ratio(self) -> NDArray[np.float64]:
@@ -308,15 +317,29 @@ class CarBodyAnalysis:
         ci = np.full(n, math.nan)
         nseg = np.zeros(n, dtype=np.int64)
         lo = t_k - s.estimation.window_s
+        windows = []
         for i in range(n):
             segs = [g for g in self._psd[i] if lo <= g.start_s and g.end_s <= t_k]
             self._psd[i] = [g for g in self._psd[i] if g.start_s >= lo]
+            windows.append(segs)
+        # one band for every position and for the prediction: what the accelerometers
+        # measured (above 0.4 fs an IMU's anti-alias filter takes the signal away)
+        rates = [segs[-1].fs_hz for segs in windows if segs]
+        top = min([s.comfort.f_max_hz] + [USABLE_FRACTION * r for r in rates])
+        notes = []
+        if top < s.comfort.f_max_hz:
+            notes.append(f"car-body c_I measured and predicted up to {top:g} Hz "
+                         f"({USABLE_FRACTION:g} x the car-body sample rate), not "
+                         f"comfort.f_max_hz={s.comfort.f_max_hz:g} Hz")
+        for i, segs in enumerate(windows):
             if segs:
                 ref = segs[-1]
                 same = [g for g in segs if g.nperseg == ref.nperseg and g.fs_hz == ref.fs_hz]
                 psd = np.mean([g.psd for g in same], axis=0)
-                ci[i] = measured_comfort_index(ref.freq_hz, psd, s.comfort.f_max_hz)
+                ci[i] = measured_comfort_index(ref.freq_hz, psd, top)
                 nseg[i] = len(same)
+        for i, why in sorted(self.n_mv_unavailable.items()):
+            notes.append(f"N_MV at {self.positions_m[i]:g} m not measured: {why}")
         nmv = np.full(n, math.nan)
         blocks = np.zeros(n, dtype=np.int64)
         for i, b in enumerate(self._blocks):
@@ -325,13 +348,13 @@ class CarBodyAnalysis:
         pred_ci = np.full(n, math.nan)
         pred_nmv = np.full(n, math.nan)
         if car is not None and spatial_psd is not None and math.isfinite(speed_mps):
-            pred_ci, pred_nmv = self._predict(car, speed_mps, spatial_psd, blocks)
+            pred_ci, pred_nmv = self._predict(car, speed_mps, spatial_psd, blocks, top)
         t0, c0 = self._clock(), self._cpu_clock()
         self._identify(t_k)
         self.identify_seconds.append(self._clock() - t0)
         self.identify_cpu_seconds.append(self._cpu_clock() - c0)
         return CarBodyOutput(t_k, np.asarray(self.positions_m, dtype=float), ci, pred_ci, nmv,
-                             pred_nmv, blocks, nseg, self.identification)
+                             pred_nmv, blocks, nseg, self.identification, top, tuple(notes))
 
     def n_mv_band_hz(self) -> float:
         """Upper end of the predicted N_MV's integral: W_b's 100 Hz band limit, or 45 % of
@@ -341,10 +364,13 @@ class CarBodyAnalysis:
 
     def _predict(self, car: Settings, v: float,
                  spatial_psd: Callable[[NDArray[np.float64]], NDArray[np.float64]],
-                 blocks: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+                 blocks: NDArray[np.int64], top_hz: float,
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         from .model import model_for
 
-        comfort = model_for(car, self.positions_m)
+        # c_I up to ``top_hz``, the band the measured one covers
+        comfort = model_for(car if top_hz >= car.comfort.f_max_hz else
+                            car.replace({"comfort.f_max_hz": top_hz}), self.positions_m)
         ci = np.asarray(comfort.comfort_index(v, spatial_psd).comfort_index, dtype=float)
         wide = model_for(car.replace({"comfort.f_max_hz": self.n_mv_band_hz()}),
                          self.positions_m)
