@@ -31,7 +31,7 @@ FAST = settings(max_examples=150, deadline=None,
 
 #: names a failed cross-parameter check may blame when one of the group is given
 RELATED = (
-    {"estimation.window_s", "estimation.segment_s"},
+    {"estimation.window_s", "estimation.segment_s", "estimation.overlap"},
     {"track.omega_c_rad_m", "track.omega_r_rad_m"},
     {"comfort.positions_m", "car.length_m"},
     {"structure.rigid", "structure.flexible_modes"},

@@ -630,13 +630,12 @@ def spectrum_json(output: Any) -> dict[str, Any]:
 
 def no_output_note(settings: Any, reason: str | None) -> str:
     """Why a replay gave no output: the pipeline's last reason and what an estimate needs
-    (:data:`~beam_comfort_ros.core.estimator.MIN_SEGMENTS` Welch segments of the two journal
+    (:data:`~beam_comfort_ros.core.params.MIN_SEGMENTS` Welch segments of the two journal
     boxes together, each with a usable speed)."""
-    from ..core.estimator import MIN_SEGMENTS
+    from ..core.params import MIN_SEGMENTS
 
     est = settings.estimation
-    per_box = math.ceil(MIN_SEGMENTS / 2)
-    need_s = est.segment_s + (per_box - 1) * est.hop_s
+    need_s = est.min_data_s
     period = settings.publish_period_s
     text = (f"no output: an estimate needs {MIN_SEGMENTS} Welch segments of the two journal "
             f"boxes together with a usable speed (estimation.segment_s={est.segment_s:g} s, "

@@ -69,7 +69,7 @@ from .band import usable_band
 from .chi2 import chi2_quantile
 from .distance import DISTANCE_SPEED_CHANGE, distance_segment, speed_range
 from .errors import DataError, ParameterError
-from .params import MAX_SPEED_MPS, EstimationParams, TrackParams
+from .params import MAX_SPEED_MPS, MIN_SEGMENTS, EstimationParams, TrackParams
 from .streams import names, streams_of_kind
 from .track_spectrum import OMEGA_C_RAD_M, OMEGA_R_RAD_M, ore_shape
 from .welch import WelchSegment, band_mask
@@ -81,8 +81,6 @@ _EDGES = np.sqrt(OMEGA_GRID_RAD_M[1:] * OMEGA_GRID_RAD_M[:-1])
 _EDGES = np.concatenate(([OMEGA_GRID_RAD_M[0] ** 2 / _EDGES[0]], _EDGES,
                          [OMEGA_GRID_RAD_M[-1] ** 2 / _EDGES[-1]]))
 
-#: fewest segments that make an estimate
-MIN_SEGMENTS = 3
 #: the journal-box streams (:mod:`.streams`)
 CHANNELS: tuple[str, ...] = names(streams_of_kind("journal_box"))
 

@@ -342,6 +342,10 @@ class ComfortParams(_Group):
     n_mv_window_s: float = _default("comfort.n_mv_window_s")
 
 
+#: fewest Welch segments, of the two journal boxes together, that make an estimate
+MIN_SEGMENTS = 3
+
+
 @dataclass(frozen=True)
 class EstimationParams(_Group):
     """Streaming Welch estimation and A_v fit."""
@@ -355,10 +359,13 @@ class EstimationParams(_Group):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.window_s < self.segment_s:
+        if self.window_s < self.min_data_s:
+            # a shorter window could never hold the segments an estimate needs
             raise ParameterError(
                 "estimation.window_s", self.window_s,
-                f"must be at least estimation.segment_s={self.segment_s:g} s",
+                f"must be at least {self.min_data_s:g} s: an estimate needs {MIN_SEGMENTS} "
+                f"segments of the two journal boxes together, {self.segments_per_box} of one "
+                f"box (estimation.segment_s={self.segment_s:g} s, one every {self.hop_s:g} s)",
             )
         if self.band_hz[0] >= self.band_hz[1]:
             raise ParameterError(
@@ -369,6 +376,16 @@ class EstimationParams(_Group):
     def hop_s(self) -> float:
         """Time between the starts of consecutive segments."""
         return self.segment_s * (1.0 - self.overlap)
+
+    @property
+    def segments_per_box(self) -> int:
+        """Segments one journal box must give for :data:`MIN_SEGMENTS` of the two."""
+        return math.ceil(MIN_SEGMENTS / 2)
+
+    @property
+    def min_data_s(self) -> float:
+        """The data (of both boxes) that holds :attr:`segments_per_box` segments, s."""
+        return self.segment_s + (self.segments_per_box - 1) * self.hop_s
 
 
 @dataclass(frozen=True)
