@@ -109,7 +109,7 @@ BAD_VALUES = [
     ("estimation.band_hz", [30.0, 1.0], "low edge must be below"),
     ("comfort.positions_m", [0.0, -1.0], ">= 0"),                 # element range
     ("comfort.positions_m", [0.0, 13.5], "outside the car"),      # cross: beyond car length
-    ("estimation.window_s", 3.0, "at least estimation.segment_s"),  # window < segment
+    ("estimation.window_s", 3.0, "must be at least 6 s"),  # window < segment + hop
     ("track.omega_r_rad_m", 0.9, "below track.omega_c_rad_m"),    # omega_r >= omega_c
     ("structure.flexible_modes", 0, "at least one bending mode"),  # zero modes, flexible car
     ("estimation.segment_s", 2.0, "read-only"),                   # read only
