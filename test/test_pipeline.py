@@ -437,3 +437,46 @@ def test_a_low_sample_rate_clips_the_headline_and_sigma_band_as_the_a_v_fit():
     assert np.all((lo <= truth) & (truth <= hi))
     assert math.isnan(last.sigma_d1_mm)
     assert any("20 Hz" in n for n in last.along.quality.notes)
+
+
+@pytest.mark.parametrize("stream", ["front", "speed"])
+@pytest.mark.parametrize(("first", "count", "how"), [
+    (0.40, 1, 1e7),     # one stamp ~4 months ahead (the node looped over every boundary)
+    (0.40, 1, 3.0),     # one stamp 3 s ahead (a jump back after it restarted the time line)
+    (0.40, 0.05, 3.0),  # 5 % of the stream 3 s ahead (stamp nanoseconds overflowed)
+    (0.40, 0.05, 0.0),  # stamps of 0 s (epoch 0: boundaries from 1970 on)
+])
+@pytest.mark.parametrize("one_stream_after_another", [False, True])
+def test_a_stretch_of_bad_stamps_loses_only_itself(stream, first, count, how,
+                                                   one_stream_after_another):
+    """Bad stamps in one stream, ahead of it or at 0 s, then good ones again: that stream
+    drops the stretch, every other stream and the outputs go on (before: all outputs lost,
+    or the node looping over 1e7 boundaries), in whatever order the streams arrive."""
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=24)
+    ref = _outputs(rec, Settings().replace(FAST))[1]
+    t = {"front": rec.imu_stamps_s.copy(), "speed": rec.speed_stamps_s.copy()}[stream]
+    a = int(first * t.size)
+    b = a + max(1, int(count * t.size)) if count < 1 else a + int(count)
+    t[a:b] = t[a:b] + how if how else 0.0
+    p = ComfortPipeline(Settings().replace(FAST))
+    front = t if stream == "front" else rec.imu_stamps_s
+    speed = t if stream == "speed" else rec.speed_stamps_s
+    if one_stream_after_another:
+        p.push_imu("front", front, rec.front_mps2)
+        p.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+        p.push_speed(speed, rec.speed_mps)
+        outs = p.pop_outputs()
+    else:
+        outs = []
+        n = rec.imu_stamps_s.size
+        for i in range(0, n, 200):
+            s0, s1 = rec.imu_stamps_s[i], rec.imu_stamps_s[min(i + 199, n - 1)]
+            k = (rec.speed_stamps_s >= s0) & (rec.speed_stamps_s <= s1)
+            p.push_speed(speed[k], rec.speed_mps[k])
+            p.push_imu("front", front[i:i + 200], rec.front_mps2[i:i + 200])
+            p.push_imu("rear", rec.imu_stamps_s[i:i + 200], rec.rear_mps2[i:i + 200])
+            outs += p.pop_outputs()
+    assert len(outs) >= len(ref) - 8, (len(outs), len(ref), p.drops)
+    assert outs[-1].stamp_s == ref[-1].stamp_s
+    assert all(o.stamp_s >= ref[0].stamp_s for o in outs)
+    assert "time_jump" not in p.drops["rear"]

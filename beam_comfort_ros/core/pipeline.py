@@ -257,6 +257,8 @@ class ComfortPipeline:
         self._speed_last_t = -math.inf
         #: a last speed sample more than TIME_JUMP_S behind, held for the next one to decide
         self._speed_suspect: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        #: the last speed stamp before the latest jump ahead of more than TIME_JUMP_S
+        self._speed_ahead_from = math.inf
         self._speed_received = 0
         self._speed_drops: dict[str, int] = {}
         self._seg_drops: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
@@ -339,19 +341,38 @@ class ComfortPipeline:
             raise ParameterError("channel", channel, f"must be one of {list(CHANNELS)}")
         w = self._welch[channel]
         restarts = w.restarts
+        before = w.last_stamp_s
         segs = w.push(stamps_s, accel_z_mps2)
         if w.restarts > restarts:
-            # stamps jumped back: only what follows the jump belongs to the new time line
             last = w.last_stamp_s if w.last_stamp_s is not None else -math.inf
-            segs = [g for g in segs if g.end_s <= last]
-            self._pending[channel] = []
-            self._restart_stream(channel, stamps_s)
+            if self._stream_epoch[channel] == self._epoch and w.last_jump_returned:
+                # back to where it was before a stretch stamped ahead (StreamingWelch.
+                # last_jump_returned): the same time line; the stretch's segments are not used
+                ahead = [g for g in self._pending[channel] + segs if g.end_s > last]
+                for _ in ahead:
+                    self._count_seg(channel, "time_jump")
+                self._pending[channel] = [g for g in self._pending[channel] if g.end_s <= last]
+                segs = [g for g in segs if g.end_s <= last]
+            else:
+                # stamps jumped back: only what follows the jump belongs to the new time line
+                segs = [g for g in segs if g.end_s <= last]
+                self._pending[channel] = []
+                self._restart_stream(channel, stamps_s)
         elif self._stream_epoch[channel] < self._epoch:
             # this stream has not jumped back yet: its data belong to the old time line
             for _ in segs:
                 self._count_seg(channel, "time_jump")
             return
-        self._note_first(stamps_s)
+        if w.restarts > restarts:
+            self._note_first(stamps_s)
+        else:
+            # not the stamps far behind the stream (out of place, e.g. zeros): they would
+            # put the first boundary at the epoch
+            t = np.asarray(stamps_s, dtype=np.float64).ravel()
+            lead = np.maximum.accumulate(np.concatenate((
+                [before if before is not None else -math.inf], np.where(np.isfinite(t), t,
+                                                                       -math.inf))))[:-1]
+            self._note_first(t[~(t < lead - TIME_JUMP_S)])
         self._along.note_box_stamps(stamps_s)
         self._pending[channel].extend(segs)
         if channel == "front" and self._car_body is not None:
@@ -398,6 +419,24 @@ class ComfortPipeline:
         the ones before it starts a new time line when the next one is behind as well; one
         followed by a stamp on the old line was out of place (an ``out_of_order`` drop)."""
         fin = np.isfinite(t)
+        # far ahead of the samples before it and not followed by a later one: out of place
+        # (dropped as out_of_order; kept, it would make every sample after it look late)
+        with np.errstate(invalid="ignore"):
+            ahead = np.flatnonzero(fin & (t > self._speed_prev_t(t) + TIME_JUMP_S)).tolist()
+        if ahead and ahead[-1] + 1 == t.size:
+            i = ahead.pop()
+            self._speed_suspect = (t[i:], v[i:])  # the next sample decides
+            t, v, fin = t[:i], v[:i], fin[:i]
+        out = [i for i in ahead if not t[i + 1] > t[i]]
+        real = [i for i in ahead if i not in out]
+        if real:  # a pause (or a stretch stamped ahead): where it began
+            prev = self._speed_prev_t(t)
+            self._speed_ahead_from = float(prev[real[-1]])
+        if out:
+            self._count_speed("out_of_order", len(out))
+            keep = np.ones(t.size, dtype=bool)
+            keep[out] = False
+            t, v, fin = t[keep], v[keep], fin[keep]
         run_max = np.maximum.accumulate(np.concatenate(([self._speed_last_t],
                                                         np.where(fin, t, -np.inf))))[:-1]
         for i in np.flatnonzero(fin & (t < run_max - TIME_JUMP_S)).tolist():
@@ -405,8 +444,21 @@ class ComfortPipeline:
                 self._speed_suspect = (t[i:], v[i:])
                 t, v = t[:i], v[:i]
                 break
-            if not t[i + 1] < run_max[i] - TIME_JUMP_S:
+            if not t[i] < t[i + 1] < run_max[i] - TIME_JUMP_S:
                 continue  # out of place: counted as out_of_order below
+            returned = t[i] >= self._speed_ahead_from
+            self._speed_ahead_from = math.inf
+            if self._stream_epoch["speed"] == self._epoch and returned:
+                # back to where it was before a stretch stamped ahead: the same time line;
+                # the samples of the stretch are dropped
+                self._push_speed_samples(t[:i], v[:i])
+                keep = self._speed_t < t[i]
+                self._count_speed("time_jump", int(np.count_nonzero(~keep)))
+                self._speed_t, self._speed_v = self._speed_t[keep], self._speed_v[keep]
+                self._speed_last_t = (float(self._speed_t[-1]) if self._speed_t.size
+                                      else -math.inf)
+                self._push_speed_stamped(t[i:], v[i:])
+                return
             self._push_speed_samples(t[:i], v[:i])
             self._count_speed("time_jump", 1)
             self._speed_t = np.empty(0)
@@ -419,6 +471,12 @@ class ComfortPipeline:
             self._count_speed("time_jump", int(t.size))
             return
         self._push_speed_samples(t, v)
+
+    def _speed_prev_t(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The stamp before each of ``t`` (the last accepted one for the first; NaN where
+        there is none)."""
+        prev = np.concatenate(([self._speed_last_t], t[:-1]))
+        return np.where(np.isfinite(prev), prev, np.nan)
 
     def _push_speed_samples(self, t: NDArray[np.float64], v: NDArray[np.float64]) -> None:
         if t.size == 0:
@@ -437,7 +495,7 @@ class ComfortPipeline:
         self._count_speed("duplicate", int(np.sum(dup)))
         self._count_speed("out_of_order", int(np.sum(late)))
         good = ~(dup | late)
-        self._note_first(tt)
+        self._note_first(tt[good])
         if np.any(good):
             self._speed_t = np.concatenate((self._speed_t, tt[good]))
             self._speed_v = np.concatenate((self._speed_v, vv[good]))

@@ -324,6 +324,11 @@ class StreamingWelch:
         self._suspect: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         #: start of the last segment in progress counted as dropped (:meth:`_break`)
         self._drop_mark = -math.inf
+        #: the last stamp before the latest jump ahead of more than TIME_JUMP_S (a pause, or a
+        #: stretch stamped ahead), and whether the latest jump back returned to it or beyond
+        #: (the stream came back from a stretch ahead: no new time line)
+        self._ahead_from = -math.inf
+        self.last_jump_returned = False
 
     # -- public --------------------------------------------------------------------------
     @property
@@ -451,9 +456,13 @@ class StreamingWelch:
                     self._suspect = (t[event:], x[event:])  # the next sample decides
                     return
                 if math.isfinite(ti) and ti < self._last_t - TIME_JUMP_S and (
-                        t[event + 1] < self._last_t - TIME_JUMP_S):
-                    # the next sample is behind as well: a new time line (a recording played
-                    # again, a clock reset); one that is not was a sample out of place
+                        ti < t[event + 1] < self._last_t - TIME_JUMP_S):
+                    # the next sample is behind as well, and after this one: a new time line
+                    # (a recording played again, a clock reset); one that is not was a sample
+                    # out of place (a run of equal bad stamps, zeros, confirms nothing)
+                    self.last_jump_returned = (math.isfinite(self._ahead_from)
+                                               and ti >= self._ahead_from)
+                    self._ahead_from = -math.inf
                     self._break("time_jump")
                     self.restarts += 1
                     self._drop_mark = -math.inf  # the new time line starts its own count
@@ -470,7 +479,20 @@ class StreamingWelch:
                     reason = "out_of_order"
                 self._break(reason)
                 self.samples_discarded += 1
+            elif kind == "gap" and d[event] > TIME_JUMP_S and (
+                    event + 1 == t.size or not t[event + 1] > t[event]):
+                # far ahead of the stream: a pause, or a sample out of place; the next sample
+                # decides (after it: a pause; else the sample was out of place, and dropped
+                # like one behind)
+                if event + 1 == t.size:
+                    self._suspect = (t[event:], x[event:])
+                    return
+                self._gap_streak_mark = -1
+                self._break("out_of_order")
+                self.samples_discarded += 1
             elif kind == "gap":
+                if d[event] > TIME_JUMP_S:
+                    self._ahead_from = self._last_t
                 in_streak = self._gap_streak_mark == self.samples_used
                 dropped = self._break("gap")
                 if not in_streak:  # a gap after good samples opens a streak
