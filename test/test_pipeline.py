@@ -480,3 +480,24 @@ def test_a_stretch_of_bad_stamps_loses_only_itself(stream, first, count, how,
     assert outs[-1].stamp_s == ref[-1].stamp_s
     assert all(o.stamp_s >= ref[0].stamp_s for o in outs)
     assert "time_jump" not in p.drops["rear"]
+
+
+@pytest.mark.parametrize("bad", [300.0, 1e30])
+def test_speed_samples_no_train_reaches_are_dropped_one_by_one(bad):
+    """2 s of speed at 300 m/s or 1e30 m/s (above MAX_SPEED_MPS): dropped and counted as
+    high_speed like NaN or negative samples. Kept, they were the speed at the stamp (1e30:
+    c_I 0 'very comfortable'; 300: 356 m/s, then 15 m/s by the trend, A_v halved) and the
+    distance (2e30 m to the end)."""
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=25)
+    v = rec.speed_mps.copy()
+    k = (rec.speed_stamps_s - rec.speed_stamps_s[0] > 12.0) & (
+        rec.speed_stamps_s - rec.speed_stamps_s[0] <= 14.0)
+    v[k] = bad
+    clean = _outputs(rec, Settings().replace(FAST))[1]
+    p, outs = _outputs(dataclasses.replace(rec, speed_mps=v), Settings().replace(FAST))
+    assert p.drops["speed"] == {"high_speed": int(k.sum())}
+    assert len(outs) == len(clean)
+    for a, b in zip(clean, outs, strict=True):
+        assert b.estimate.speed_mps == pytest.approx(a.estimate.speed_mps, rel=0.02)
+        assert b.estimate.a_v_m_rad == pytest.approx(a.estimate.a_v_m_rad, rel=0.05)
+        assert b.distance_m == pytest.approx(a.distance_m, rel=0.01)

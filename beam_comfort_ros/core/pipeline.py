@@ -71,7 +71,7 @@ from .band import usable_band
 from .car_body import CarBodyAnalysis, CarBodyOutput
 from .errors import DataError, ParameterError
 from .estimator import CHANNELS, KeptSegment, NoEstimate, TrackEstimate, TrackEstimator
-from .params import EstimationParams, Settings, TrackParams
+from .params import MAX_SPEED_MPS, EstimationParams, Settings, TrackParams
 from .speed_estimation import DelayCache, DelayEstimate, estimate_delay, pair_segments
 from .streams import Role, StreamSpec, car_body_index, car_body_name, merge_counts, stream, streams
 from .welch import TIME_JUMP_S, StreamingWelch, WelchSegment
@@ -482,8 +482,11 @@ class ComfortPipeline:
         if t.size == 0:
             return
         ok = np.ones(t.size, dtype=bool)
+        # (above MAX_SPEED_MPS, 720 km/h: no train, a corrupt sample; kept, it would be the
+        # speed at the stamp and the distance's)
         for reason, mask in (("bad_stamp", ~np.isfinite(t)), ("nan", np.isnan(v)),
-                             ("inf", np.isinf(v)), ("negative", v < 0)):
+                             ("inf", np.isinf(v)), ("negative", v < 0),
+                             ("high_speed", v > MAX_SPEED_MPS)):
             mask = mask & ok
             self._count_speed(reason, int(np.sum(mask)))
             ok &= ~mask
