@@ -186,3 +186,19 @@ def test_record_stopped_by_sigterm_exits_0(tmp_path: Path, children, domain_id: 
     assert rec.stop(signal.SIGTERM) == 0, rec.stderr
     assert (tmp_path / "rec" / "metadata.yaml").exists()  # closed cleanly
     assert "Traceback" not in rec.stderr
+
+
+def test_a_tool_session_gives_rcl_no_command_line(domain_id: int, monkeypatch) -> None:
+    """play's own ``--remap FROM:=TO`` is not a ROS argument: rcl must not see the tool's
+    command line (it applied such rules as global remaps, with a deprecation warning, so a
+    swap of two topics did nothing and a chain applied twice)."""
+    from sensor_msgs.msg import Imu
+
+    from beam_comfort_ros.ros.session import tool_session
+
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
+    monkeypatch.setattr("sys.argv", ["beam-comfort", "play", "bag", "--remap",
+                                     "/journal_box/front/imu:=/journal_box/rear/imu"])
+    with tool_session("beam_comfort_test_tool") as (node, _):
+        pub = node.create_publisher(Imu, "/journal_box/front/imu", 10)
+        assert pub.topic_name == "/journal_box/front/imu"

@@ -42,7 +42,10 @@ def tool_session(node_name: str,
     context = rclpy.Context()
     node = executor = None
     try:
-        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        # no command line for rcl: the tool's own options (play's --remap FROM:=TO) are not
+        # ROS arguments, and rcl would apply them as global remappings
+        rclpy.init(args=[node_name], context=context,
+                   signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node(node_name, context=context, start_parameter_services=False)
         executor = make_executor(DEFAULT_EXECUTOR, context=context)
         executor.add_node(node)
