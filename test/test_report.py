@@ -261,7 +261,7 @@ def test_validation_times_count_from_the_start_of_the_recording() -> None:
 
 
 @pytest.mark.parametrize(("lo", "hi", "want"), [
-    (0.5, 0.85, {"5×10⁻¹", "6×10⁻¹", "7×10⁻¹", "8×10⁻¹"}),  # under half a decade: all
+    (0.5, 0.85, {"6×10⁻¹", "7×10⁻¹", "8×10⁻¹"}),  # under half a decade: all
     (0.15, 0.9, {"2×10⁻¹", "3×10⁻¹", "5×10⁻¹"}),  # under a decade: 2, 3 and 5
     (0.05, 5.0, {"10⁻¹", "10⁰"}),  # decades only
 ])
@@ -275,7 +275,9 @@ def test_spectrum_axis_narrower_than_a_decade_is_labelled(lo: float, hi: float,
     fig.canvas.draw()
     ax = fig.axes[0]
     ticks = ax.xaxis.get_majorticklabels() + ax.xaxis.get_minorticklabels()
-    labels = {t.get_text() for t in ticks if t.get_text() and lo <= t.get_position()[0] <= hi}
+    # the ticks strictly inside the data (the view's margins differ between matplotlib
+    # versions at its ends)
+    labels = {t.get_text() for t in ticks if t.get_text() and lo < t.get_position()[0] < hi}
     assert labels == want
     every = [t.get_text() for a in (ax.xaxis, ax.yaxis)
              for t in a.get_majorticklabels() + a.get_minorticklabels()]
