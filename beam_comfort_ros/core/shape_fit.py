@@ -228,8 +228,8 @@ def _segment_cells(seg: WelchSegment, v: float, band_hz: tuple[float, float], wc
 
 def _batch_segment_cells(segs: Sequence[WelchSegment], v: float, band_hz: tuple[float, float],
                          wc: float, wr: float) -> list[_Terms | None]:
-    """:func:`_segment_cells` of segments of one geometry at one speed (the delay speed
-    gives every segment of the window the same one), sharing what depends on the frequency
+    """:func:`_segment_cells` of segments of one geometry at one speed (a fixed speed, the
+    two segments of a front/rear pair at its delay speed), sharing what depends on the frequency
     grid only: the same values, each segment's ratio row binned as there."""
     f = segs[0].freq_hz
     band = band_mask(f, segs[0].fs_hz, band_hz)
@@ -277,8 +277,8 @@ class CellCache:
         tail = (float(band_hz[0]), float(band_hz[1]), float(omega_c_rad_m),
                 float(omega_r_rad_m))
         old = self._terms
-        # the segments to (re)compute, by speed and geometry: at the delay speed all of them
-        # at every output, each group's shared work done once
+        # the segments to (re)compute, by speed and geometry, each group's shared work done
+        # once
         groups: dict[tuple[float, int, float], list[WelchSegment]] = {}
         for _, seg, v in items:
             hit = old.get(seg)
