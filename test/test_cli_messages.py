@@ -94,6 +94,24 @@ def test_record_usage_names_only_out(capsys) -> None:
         sub.choices["record"].format_help().split())
 
 
+@pytest.mark.parametrize("argv", [
+    ["out", "--quiet", "/a", "/b"],
+    ["out", "/a", "/b", "--quiet"],
+    ["--quiet", "out", "/a", "--duration", "2", "/b"],
+    ["out", "/a", "--discovery-period=0.5", "--quiet", "/b"],
+])
+def test_record_takes_its_options_anywhere_among_the_topics(argv: list[str],
+                                                            monkeypatch) -> None:
+    from beam_comfort_ros.cli import record
+
+    seen = []
+    monkeypatch.setattr(record, "run", lambda args: seen.append(args) or 0)  # no DDS
+    assert main(["record", *argv]) == 0
+    (args,) = seen
+    assert (args.command, args.out, args.topics, args.quiet) == ("record", "out", ["/a", "/b"],
+                                                                 True)
+
+
 def test_play_missing_topics_exit_1_listing_the_bag(capsys) -> None:
     assert main(["play", str(BAG), "--topics", "/nope", "/speed", "/also_nope",
                  "--quiet"]) == 1

@@ -27,6 +27,15 @@ def test_parse_value_follows_the_current_type() -> None:
     assert node_path("car1/beam_comfort/") == "/car1/beam_comfort"
 
 
+def test_parse_value_keeps_a_number_written_with_an_underscore_a_string() -> None:
+    """YAML 1.1 reads 1_3 as 13, rcl as the string '1_3': param set sends the string, which the
+    node refuses for a double (not 13 without a word)."""
+    assert parse_value("1_3", 13.0) == "1_3"
+    assert parse_value("[0, 1_3]", [0.0, 1.0]) == [0, "1_3"]
+    assert parse_value("1_3", "complex") == "1_3"
+    assert parse_value("13", 13.0) == 13.0 and parse_value("[0, 13]", [0.0]) == [0.0, 13.0]
+
+
 def _param(env: dict[str, str], *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([BEAM_COMFORT, "param", *args], env=env, capture_output=True,
                           text=True, timeout=60)

@@ -201,3 +201,32 @@ def test_positions_given_twice_and_empty_list_items_are_refused() -> None:
             Settings().replace({"comfort.positions_m": text})
     assert Settings().replace({"car_body.positions_m": "[]"}).car_body.positions_m == ()
     assert Settings().replace({"car_body.positions_m": " [ ] "}).car_body.positions_m == ()
+
+
+@pytest.mark.parametrize(("assignment", "shown", "expected"), [
+    ("car.length_m=1_3", "'1_3'", "a number"),
+    ("car.mass_kg=1_0000.5", "'1_0000.5'", "a number"),
+    ("structure.flexible_modes=1_0", "'1_0'", "an integer"),
+    ("comfort.positions_m=[1,2_5]", "'2_5'", "a number"),
+    ("estimation.band_hz=[1, 3_0]", "'3_0'", "a number"),
+])
+def test_set_refuses_a_number_written_with_an_underscore(assignment: str, shown: str,
+                                                         expected: str) -> None:
+    """Python's float() and int() read 1_3 as 13; typed on a command line it is a typo."""
+    name, value = parse_assignment(assignment)
+    with pytest.raises(ParameterError) as info:
+        Settings().replace({name: value})
+    assert str(info.value) == f"{name}={shown}: must be {expected} written without '_'"
+
+
+@pytest.mark.parametrize("command", [["replay", "no_bag", "--out", "unused"],
+                                     ["study", "car.mass_kg", "1e4", "2e4", "1e4"]])
+def test_replay_and_study_refuse_a_set_value_with_an_underscore(command: list[str], tmp_path,
+                                                                capsys) -> None:
+    from beam_comfort_ros.cli.main import main
+
+    command = [str(tmp_path / c) if c in ("no_bag", "unused") else c for c in command]
+    assert main([*command, "--set", "car.length_m=1_3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("error: car.length_m='1_3': must be a number written without '_'"), err
+    assert "\n" not in err

@@ -11,6 +11,7 @@ from beam_comfort_ros.core.errors import ParameterError
 from beam_comfort_ros.core.params import (
     ROS_NODE_PARAMETERS,
     Settings,
+    flatten_ros_parameters,
     is_ros_parameter,
     load_params_file,
     settings_from_params_file,
@@ -192,3 +193,59 @@ def test_node_with_a_file_rcl_cannot_parse_says_so_in_one_line(tmp_path: Path) -
     ours = [ln for ln in proc.stderr.splitlines() if ln.startswith("beam_comfort:")]
     assert len(ours) == 1 and "ROS refused the arguments" in ours[0]
     assert str(path) in ours[0] and "params file" in ours[0], ours
+
+
+def test_a_whole_float_for_an_integer_parameter_is_refused_as_by_set(tmp_path: Path) -> None:
+    """rclpy refuses a double for an integer parameter, --set refuses 6.0: a file too."""
+    from beam_comfort_ros.cli.replay import load_settings
+
+    path = _file(tmp_path, "    structure:\n      flexible_modes: 6.0\n")
+    with pytest.raises(ParameterError) as from_file:
+        settings_from_params_file(path)
+    with pytest.raises(ParameterError) as from_set:
+        load_settings(None, ["structure.flexible_modes=6.0"])
+    assert str(from_file.value) == "structure.flexible_modes=6.0: must be an integer"
+    assert str(from_set.value) == "structure.flexible_modes='6.0': must be an integer"
+    whole = _file(tmp_path, "    structure:\n      flexible_modes: 8\n")
+    assert settings_from_params_file(whole).structure.flexible_modes == 8
+
+
+def test_replay_refuses_a_whole_float_for_an_integer_in_one_line(tmp_path: Path,
+                                                                 capsys) -> None:
+    path = _file(tmp_path, "    structure.flexible_modes: 6.0\n")
+    argv = ["replay", str(tmp_path / "no_bag"), "--out", str(tmp_path / "out")]
+    for extra in (["--params", str(path)], ["--set", "structure.flexible_modes=6.0"]):
+        assert main([*argv, *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and "structure.flexible_modes=" in err, err
+        assert "6.0" in err and err.endswith("must be an integer"), err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(("body", "name", "value", "assignment"), [
+    ("    car:\n      length_m: 1_3\n", "car.length_m", "1_3", "car.length_m=1_3"),
+    ("    car.length_m: 1_3.5\n", "car.length_m", "1_3.5", "car.length_m=1_3.5"),
+    ("    structure.flexible_modes: 1_0\n", "structure.flexible_modes", "1_0",
+     "structure.flexible_modes=1_0"),
+    ("    comfort.positions_m: [0, 2_5]\n", "comfort.positions_m", [0, "2_5"],
+     "comfort.positions_m=[0, 2_5]"),
+])
+def test_a_number_written_with_an_underscore_is_refused_as_by_set(
+        tmp_path: Path, body: str, name: str, value: object, assignment: str) -> None:
+    """PyYAML (YAML 1.1) reads 1_3 as 13 and rcl's parser as the string '1_3': the file's value
+    is read as rcl reads it, and refused with the message --set gives."""
+    import yaml
+
+    from beam_comfort_ros.cli.replay import load_settings
+
+    path = _file(tmp_path, body)
+    plain = flatten_ros_parameters(yaml.safe_load(path.read_text())["beam_comfort"]
+                                   ["ros__parameters"])[name]
+    assert plain in (13, 13.5, 10, [0, 25])  # what yaml.safe_load makes of them, silently
+    assert load_params_file(path) == {name: value}
+    with pytest.raises(ParameterError) as from_file:
+        settings_from_params_file(path)
+    with pytest.raises(ParameterError) as from_set:
+        load_settings(None, [assignment])
+    assert str(from_file.value) == str(from_set.value)
+    assert "written without '_'" in str(from_file.value) and name in str(from_file.value)

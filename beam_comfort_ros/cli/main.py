@@ -103,6 +103,23 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def parse_command_line(argv: Sequence[str]) -> argparse.Namespace:
+    """The parsed arguments of ``beam-comfort ARGV`` (not ``node``, whose arguments go to rclpy).
+
+    The subcommand's own parser alone when ``argv`` names one (its usage and errors are the
+    same); the whole parser for ``--help``, ``--version`` and anything else. ``record`` takes
+    its options anywhere among its topics (``record OUT --quiet /a /b``): its parser parses
+    intermixed, which argparse does not do through a parser with subcommands.
+    """
+    argv = list(argv)
+    parser = build_parser(argv[0] if argv[:1] and argv[0] in SUBCOMMANDS else None)
+    if argv[:1] == ["record"]:
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        return sub.choices["record"].parse_intermixed_args(
+            argv[1:], argparse.Namespace(command="record"))
+    return parser.parse_args(argv)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     one_blas_thread()
@@ -111,10 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         from . import node
 
         return node.run_node(argv[1:])
-    # a subcommand's own parser alone when the command line names one (its usage and errors
-    # are the same); the whole parser for --help, --version and anything else
-    parser = build_parser(argv[0] if argv[:1] and argv[0] in SUBCOMMANDS else None)
-    args = parser.parse_args(argv)
+    args = parse_command_line(argv)
     try:
         return int(args.func(args) or 0)
     except ParameterError as exc:

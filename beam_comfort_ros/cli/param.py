@@ -42,13 +42,19 @@ def node_path(name: str) -> str:
 
 def parse_value(text: str, current: Any = None) -> Any:
     """VALUE of ``set`` as the node should get it: YAML, with whole numbers made floats where
-    the current value is a float (or a list of floats)."""
+    the current value is a float (or a list of floats).
+
+    A number written with ``_`` (``1_3``), which YAML 1.1 reads as 13, stays the string
+    ``'1_3'`` (:func:`~beam_comfort_ros.core.params.load_yaml`), as rcl reads it: the node
+    refuses it for a number parameter.
+    """
     import yaml
 
     from ..core.errors import ParameterError
+    from ..core.params import load_yaml
 
     try:
-        value = yaml.safe_load(text)
+        value = load_yaml(text)
     except yaml.YAMLError:
         raise ParameterError("VALUE", text, "is not a YAML value") from None
     if value is None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -81,17 +82,8 @@ class ParameterSpec:
                 )
             return tuple(self._check_number(_to_float(self.name, v), value) for v in items)
         if self.kind == "int":
-            if isinstance(value, str):
-                try:
-                    value = int(value.strip())
-                except ValueError:
-                    raise ParameterError(self.name, value, "must be an integer") from None
-            if isinstance(value, bool) or not isinstance(value, int):
-                if isinstance(value, float) and value.is_integer():
-                    value = int(value)
-                else:
-                    raise ParameterError(self.name, value, "must be an integer")
-            return int(self._check_number(value, value))
+            number = _to_int(self.name, value)
+            return int(self._check_number(number, value))
         return self._check_number(_to_float(self.name, value), value)
 
     def _check_number(self, number: float, shown: Any) -> float:
@@ -111,12 +103,28 @@ class ParameterSpec:
         return f" {self.unit}" if self.unit else ""
 
 
+def _number_text(name: str, value: str, expected: str) -> str:
+    """``value`` stripped, for ``float()`` or ``int()``, which both take ``1_3`` for 13.
+
+    Raises
+    ------
+    ParameterError
+        ``value`` holds a ``_``: on a command line or in a params file that is a typo (for
+        ``1.3``, say), not a digit separator.
+    """
+    text = value.strip()
+    if "_" in text:
+        raise ParameterError(name, value, f"must be {expected} written without '_'")
+    return text
+
+
 def _to_float(name: str, value: Any) -> float:
     if isinstance(value, bool):
         raise ParameterError(name, value, "must be a number")
     if isinstance(value, str):
+        text = _number_text(name, value, "a number")
         try:
-            return float(value.strip())
+            return float(text)
         except ValueError:
             raise ParameterError(name, value, "must be a number") from None
     if isinstance(value, int | float):
@@ -125,6 +133,31 @@ def _to_float(name: str, value: Any) -> float:
         return float(value)  # numpy scalars
     except (TypeError, ValueError):
         raise ParameterError(name, value, "must be a number") from None
+
+
+def _to_int(name: str, value: Any) -> int:
+    """The value of an integer parameter, from ``--set`` text or a params file alike.
+
+    A float is refused even when whole (``6.0``), as rclpy refuses a double for an integer
+    parameter and ``int("6.0")`` fails for the command line.
+
+    Raises
+    ------
+    ParameterError
+        ``value`` is not an integer (or the text of one), naming the parameter and the value.
+    """
+    if isinstance(value, str):
+        text = _number_text(name, value, "an integer")
+        try:
+            return int(text)
+        except ValueError:
+            raise ParameterError(name, value, "must be an integer") from None
+    if isinstance(value, bool):
+        raise ParameterError(name, value, "must be an integer")
+    try:
+        return operator.index(value)  # int and numpy integers; not floats
+    except TypeError:
+        raise ParameterError(name, value, "must be an integer") from None
 
 
 def _parse_array(name: str, value: Any) -> list[Any]:
@@ -651,6 +684,58 @@ def _section_parameters(path: Path, key: object, section: Any) -> dict[str, Any]
     return out
 
 
+#: The tags YAML 1.1 gives a plain scalar it reads as a number.
+_YAML_NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
+
+
+def load_yaml(text: str) -> Any:
+    """``yaml.safe_load`` of ``text``, except that a number written with ``_`` stays a string.
+
+    YAML 1.1 (PyYAML) reads ``1_3`` as 13 and ``[1, 2_5]`` as ``[1, 25]``; rcl's parser,
+    which reads the node's ``--params-file`` and ``-p``, gives the strings ``'1_3'`` and
+    ``'2_5'``. Kept as strings here too, they reach the parameter's converter, which refuses
+    them as it refuses them from ``--set``: offline and the node agree.
+
+    Parameters
+    ----------
+    text : str
+        A YAML document.
+
+    Returns
+    -------
+    object
+        The document's data, ``None`` for an empty document.
+
+    Raises
+    ------
+    yaml.YAMLError
+        ``text`` is not valid YAML.
+    """
+    import yaml
+
+    loader = yaml.SafeLoader(text)
+    try:
+        root = loader.get_single_node()
+        if root is None:
+            return None
+        nodes, seen = [root], set()
+        while nodes:  # the values of the document (not the keys); aliases visited once
+            node = nodes.pop()
+            if id(node) in seen:
+                continue
+            seen.add(id(node))
+            if isinstance(node, yaml.ScalarNode):
+                if node.tag in _YAML_NUMBER_TAGS and "_" in node.value:
+                    node.tag = "tag:yaml.org,2002:str"
+            elif isinstance(node, yaml.SequenceNode):
+                nodes.extend(node.value)
+            elif isinstance(node, yaml.MappingNode):
+                nodes.extend(value for _, value in node.value)
+        return loader.construct_document(root)
+    finally:
+        loader.dispose()
+
+
 def load_params_file(path: str | Path, node_name: str = "beam_comfort") -> dict[str, Any]:
     """Read a ROS 2 params file and return this node's parameters by contract name.
 
@@ -673,7 +758,8 @@ def load_params_file(path: str | Path, node_name: str = "beam_comfort") -> dict[
     Returns
     -------
     dict
-        Parameter values by dotted name, as the file gives them (not yet validated).
+        Parameter values by dotted name, as the file gives them (not yet validated; a number
+        written with ``_`` as a string, see :func:`load_yaml`).
 
     Raises
     ------
@@ -690,7 +776,7 @@ def load_params_file(path: str | Path, node_name: str = "beam_comfort") -> dict[
 
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+        doc = load_yaml(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ParameterError("--params", str(path), f"cannot read params file: {exc}") from None
     except UnicodeDecodeError as exc:
