@@ -601,3 +601,24 @@ def test_worker_killed_mid_campaign_loses_and_doubles_nothing(tmp_path: Path,
     assert killed_at < 11  # runs were left when the worker died
     assert all(f" on {victim_address} " not in ln for ln in runs[killed_at + 1:])
     _check_equal_to_single_replays(rows, tmp_path)
+
+
+def test_local_cluster_starts_beside_a_module_named_like_the_stdlib(tmp_path: Path) -> None:
+    """A campaign run from a folder holding ``html.py`` (the name of a standard module that
+    Dask imports): the workers start, the run's figures are a single replay's, and the
+    folder's module is never imported."""
+    bag = tmp_path / "a.mcap"
+    write_bag(synthesize(seconds=20.0, rate_hz=200.0, seed=3), bag)
+    here = tmp_path / "here"
+    here.mkdir()
+    (here / "html.py").write_text("raise SystemExit('the html.py of the current folder')\n")
+    out = tmp_path / "camp"
+    cli = str(Path(sys.executable).with_name("beam-comfort"))
+    proc = subprocess.run([cli, "campaign", str(bag), "--out", str(out), *_set_args(),
+                           "--workers", "2", "--no-plots"], cwd=here, capture_output=True,
+                          text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and "html.py" not in proc.stderr, proc.stderr
+    rows = read_table(out / "campaign.csv")
+    assert [r["status"] for r in rows] == ["ok"]
+    _check_equal_to_single_replays(rows, tmp_path)

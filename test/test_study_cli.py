@@ -136,3 +136,103 @@ def test_demo_table_function(capsys):
     lines = table.splitlines()
     assert "very comfortable" in lines[2] and "medium" in lines[3]
     assert "1.100" in lines[2]
+
+
+def _plotted_lines(monkeypatch, tmp_path, argv: list[str]) -> list:
+    """The lines of the figure ``beam-comfort study ARGV --plot`` saves."""
+    from matplotlib.figure import Figure
+
+    saved: list[Figure] = []
+    real = Figure.savefig
+
+    def record(self: Figure, *args, **kwargs) -> None:
+        saved.append(self)
+        real(self, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    png = tmp_path / "plot.png"
+    assert main([*argv, "--plot", str(png)]) == 0
+    assert len(saved) == 1 and png.stat().st_size > 0
+    return saved[0].axes[0].get_lines()
+
+
+@pytest.mark.parametrize("argv", [
+    ["study", "structure.first_bending_frequency_hz", "8", "8", "1"],
+    ["study", "car.length_m", "5", "15", "5", "--positions", "0,6,12"],
+    ["study", "speed.fixed_mps", "40", "80", "10", "--positions", "0,6.5"],
+])
+def test_every_finite_value_of_the_plot_is_visible(monkeypatch, tmp_path, argv):
+    """A finite c_I is drawn: on a segment to a finite neighbour, or as a marker (a one-value
+    sweep; x = 12 m is inside only the 15 m car); a curve with none has no marker."""
+    lines = _plotted_lines(monkeypatch, tmp_path, argv)
+    positions = argv[argv.index("--positions") + 1].split(",") if "--positions" in argv \
+        else [None] * 9
+    assert len(lines) == len(positions)
+    for line in lines:
+        y = np.asarray(line.get_ydata(), dtype=float)
+        finite = np.isfinite(y)
+        assert finite.any(), line.get_label()
+        marked = set(line.get_markevery() or []) if line.get_marker() not in ("", "None") \
+            else set()
+        for i in np.flatnonzero(finite):
+            joined = (i > 0 and finite[i - 1]) or (i + 1 < len(y) and finite[i + 1])
+            assert joined or i in marked, (line.get_label(), i, y)
+        if finite.all() and len(y) > 1:
+            assert not marked, line.get_label()
+
+
+@pytest.mark.parametrize("option, name, why", [
+    ("--plot", "out.txt", "format 'txt' is not supported; extensions: "),
+    ("--plot", "out.pgf", "format 'pgf' is not supported"),
+    ("--plot", "existing", "is a directory"),
+    ("--json", "existing", "is a directory"),
+    ("--json", "afile/x.json", "afile is not a directory"),
+    ("--plot", "afile/x.png", "afile is not a directory"),
+])
+def test_bad_output_files_are_refused_before_computing(monkeypatch, tmp_path, capsys, option,
+                                                       name, why):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "existing").mkdir()
+    (tmp_path / "afile").write_text("")
+
+    def no_sweep(*args, **kwargs):
+        raise AssertionError("computed before the output was checked")
+
+    monkeypatch.setattr("beam_comfort_ros.cli.study.run_study", no_sweep)
+    assert main(["study", "speed.fixed_mps", "50", "60", "10", option, name]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert err.startswith(f"beam-comfort study: error: {option}={name!r}: "), err
+    assert why in err and len(err.splitlines()) == 1, err
+    assert captured.out == ""
+
+
+def test_plot_without_extension_is_a_png_and_says_so(monkeypatch, tmp_path, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["study", "speed.fixed_mps", "50", "60", "10", "--plot", "sweep"]) == 0
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "wrote sweep.png"
+    assert (tmp_path / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (tmp_path / "sweep").exists()
+    assert main(["study", "speed.fixed_mps", "50", "60", "10", "--plot", "sweep.SVG"]) == 0
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "wrote sweep.SVG"
+    assert b"<svg" in (tmp_path / "sweep.SVG").read_bytes()[:400]
+
+
+@pytest.mark.parametrize("argv, why", [
+    (["--out", "afile"], "--out='afile': is not a directory"),
+    (["--out", "afile/figs"], "--out='afile/figs': afile is not a directory"),
+    (["--out", "figs", "--only", "2,2"], "--only='2,2': figure 2 is given twice"),
+])
+def test_figures_refuse_a_file_as_out_and_a_figure_twice(monkeypatch, tmp_path, capsys, argv,
+                                                         why):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("")
+
+    def no_figure(*args, **kwargs):
+        raise AssertionError("computed before the arguments were checked")
+
+    monkeypatch.setattr("beam_comfort_ros.cli.figures.write_figures", no_figure)
+    assert main(["figures", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"beam-comfort figures: error: {why}", err
+    assert (tmp_path / "afile").read_text() == ""

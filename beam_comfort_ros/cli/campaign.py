@@ -528,6 +528,30 @@ def _forkserver_workers() -> None:
 
     get_mp_context()  # Dask's own preload list, replaced by ours (which includes it)
     multiprocessing.get_context("forkserver").set_forkserver_preload(list(WORKER_PRELOAD))
+    _start_forkserver()
+
+
+def _start_forkserver() -> None:
+    """Start the fork server (if it is not running) without the current directory on its
+    ``sys.path``.
+
+    The fork server is a ``python -c`` process, which puts the current directory first on
+    ``sys.path``, and it imports :data:`WORKER_PRELOAD` before the workers it forks take the
+    ``sys.path`` of this process: a file of the current directory named like a module
+    (``html.py``, ``signal.py``) would be imported instead of it and stop every worker from
+    starting. ``PYTHONSAFEPATH=1`` (Python 3.11) keeps the current directory off the fork
+    server's ``sys.path``; the environment of this process is left as it was."""
+    from multiprocessing import forkserver
+
+    saved = os.environ.get("PYTHONSAFEPATH")
+    os.environ["PYTHONSAFEPATH"] = "1"
+    try:
+        forkserver.ensure_running()
+    finally:
+        if saved is None:
+            del os.environ["PYTHONSAFEPATH"]
+        else:
+            os.environ["PYTHONSAFEPATH"] = saved
 
 
 class Cluster:

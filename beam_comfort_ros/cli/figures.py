@@ -344,12 +344,42 @@ def _numbers(text: str) -> list[int]:
     bad = [n for n in numbers if n not in FIGURES]
     if bad or not numbers:
         raise ParameterError("--only", text, f"figures available: {sorted(FIGURES)}")
+    for i, n in enumerate(numbers):
+        if n in numbers[:i]:
+            raise ParameterError("--only", text, f"figure {n} is given twice")
     return numbers
 
 
+def output_dir(text: str) -> Path:
+    """The folder of ``--out``, checked before any figure is computed: a folder, or a path
+    whose first existing part is one (the rest is made).
+
+    Raises
+    ------
+    ParameterError
+        Naming the path and the file in its way.
+    """
+    from ..core.errors import ParameterError
+
+    path = Path(text)
+    for part in (path, *path.parents):
+        if part.exists():
+            if not part.is_dir():
+                where = "is" if part == path else f"{part} is"
+                raise ParameterError("--out", text, f"{where} not a directory")
+            break
+    return path
+
+
 def run(args: argparse.Namespace) -> int:
+    from ..core.errors import BagError
+
     numbers = _numbers(args.only) if args.only else None
-    written = write_figures(Path(args.out), numbers)
+    out = output_dir(args.out)
+    try:
+        written = write_figures(out, numbers)
+    except OSError as exc:
+        raise BagError(f"{out}: cannot write the figures: {exc}") from None
     print(f"wrote {len(written)} figures (PNG + JSON) to {args.out}", file=sys.stderr)
     return 0
 

@@ -3,7 +3,9 @@
 ``beam-comfort study PARAM START STOP STEP [--set NAME=VALUE]... [--positions X,...]
 [--json FILE] [--plot FILE.png]`` prints a table of c_I per position for each value of PARAM
 (START to STOP inclusive, by STEP), and optionally writes it as JSON
-``{"parameter", "values", "positions_m", "comfort_index", "settings"}`` and as a PNG plot.
+``{"parameter", "values", "positions_m", "comfort_index", "settings"}`` and as a plot (its
+format from the extension of FILE, :data:`PLOT_FORMATS`; PNG for a name without one). Both
+output files are checked before anything is computed.
 
 The model is cached by its own parameters, so sweeping the speed or the track (A_v, Omega_c,
 Omega_r) reuses one model and costs one matrix-vector product per value.
@@ -17,9 +19,9 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
-from ..core.errors import ParameterError
+from ..core.errors import BagError, ParameterError
 from ..core.params import (
     PARAMETERS,
     Settings,
@@ -29,6 +31,9 @@ from ..core.params import (
 )
 
 NUMERIC_KINDS = ("float", "int")
+#: formats of ``--plot`` when matplotlib does not say (``pgf`` needs LaTeX and is never one)
+DEFAULT_PLOT_FORMATS = ("eps", "jpeg", "jpg", "pdf", "png", "ps", "svg", "svgz", "tif", "tiff",
+                        "webp")
 MAX_VALUES = 100_000
 #: parameter groups the predicted comfort profile depends on (with ``speed.fixed_mps``); the
 #: others (``estimation.*``, ``publish_period_s``) shape the online estimation only
@@ -197,8 +202,29 @@ def format_table(result: StudyResult) -> str:
     return "\n".join(lines)
 
 
-def plot_study(result: StudyResult, path: Path) -> None:
-    """PNG of c_I versus the swept parameter, one curve per position."""
+def plot_formats() -> tuple[str, ...]:
+    """The file extensions ``--plot`` takes: what matplotlib's Agg canvas saves without
+    another program (every format of the canvas but ``pgf``, which runs LaTeX)."""
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+    except ImportError:  # pragma: no cover - matplotlib is a dependency
+        return DEFAULT_PLOT_FORMATS
+    return tuple(sorted(f for f in FigureCanvasAgg.get_supported_filetypes() if f != "pgf"))
+
+
+def isolated_points(values: list[float]) -> list[int]:
+    """Indices of the finite values whose neighbours are not finite (or absent): a line
+    through them draws nothing, so they get a marker."""
+    finite = [math.isfinite(v) for v in values]
+    return [i for i, ok in enumerate(finite)
+            if ok and not (i > 0 and finite[i - 1])
+            and not (i + 1 < len(finite) and finite[i + 1])]
+
+
+def study_figure(result: StudyResult) -> Any:
+    """The matplotlib figure of c_I versus the swept parameter, one curve per position; a
+    value with no finite neighbour (a one-value sweep, a position inside only the longest
+    car) is drawn as a marker."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -209,7 +235,12 @@ def plot_study(result: StudyResult, path: Path) -> None:
     labels = [f"x/l = {r:g}" for r in result.relative_positions] if result.positions_vary \
         else [f"x = {x:g} m" for x in result.positions_m[0]]
     for j, label in enumerate(labels):
-        ax.plot(result.values, [row[j] for row in result.comfort_index], label=label)
+        y = [row[j] for row in result.comfort_index]
+        alone = isolated_points(y)
+        if alone:
+            ax.plot(result.values, y, label=label, marker="o", ms=4, markevery=alone)
+        else:
+            ax.plot(result.values, y, label=label)
     ax.set_xlabel(result.parameter + (f" [{unit}]" if unit else " [-]"))
     ax.set_ylabel("comfort index c_I [m/s²]")
     import textwrap
@@ -222,8 +253,66 @@ def plot_study(result: StudyResult, path: Path) -> None:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, ncol=2 if len(labels) > 5 else 1)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    return fig
+
+
+def plot_study(result: StudyResult, path: Path) -> None:
+    """Write the plot of :func:`study_figure` to ``path``, in the format of its extension.
+
+    Raises
+    ------
+    BagError
+        If the file cannot be written.
+    """
+    import matplotlib.pyplot as plt
+
+    fig = study_figure(result)
+    try:
+        fig.savefig(path, format=path.suffix[1:].lower())
+    except OSError as exc:
+        raise BagError(f"{path}: cannot write the plot: {exc}") from None
+    finally:
+        plt.close(fig)
+
+
+def output_file(option: str, text: str) -> Path:
+    """The file of ``option`` (``--json``, ``--plot``), checked before anything is computed:
+    not a directory, and not below a file.
+
+    Raises
+    ------
+    ParameterError
+        Naming the option and the path.
+    """
+    path = Path(text)
+    if text.endswith("/") or path.is_dir():
+        raise ParameterError(option, text, "is a directory; give a file name")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ParameterError(option, text, f"{parent} is not a directory")
+            break
+    return path
+
+
+def plot_file(text: str) -> Path:
+    """The file of ``--plot``: :func:`output_file`, with the extension of a format of
+    :func:`plot_formats` (``.png`` added to a name without one).
+
+    Raises
+    ------
+    ParameterError
+        Naming the file and the formats there are.
+    """
+    path = Path(text)
+    if path.suffix and not path.name.endswith("."):
+        formats = plot_formats()
+        if path.suffix[1:].lower() not in formats:
+            raise ParameterError("--plot", text, f"format {path.suffix[1:]!r} is not supported; "
+                                 f"extensions: {', '.join(formats)}")
+        return output_file("--plot", text)
+    output_file("--plot", text)
+    return output_file("--plot", str(path.with_name(path.name.rstrip(".") + ".png")))
 
 
 def _positions(text: str) -> list[float]:
@@ -240,6 +329,8 @@ def run(args: argparse.Namespace) -> int:
         name, value = parse_assignment(text)
         changes[name] = value
     values = sweep_values(args.parameter, args.start, args.stop, args.step)
+    json_path = output_file("--json", args.json) if args.json else None
+    plot_path = plot_file(args.plot) if args.plot else None
     if args.positions is not None:
         changes["comfort.positions_m"] = _positions(args.positions)
         if args.parameter == "car.length_m":
@@ -259,16 +350,20 @@ def run(args: argparse.Namespace) -> int:
         print(f"beam-comfort study: note: {note}", file=sys.stderr)
     result = run_study(settings, args.parameter, values)
     print(format_table(result))
-    if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(result.to_json(), indent=1) + "\n")
-        print(f"wrote {path}", file=sys.stderr)
-    if args.plot:
-        path = Path(args.plot)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        plot_study(result, path)
-        print(f"wrote {path}", file=sys.stderr)
+    if json_path is not None:
+        try:
+            json_path.parent.mkdir(parents=True, exist_ok=True)
+            json_path.write_text(json.dumps(result.to_json(), indent=1) + "\n")
+        except OSError as exc:
+            raise BagError(f"{json_path}: cannot write the JSON: {exc}") from None
+        print(f"wrote {json_path}", file=sys.stderr)
+    if plot_path is not None:
+        try:
+            plot_path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise BagError(f"{plot_path}: cannot write the plot: {exc}") from None
+        plot_study(result, plot_path)
+        print(f"wrote {plot_path}", file=sys.stderr)
     return 0
 
 
@@ -287,5 +382,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--positions", metavar="X,...",
                    help="positions along the car, m (default comfort.positions_m)")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="write a PNG plot")
+    p.add_argument("--plot", metavar="FILE.png",
+                   help="write a plot, in the format of the extension (png, pdf, svg, ...; "
+                   "FILE.png for a name without one)")
     p.set_defaults(func=run)
