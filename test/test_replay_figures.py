@@ -57,6 +57,25 @@ def body_runs(tmp_path_factory) -> dict[str, Path]:
     return {"bag": tmp / "bag", "one": tmp / "one"}
 
 
+RAMP = "0,20\n30,80\n"  # time_s,speed_mps: 72 to 288 km/h over the 30 s
+
+
+@pytest.fixture(scope="module")
+def heat_runs(runs, tmp_path_factory) -> dict[str, Path]:
+    """Replays (no figures) whose heat maps have contours that turn and crowd: the constant
+    50 m/s run of ``runs``, one at a constant 90 m/s and one on a ramp (speed changing)."""
+    tmp = tmp_path_factory.mktemp("heat")
+    (tmp / "ramp.csv").write_text(RAMP)
+    for name, speed in (("constant_fast", ["--speed-mps", "90"]),
+                        ("ramp", ["--speed-profile", str(tmp / "ramp.csv")])):
+        assert main(["synth", str(tmp / f"{name}.bag"), "--seconds", "30", "--rate-hz", "200",
+                     "--seed", "5", *speed]) == 0
+        assert main(["replay", str(tmp / f"{name}.bag"), "--out", str(tmp / name), *SETS,
+                     "--no-plots", "--no-report", "--jobs", "1"]) == 0
+    return {"constant": runs["two"], "constant_fast": tmp / "constant_fast",
+            "ramp": tmp / "ramp"}
+
+
 def _summary(run: Path) -> dict:
     return json.loads((run / "summary.json").read_text())
 
@@ -234,6 +253,24 @@ def _text_boxes(fig) -> tuple[list[tuple[str, object]], list[tuple[str, object]]
     return apart + inside, apart
 
 
+def _legends_on_the_data(fig) -> list[tuple[str, object, object]]:
+    """The legends (the axes' and the figure's) that overlap an axes' data area: (a legend
+    text, the legend's box, the axes' box), in display pixels."""
+    renderer = fig.canvas.get_renderer()
+    legends = [*(ax.get_legend() for ax in fig.axes), *fig.legends]
+    out = []
+    for legend in (lg for lg in legends if lg is not None and lg.get_visible()):
+        box = legend.get_window_extent(renderer)
+        first = next((t.get_text() for t in legend.get_texts() if t.get_text()), "")
+        out += [(first, box.bounds, ax.bbox.bounds) for ax in fig.axes
+                if box.overlaps(ax.bbox)]
+    return out
+
+
+#: the figures whose legend is kept off the data (below the axes, or between the panels)
+LEGEND_OFF_THE_DATA = ("along_line", "validation")
+
+
 def _car_body_series(summary: dict) -> CarBodySeries:
     timeline = summary["timeline"]
     return CarBodySeries(100.0, np.array(report.elapsed_s(summary)),
@@ -279,4 +316,121 @@ def test_fixed_layouts_keep_every_text_inside_the_figure_and_apart(runs, body_ru
                     text_a.split()[1] == text_b.split()[1]
                 if not same_axes:
                     assert not a.overlaps(b), (name, text_a, text_b, a.bounds, b.bounds)
+        if name in LEGEND_OFF_THE_DATA:
+            assert not _legends_on_the_data(fig), (name, _legends_on_the_data(fig))
+        report._pyplot().close(fig)
+
+
+@pytest.mark.parametrize("positions", [1, 2, 5, 16])
+def test_the_validation_legend_stays_off_the_data_for_any_number_of_positions(
+        positions: int) -> None:
+    """validation.png's legend (two entries a position, up to 16 positions) lies below the
+    axes, inside the figure, clear of the x axis; the axes keep their height."""
+    t = np.linspace(0.0, 60.0, 30)
+    xs = tuple(float(x) for x in np.linspace(0.0, 13.25, positions))
+    c_i = np.linspace(1.0, 3.0, 30)[:, None] + np.arange(positions)[None, :]
+    fig = car_body_report.validation_figure(CarBodySeries(0.0, t, c_i, 1.1 * c_i, xs),
+                                            "car l = 13 m")
+    width, height = fig.bbox.width, fig.bbox.height
+    every, apart = _text_boxes(fig)
+    legend = fig.axes[0].get_legend()
+    assert len(legend.get_texts()) >= 2 * positions
+    box = legend.get_window_extent(fig.canvas.get_renderer())
+    apart.append(("legend", box))
+    for text, b in [*every, ("legend", box)]:
+        assert b.x0 >= -0.5 and b.y0 >= -0.5 and b.x1 <= width + 0.5 \
+            and b.y1 <= height + 0.5, (positions, text, b.bounds, (width, height))
+    for i, (text_a, a) in enumerate(apart):
+        for text_b, b in apart[i + 1:]:
+            assert not a.overlaps(b), (positions, text_a, text_b, a.bounds, b.bounds)
+    assert not _legends_on_the_data(fig)
+    assert fig.axes[0].bbox.height / fig.dpi >= 3.0  # inches: the data keep their room
+    report._pyplot().close(fig)
+
+
+#: the most a contour label may be turned from horizontal, degrees: up to 45 degrees a line
+#: of text runs more across than up the page and is read as one without turning the head;
+#: beyond, it reads as a vertical label (the ramp's labels stood at 76-90 degrees)
+MAX_LABEL_TURN_DEG = 45.0
+
+
+def _contour_labels(fig) -> list[tuple[str, float, object, object]]:
+    """The heat map's contour labels: (text, degrees from horizontal, box, the axes' box)."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    out = []
+    for ax in fig.axes:
+        for t in ax.texts:
+            if t.get_visible() and t.get_text() in report.LIMIT_LABELS.values():
+                turn = t.get_rotation() % 180.0
+                out.append((t.get_text(), min(turn, 180.0 - turn),
+                            t.get_window_extent(renderer), ax.bbox))
+    return out
+
+
+def _heat_map_with_legible_labels(summary: dict, monkeypatch) -> object:
+    """The heat map with its contours labelled by :func:`replay_figures.label_contours`
+    once the figure is laid out (after the colour bar), as report.figure_heatmap is to draw
+    it: its ``ax.clabel`` call is caught and replaced (once figure_heatmap calls
+    label_contours itself, nothing is caught and the figure is returned as drawn)."""
+    from matplotlib.axes import Axes
+
+    asked = []
+    with monkeypatch.context() as m:
+        m.setattr(Axes, "clabel", lambda ax, cs, **kw: asked.append((cs, kw)))
+        fig = report.figure_heatmap(summary)
+    assert len(asked) <= 1
+    for cs, kw in asked:
+        assert kw["fmt"] is report.LIMIT_LABELS
+        replay_figures.label_contours(cs, kw["fmt"], kw["fontsize"])
+    return fig
+
+
+def _assert_legible(labels: list, what: str) -> None:
+    assert labels, what
+    for text, turn, box, axes_box in labels:
+        assert turn <= MAX_LABEL_TURN_DEG + 1e-6, (what, text, turn)
+        assert axes_box.x0 <= box.x0 and box.x1 <= axes_box.x1 and axes_box.y0 <= box.y0 \
+            and box.y1 <= axes_box.y1, (what, text, box.bounds, axes_box.bounds)
+    for i, (text_a, _, a, _) in enumerate(labels):
+        for text_b, _, b, _ in labels[i + 1:]:
+            assert not a.overlaps(b), (what, text_a, text_b, a.bounds, b.bounds)
+
+
+#: the class limits a heat map leaves unnamed: drawn only as slivers (c_I under 1.5, or 2.5,
+#: at one position over the last seconds, the lines 6-10 px apart) or in a corner, where a
+#: label would cover the very line it names
+UNNAMED = {"constant": {1.5, 4.5}, "constant_fast": {2.5}, "ramp": set()}
+
+
+@pytest.mark.parametrize("run", ["constant", "constant_fast", "ramp"])
+def test_label_contours_keeps_the_heat_map_labels_apart_and_near_horizontal(
+        heat_runs, monkeypatch, run: str) -> None:
+    """On a ramp (speed changing: the class limits run steeply across the car) and at
+    constant speeds (the limits run close together along the car ends, or turn at the end
+    of a short run) no two labels' boxes overlap, none is turned more than
+    :data:`MAX_LABEL_TURN_DEG` (a steep contour's label is written across it,
+    horizontally) and every label lies inside the axes; every class limit drawn is named
+    but for :data:`UNNAMED`. matplotlib's own placement (``clabel``) fails on each of these
+    runs (:func:`test_the_heat_map_labels_are_legible`)."""
+    summary = _summary(heat_runs[run])
+    fig = _heat_map_with_legible_labels(summary, monkeypatch)
+    labels = _contour_labels(fig)
+    _assert_legible(labels, run)
+    ci = np.array([e["comfort_index"] for e in summary["timeline"]], dtype=float)
+    drawn = {v for v in report.CLASS_LIMITS if np.nanmin(ci) < v < np.nanmax(ci)}
+    assert {text for text, *_ in labels} == {report.LIMIT_LABELS[v]
+                                             for v in drawn - UNNAMED[run]}, run
+    assert replay_figures.MAX_LABEL_TURN_DEG == MAX_LABEL_TURN_DEG
+    report._pyplot().close(fig)
+
+
+@pytest.mark.parametrize("run", ["constant", "constant_fast", "ramp"])
+def test_the_heat_map_labels_are_legible(heat_runs, run: str) -> None:
+    """The heat map as replay draws it: its labels as
+    :func:`test_label_contours_keeps_the_heat_map_labels_apart_and_near_horizontal` wants."""
+    fig = report.figure_heatmap(_summary(heat_runs[run]))
+    try:
+        _assert_legible(_contour_labels(fig), run)
+    finally:
         report._pyplot().close(fig)

@@ -136,10 +136,21 @@ def validation_png(series: CarBodySeries, subtitle: str = "") -> bytes:
     return _png(validation_figure(series, subtitle), dpi=110)
 
 
+#: the most columns of (measured, predicted) pairs the legend of ``validation.png`` has
+VALIDATION_LEGEND_COLUMNS = 4
+
+
 def validation_figure(series: CarBodySeries, subtitle: str = "") -> Any:
     """Measured (solid) and predicted (dashed) c_I per car-body position over time (time
     since the start of the recording; ``subtitle``: the run's settings); where the outputs
-    pause the lines break, and a point is marked where there are fewer than three."""
+    pause the lines break, and a point is marked where there are fewer than three.
+
+    The legend lies below the axes, off the data: a column per position (measured above
+    predicted), up to :data:`VALIDATION_LEGEND_COLUMNS` columns, more positions stacked in
+    them; the figure is made taller by the legend's height (measured, not drawn), so that
+    the axes keep theirs."""
+    from matplotlib.lines import Line2D
+
     from .report import _pyplot, fixed_axes, title_in, with_gaps
 
     title = "Car body: measured and predicted c_I"
@@ -147,15 +158,36 @@ def validation_figure(series: CarBodySeries, subtitle: str = "") -> Any:
         title += "\n" + subtitle
     t, (measured, predicted), _ = with_gaps(series.t_s, series.measured, series.predicted)
     marker = "o" if series.t_s.size < 3 else None
-    size = (8.0, 4.5)
-    fig, ax = _pyplot().subplots(figsize=size, gridspec_kw=fixed_axes(
-        size, top=0.1 + title_in(title, 8)))
+    fig, ax = _pyplot().subplots(figsize=(8.0, 4.5))
+    entries: list[tuple[Any, str]] = []
     for i, x in enumerate(series.positions_m):
-        line, = ax.plot(t, measured[:, i], marker=marker, ms=5, label=f"x={x:g} m measured")
-        ax.plot(t, predicted[:, i], "--", marker=marker, ms=5, mfc="none",
-                color=line.get_color(), label=f"x={x:g} m predicted")
+        line, = ax.plot(t, measured[:, i], marker=marker, ms=5)
+        dashed, = ax.plot(t, predicted[:, i], "--", marker=marker, ms=5, mfc="none",
+                          color=line.get_color())
+        entries += [(line, f"x={x:g} m measured"), (dashed, f"x={x:g} m predicted")]
     ax.set_xlabel("time since the start of the recording [s]")
     ax.set_ylabel("comfort index c_I [m/s²]")
     ax.set_title(title, fontsize=8)
-    ax.legend(fontsize="small", ncol=2)
+    # k positions a column, measured above predicted (a legend fills its columns one after
+    # the other: each holds 2k entries, the last padded with blank ones); as many columns as
+    # fit the figure's width (measured), at most VALIDATION_LEGEND_COLUMNS
+    renderer = fig.canvas.get_renderer()
+    n = max(1, len(series.positions_m))
+    for most in range(min(n, VALIDATION_LEGEND_COLUMNS), 0, -1):
+        per_column = -(-n // most)
+        columns = -(-n // per_column)
+        padded = entries + [(Line2D([], [], linestyle="none"), "")] * (
+            2 * per_column * columns - len(entries))
+        legend = ax.legend(*zip(*padded, strict=True), fontsize="small", ncol=columns,
+                           frameon=False, loc="lower center", bbox_to_anchor=(0.5, 0.0),
+                           bbox_transform=fig.transFigure)
+        if legend.get_window_extent(renderer).width <= fig.bbox.width - 0.2 * fig.dpi:
+            break
+    legend_in = legend.get_window_extent(renderer).height / fig.dpi
+    # the legend's offset from the figure's bottom edge (its borderaxespad) and a gap
+    legend_in += (legend.borderaxespad * legend.prop.get_size_in_points() + 4.0) / 72.0
+    size = (8.0, 4.5 + legend_in)
+    fig.set_size_inches(size)
+    fig.subplots_adjust(**fixed_axes(size, top=0.1 + title_in(title, 8),
+                                     bottom=0.55 + legend_in))
     return fig
