@@ -33,6 +33,18 @@ not the window's), ``synth_delay_speed`` was regenerated: its A_v and speeds now
 of ``synth_speed_changes`` (the same recording with the speed topic: at 36 s A_v 5.97 against
 5.95 with the topic, 4.88 before), every other case unchanged.
 
+With the speed stream judging far stamps in stamp order through the journal boxes' rule
+(``core/time_line.py``), the speed samples of the loop-backwards case that come after the
+journal boxes' jump back and before the speed's own, on the old time line, are counted as
+``time_jump`` drops (they were counted as used, then discarded, when they came in the push
+that held the speed's jump, and as ``time_jump`` in any other push): in
+``fault_loop_backwards`` only the speed's ``used`` and ``time_jump`` counts and the note that
+prints them were changed, by hand.
+
+The speed check (the speed used against the front/rear delay speed) adds a note to
+``synth_fixed_speed``, whose fixed 70 m/s is not the recording's 60-85 m/s: only that note
+was added, by hand.
+
 Regenerate (only from code whose outputs are known right):
 ``.venv/bin/python test/golden_cases.py``.
 """

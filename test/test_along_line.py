@@ -59,7 +59,9 @@ def test_sections_group_outputs_by_distance():
     outs = [_out(50.0, [1.0, 2.0], 50.0, 8.0), _out(150.0, [3.0, 2.0], 50.001, 8.001),
             _out(250.0, [1.0, 1.0], 50.002, 8.002), _out(30.0, [5.0, 5.0])]
     rows = sections(outs, 200.0)
-    assert [(r["start_m"], r["end_m"]) for r in rows] == [(0, 200), (200, 400), (0, 200)]
+    # the last section of each time line ends at its last output's distance
+    assert [(r["start_m"], r["end_m"]) for r in rows] == [(0, 200), (200, 250), (0, 30)]
+    assert [r["outputs"] for r in rows] == [2, 1, 1]
     assert rows[0]["comfort_index_x=0m"] == 2.0 and rows[0]["comfort_index_max"] == 2.0
     assert rows[0]["lat_deg"] == pytest.approx(50.0005)
     assert "lat_deg" not in rows[2]  # the restarted line has no fixes
@@ -67,7 +69,7 @@ def test_sections_group_outputs_by_distance():
     head = text.splitlines()[0].split(",")
     assert head[:7] == ["start_m", "end_m", "speed_mps", "a_v_m_rad", "sigma_d1_mm",
                         "sigma_d2_mm", "comfort_index_max"]
-    assert "comfort_index_x=6.5m" in head and "lat_deg" in head
+    assert "comfort_index_x=6.5m" in head and "lat_deg" in head and head[-1] == "outputs"
     assert text.splitlines()[1].split(",")[5] == ""  # NaN sigma_d2 is empty
     geo = json.loads(json.dumps(sections_geojson(rows), allow_nan=False))
     assert geo["type"] == "FeatureCollection" and len(geo["features"]) == 2
@@ -78,3 +80,38 @@ def test_sections_group_outputs_by_distance():
     assert first["properties"]["sigma_d2_mm"] is None
     with pytest.raises(ParameterError):
         sections(outs, 0.0)
+
+
+def test_sections_without_outputs_have_rows_and_the_last_ends_at_the_distance_run():
+    """Outputs 600 m apart: the two 200 m sections between them have rows (``outputs`` 0,
+    empty values), and a section longer than the run ends where the run does."""
+    outs = [_out(650.0, [1.0, 2.0], 50.0, 8.0), _out(1250.0, [3.0, 2.0], 50.006, 8.006),
+            _out(1850.0, [1.0, 1.0], 50.012, 8.012)]
+    rows = sections(outs, 200.0)
+    assert [r["start_m"] for r in rows] == [200.0 * k for k in range(10)]
+    assert rows[-1]["end_m"] == 1850.0
+    assert [r["outputs"] for r in rows] == [0, 0, 0, 1, 0, 0, 1, 0, 0, 1]
+    empty = rows[4]
+    assert all(math.isnan(empty[c]) for c in ("speed_mps", "a_v_m_rad", "sigma_d1_mm",
+                                              "comfort_index_max", "comfort_index_x=0m"))
+    lines = sections_csv(rows).splitlines()
+    head = lines[0].split(",")
+    assert len(lines) == 11 and head[-1] == "outputs"
+    cells = dict(zip(head, lines[5].split(","), strict=True))
+    assert cells["start_m"] == "800" and cells["outputs"] == "0"
+    assert {cells[c] for c in head if c not in ("start_m", "end_m", "outputs")} == {""}
+    # positions interpolated in distance between the outputs around a section without any
+    assert rows[4]["_line"] == [pytest.approx((8.0015, 50.0015)),
+                                pytest.approx((8.0035, 50.0035))]
+    assert "_line" not in rows[0]  # before the first position: none
+    geo = sections_geojson(rows)
+    feats = geo["features"]
+    assert [f["properties"]["start_m"] for f in feats] == [600.0 + 200.0 * k
+                                                          for k in range(7)]
+    assert feats[1]["properties"]["outputs"] == 0
+    assert feats[1]["properties"]["speed_mps"] is None
+    for a, b in zip(feats, feats[1:], strict=False):
+        assert a["geometry"]["coordinates"][-1] == b["geometry"]["coordinates"][0]
+    # one section longer than the run: 0 to the distance run, not to 1e6 m
+    (one,) = sections(outs, 1e6)
+    assert (one["start_m"], one["end_m"], one["outputs"]) == (0.0, 1850.0, 3)

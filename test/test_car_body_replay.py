@@ -105,3 +105,47 @@ def test_a_low_car_body_rate_compares_both_c_i_over_what_was_measured(tmp_path) 
     assert "predicted/measured c_I beyond" not in notes
     assert "car-body c_I measured and predicted up to 20 Hz" in notes
     assert notes.count("not measured: a digital weighting needs a sample rate above") == 3
+
+
+def _without_topic(src, dst, topic: str) -> None:
+    from beam_comfort_ros.bag.reader import BagReader
+    from beam_comfort_ros.bag.writer import BagWriter
+
+    reader = BagReader(src)
+    with BagWriter(dst) as writer:
+        for name, info in reader.topics.items():
+            if name != topic:
+                writer.add_topic(name, info.msgtype)
+        for m in reader.messages():
+            if m.topic != topic:
+                writer.write(m.topic, m.data, m.log_time_ns)
+
+
+def test_an_absent_car_body_topic_is_noted_and_loses_no_output(tmp_path) -> None:
+    """``car_body.positions_m`` names a topic the recording lacks: the car-body stream never
+    comes, so the last boundaries were waited for until the end of the file and never settled
+    (two outputs fewer than without the setting, and no note). Replay now settles at the end
+    of the recording what the journal boxes reached, and names the absent topic."""
+    full = tmp_path / "full"
+    assert main(["synth", str(full), "--seconds", "30", "--rate-hz", "200", "--seed", "2",
+                 "--body-positions", "1.5,6.5"]) == 0
+    bag = tmp_path / "bag"
+    _without_topic(full, bag, "/car_body/imu_0")
+    plain_dir, body_dir = tmp_path / "plain", tmp_path / "body"
+    assert main(["replay", str(bag), "--out", str(plain_dir), "--no-plots", "--no-report",
+                 "--jobs", "1"]) == 0
+    assert main(["replay", str(bag), "--out", str(body_dir), "--no-plots", "--no-report",
+                 "--jobs", "1", "--set", "car_body.positions_m=[1.5,6.5]"]) == 0
+    plain = json.loads((plain_dir / "summary.json").read_text())
+    body = json.loads((body_dir / "summary.json").read_text())
+    assert plain["timeline"]
+    assert [o["stamp_s"] for o in body["timeline"]] == [o["stamp_s"] for o in plain["timeline"]]
+    for a, b in zip(plain["timeline"], body["timeline"], strict=True):
+        assert a["a_v_m_rad"] == b["a_v_m_rad"] and a["comfort_index"] == b["comfort_index"]
+    assert body["final"]["stamp_s"] == plain["final"]["stamp_s"]
+    measured = body["final"]["comfort_index_measured"]
+    assert measured[0] is None and measured[1] > 0
+    notes = [n for n in body["notes"] if "/car_body/imu_0" in n]
+    assert notes == ["no topic /car_body/imu_0 in the recording, configured by "
+                     "car_body.positions_m=[1.5, 6.5]: no car-body c_I measured at 1.5 m"]
+    assert not any("car_body" in n for n in plain["notes"])

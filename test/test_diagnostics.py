@@ -63,6 +63,17 @@ def test_speed_levels(snap: d.SpeedSnapshot, level: int) -> None:
     assert d.speed_status("n", snap, stale_s=2.0, lost_s=10.0).level == level
 
 
+def test_speed_disagreeing_with_the_delay_speed_warns() -> None:
+    note = "speed check: the front/rear delay speed is 1.67 x the speed topic's"
+    for source in ("topic", "fixed"):
+        snap = d.SpeedSnapshot(source, 50.0, 0.1 if source == "topic" else None, 5.0, True,
+                               check_note=note)
+        got = d.speed_status("n", snap, stale_s=2.0, lost_s=10.0)
+        assert got.level == d.WARN and got.message == note
+    lost = d.SpeedSnapshot("topic", 50.0, 30.0, 5.0, True, check_note=note)
+    assert d.speed_status("n", lost, stale_s=2.0, lost_s=10.0).level == d.ERROR
+
+
 def fit(a_v: float | None, segments: int, residual: float | None = 0.1) -> d.FitSnapshot:
     return d.FitSnapshot(a_v, None if a_v is None else (0.8 * a_v, 1.2 * a_v), segments, 29,
                          residual, dof=4.0 * segments)

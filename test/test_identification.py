@@ -165,3 +165,21 @@ def test_segment_length_is_fft_friendly_and_near_16_s() -> None:
         assert m == 1, n
     with pytest.raises(ParameterError, match="fs_hz"):
         segment_samples(float("nan"))
+
+
+def test_the_fit_stays_within_the_parameters_ranges() -> None:
+    """A fit pushed beyond what the settings accept (a warm start below the damping ratio's
+    0.001 and above f3's range, as a lightly damped car's steps went) stays inside the
+    ranges instead of stopping the replay with a ParameterError."""
+    from beam_comfort_ros.core.params import PARAMETERS
+
+    _, _, _, cs = _run({"suspension.damping_ratio": 0.002}, [6.5], seed=5, seconds=100,
+                       noise_mps2=0.02)
+    start = [math.log(2e7), math.log(1e-7), math.log(0.01), math.log(1e-5)]
+    res = identify(cs, Settings(), start=start, max_iterations=5)
+    for v, theta in zip(res.values, res.theta, strict=True):
+        spec = PARAMETERS[v.name]
+        assert spec.minimum is not None and spec.maximum is not None
+        assert max(spec.minimum, 1e-6) * (1 - 1e-12) <= math.exp(theta) <= spec.maximum * (
+            1 + 1e-12), v
+    Settings().replace(res.settings_values())  # what the pipeline does with it

@@ -230,3 +230,16 @@ def test_replay_and_study_refuse_a_set_value_with_an_underscore(command: list[st
     err = capsys.readouterr().err.strip()
     assert err.endswith("error: car.length_m='1_3': must be a number written without '_'"), err
     assert "\n" not in err
+
+
+def test_settings_say_which_parameters_they_do_not_use() -> None:
+    assert Settings().unused() == []
+    assert Settings().replace({"speed.source": "fixed", "speed.fixed_mps": 50.0}).unused() == []
+    (note,) = Settings().replace({"speed.fixed_mps": 50.0}).unused()
+    assert note.startswith("speed.fixed_mps=50 is not used: speed.source is 'topic'")
+    rigid = Settings().replace({"structure.rigid": True})
+    assert rigid.unused() == []
+    (note,) = rigid.replace({"structure.first_bending_frequency_hz": 12.0,
+                             "structure.loss_factor": 0.02}).unused()
+    assert note == ("structure.first_bending_frequency_hz, structure.loss_factor not used: "
+                    "structure.rigid is true (no bending modes)")

@@ -97,6 +97,49 @@ def test_pipeline_holds_back_while_a_stream_with_data_to_come_lags() -> None:
     assert p.wake_stamp_ns() == round((outs[-1].stamp_s + 1.0) * 1e9)
 
 
+def test_end_of_input_settles_what_both_boxes_reached_without_the_awaited() -> None:
+    reaches = (Reach("front", 14.0, S), Reach("rear", 13.2, S), Reach("speed", 11.25, A),
+               Reach("car_body/imu_0", -math.inf, A), Reach("fix", -math.inf, IGN))
+    # while data may come: only the grace rule (14 - GRACE_S > t_k)
+    assert [(k, m) for k, _, m in _due(11, 1.0, *reaches)] == [
+        (11, ("car_body/imu_0",))]
+    got = list(readiness.due_boundaries(11, 1.0, reaches, end_of_input=True))
+    assert [(k, m) for k, _, m in got] == [
+        (11, ("car_body/imu_0",)), (12, ("speed", "car_body/imu_0")),
+        (13, ("speed", "car_body/imu_0"))]
+    # a boundary one box has not reached stays unsettled; nothing before the boxes have data
+    assert [k for k, _, _ in readiness.due_boundaries(11, 1.0, reaches[:2], end_of_input=True)
+            ] == [11, 12, 13]
+    assert list(readiness.due_boundaries(1, 1.0, (Reach("front", -math.inf, S),
+                                                  Reach("speed", 50.0, A)),
+                                         end_of_input=True)) == []
+
+
+def test_pipeline_at_end_of_input_settles_without_an_absent_car_body_stream() -> None:
+    rec = synthesize(seconds=30.0, rate_hz=200.0, seed=2)
+    base = Settings().replace({"estimation.window_s": 12.0})
+
+    def run(settings: Settings) -> tuple[ComfortPipeline, list, list]:
+        p = ComfortPipeline(settings)
+        p.push("front", rec.imu_stamps_s, rec.front_mps2)
+        p.push("rear", rec.imu_stamps_s, rec.rear_mps2)
+        p.push("speed", rec.speed_stamps_s, rec.speed_mps)
+        return p, p.pop_outputs(), p.pop_outputs(end_of_input=True)
+
+    _, plain, plain_end = run(base)
+    assert plain and plain_end == []  # every stream reached the last boundaries already
+    p, live, end = run(base.replace({"car_body.positions_m": [6.5]}))
+    # live (no end of input): the boundaries within GRACE_S of the boxes' end wait
+    assert len(live) == len(plain) - round(GRACE_S / base.publish_period_s)
+    assert [o.stamp_s for o in live + end] == [o.stamp_s for o in plain]
+    assert [o.estimate.a_v_m_rad for o in live + end] == [
+        o.estimate.a_v_m_rad for o in plain]
+    assert list(p.settled_without) == ["car_body/imu_0"]  # every boundary, with output or not
+    assert p.settled_without["car_body/imu_0"] >= len(plain)
+    with pytest.raises(ParameterError, match="end_of_input"):
+        p.pop_outputs({"front"}, end_of_input=True)
+
+
 def test_registry_refuses_a_second_stream_of_a_name_or_topic() -> None:
     r = reg.StreamRegistry()
     box = reg.stream("front")

@@ -72,16 +72,22 @@ def test_sections_csv_and_geojson(power_law_run):
     assert cols[:7] == ["start_m", "end_m", "speed_mps", "a_v_m_rad", "sigma_d1_mm",
                         "sigma_d2_mm", "comfort_index_max"]
     assert "comfort_index_x=6.5m" in cols and "lat_deg" in cols and "lon_deg" in cols
+    assert cols[-1] == "outputs"
     starts = [float(r["start_m"]) for r in rows]
-    assert all(b - a == 500.0 for a, b in zip(starts, starts[1:], strict=False))
+    assert starts == [500.0 * k for k in range(len(rows))]
     last_d = summary["final"]["distance_m"]
-    assert float(rows[-1]["start_m"]) <= last_d < float(rows[-1]["end_m"])
+    assert float(rows[-1]["start_m"]) <= last_d
+    assert float(rows[-1]["end_m"]) == pytest.approx(last_d, rel=1e-5)
+    assert sum(int(r["outputs"]) for r in rows) == len(summary["timeline"])
     for r in rows:
+        if r["outputs"] == "0":
+            continue
         per_x = [float(r[c]) for c in cols if c.startswith("comfort_index_x=")]
         assert float(r["comfort_index_max"]) == pytest.approx(max(per_x), rel=1e-5)
         assert r["sigma_d2_mm"] == ""  # not covered at this speed
     geo = json.loads((out / "sections.geojson").read_text())
-    assert geo["type"] == "FeatureCollection" and len(geo["features"]) == len(rows)
+    with_outputs = [r for r in rows if r["outputs"] != "0"]
+    assert geo["type"] == "FeatureCollection" and len(geo["features"]) == len(with_outputs)
     for f in geo["features"]:
         coords = f["geometry"]["coordinates"]
         assert f["geometry"]["type"] == "LineString" and len(coords) >= 2
@@ -108,3 +114,43 @@ def test_replay_without_fix_writes_sections_without_positions(tmp_path):
     # on this ORE track the headline is the ORE fit (to rounding)
     assert final["comfort_index"] == pytest.approx(final["comfort_index_ore_fit"], rel=1e-12)
     assert final["lat_deg"] is None and final["lon_deg"] is None
+
+
+def test_sections_without_an_output_stamped_in_them_have_rows(tmp_path):
+    """At 83 m/s and one output every 3 s, most 200 m sections hold no output stamp: they
+    were left out of sections.csv; each section along the run now has a row (``outputs`` 0
+    where none fell in it), and a section longer than the run ends at the distance run."""
+    bag = tmp_path / "bag"
+    assert main(["synth", str(bag), "--seconds", "40", "--rate-hz", "200", "--speed-mps",
+                 "83.333", "--fix", "--seed", "5"]) == 0
+    out = tmp_path / "out"
+    assert main(["replay", str(bag), "--out", str(out), "--no-plots", "--no-report",
+                 "--set", "publish_period_s=3", "--set", "estimation.window_s=20"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    with (out / "sections.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    run_m = summary["final"]["distance_m"]
+    assert [float(r["start_m"]) for r in rows] == [200.0 * k for k in range(len(rows))]
+    assert float(rows[-1]["end_m"]) == pytest.approx(run_m, rel=1e-5)
+    counts = [int(r["outputs"]) for r in rows]
+    first_with = next(i for i, c in enumerate(counts) if c)
+    assert sum(counts) == len(summary["timeline"]) and 0 in counts[first_with:]
+    for r in rows:
+        assert (r["a_v_m_rad"] == "") == (r["outputs"] == "0"), r
+    # the sections run before the first output have rows without values
+    assert counts[0] == 0 and float(rows[0]["start_m"]) == 0.0
+    geo = json.loads((out / "sections.geojson").read_text())
+    feats = geo["features"]
+    # from the first output on, every section has a line, and the lines join
+    assert [f["properties"]["start_m"] for f in feats] == [
+        200.0 * k for k in range(first_with, len(rows))]
+    for a, b in zip(feats, feats[1:], strict=False):
+        assert a["geometry"]["coordinates"][-1] == b["geometry"]["coordinates"][0]
+    one = tmp_path / "one"
+    assert main(["replay", str(bag), "--out", str(one), "--no-plots", "--no-report",
+                 "--set", "sections.length_m=1e6"]) == 0
+    with (one / "sections.csv").open() as fh:
+        (row,) = list(csv.DictReader(fh))
+    run_m = json.loads((one / "summary.json").read_text())["final"]["distance_m"]
+    assert float(row["start_m"]) == 0.0
+    assert float(row["end_m"]) == pytest.approx(run_m, rel=1e-5) and run_m < 1e6

@@ -302,3 +302,26 @@ def test_replay_imports_neither_scipy_nor_rclpy(tmp_path: Path) -> None:
                          timeout=120, check=False)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize(("sets", "expected"), [
+    # a fixed speed 40 % below the train's: the measured track read at the wrong speed
+    (["speed.source=fixed", "speed.fixed_mps=50"],
+     "speed check: the front/rear delay speed is 1.67 x the speed used (speed.fixed_mps)"),
+    # the "another speed" attempt that changes nothing
+    (["speed.fixed_mps=50"], "speed.fixed_mps=50 is not used: speed.source is 'topic'"),
+])
+def test_replay_notes_a_speed_that_cannot_be_right(tmp_path, sets, expected) -> None:
+    bag = Path(__file__).resolve().parents[1] / "bags" / "ore_mid_300kmh"
+    rc = main(["replay", str(bag), "--out", str(tmp_path / "o"), "--no-plots",
+               *sum((["--set", s] for s in sets), [])])
+    assert rc == 0
+    notes = json.loads((tmp_path / "o" / "summary.json").read_text())["notes"]
+    assert any(n.startswith(expected) for n in notes), notes
+
+
+def test_replay_of_a_right_speed_has_no_speed_note(tmp_path) -> None:
+    bag = Path(__file__).resolve().parents[1] / "bags" / "ore_mid_300kmh"
+    assert main(["replay", str(bag), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
+    notes = json.loads((tmp_path / "o" / "summary.json").read_text())["notes"]
+    assert not [n for n in notes if "speed" in n], notes

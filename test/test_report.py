@@ -129,6 +129,53 @@ def test_whatif_page_names_its_change_and_its_baseline(runs) -> None:
     assert "(another recording" not in page
 
 
+def _comfort_rows(page: str) -> list[list[str]]:
+    table = page[page.index('<table id="comfort">'):]
+    table = table[:table.index("</table>")]
+    return [[re.sub(r"<[^>]+>", "", c) for c in re.findall(r"<t[dh][^>]*>(.*?)</t[dh]>", r)]
+            for r in re.findall(r"<tr>(.*?)</tr>", table)][1:]
+
+
+def test_baseline_positions_are_matched_by_x(runs) -> None:
+    """A what-if at other positions than its baseline showed n/a at every position, the
+    shared ones too: the baseline's c_I is now shown where it has that x (to 1e-9 m), and
+    n/a with a footnote where it does not."""
+    base = _summary(runs["base"])
+    what = copy.deepcopy(base)
+    # 6.5 m a rounding away from the baseline's, 5 m not among them, 0 m first
+    what["positions_m"] = [6.5 + 1e-12, 5.0, 0.0]
+    what["final"]["comfort_index"] = [3.0, 2.0, 1.0]
+    what["final"]["comfort_index_ore_fit"] = [3.0, 2.0, 1.0]
+    page = report.render_report(what, runs["whatif"], base, runs["base"], figures=False)
+    rows = _comfort_rows(page)
+    bx = base["positions_m"]
+    bci = base["final"]["comfort_index"]
+    at65, at0 = bci[bx.index(6.5)], bci[bx.index(0.0)]
+    assert rows[0][0] == "6.500" and rows[0][-3] == f"{at65:.3f}"
+    assert rows[0][-2] == report.comfort_label(at65)
+    assert rows[0][-1] == f"{3.0 - at65:+.3f}"
+    assert rows[2][-3:] == [f"{at0:.3f}", report.comfort_label(at0), f"{1.0 - at0:+.3f}"]
+    assert rows[1][-3:] == ["n/a*", "n/a", "n/a"]
+    assert 'id="baseline-positions"' in page and "no position at x = 5 m" in page
+    # the same positions: no footnote
+    same = report.render_report(base, runs["base"], base, runs["base"], figures=False)
+    assert 'id="baseline-positions"' not in same and "n/a" not in "".join(
+        c for r in _comfort_rows(same) for c in r)
+
+
+def test_a_baseline_without_output_is_said_in_a_sentence(runs) -> None:
+    base = copy.deepcopy(_summary(runs["base"]))
+    n = len(base["positions_m"])
+    base["final"].update({"stamp_s": None, "a_v_m_rad": None, "comfort_index": [None] * n,
+                          "comfort_index_ore_fit": [None] * n})
+    base["timeline"] = []
+    page = report.render_report(_summary(runs["whatif"]), runs["whatif"], base, runs["base"],
+                                figures=False)
+    assert 'id="baseline-none"' in page and "The baseline run has no output" in page
+    assert 'id="baseline-positions"' not in page
+    assert all(r[-3:] == ["n/a", "n/a", "n/a"] for r in _comfort_rows(page))
+
+
 def test_baseline_must_be_a_replay(runs, tmp_path: Path, capsys) -> None:
     rc = main(["replay", str(runs["bag"]), "--out", str(tmp_path / "o"), "--baseline",
                str(tmp_path)])

@@ -54,3 +54,48 @@ def test_no_pairs_and_bad_length():
     assert estimate_delay(_segs(rec.imu_stamps_s, rec.front_mps2), [], 13.0) is None
     with pytest.raises(ParameterError):
         estimate_delay([], [], 0.0)
+
+
+def test_speed_check_note_closed_cases():
+    from beam_comfort_ros.core.speed_estimation import (
+        SPEED_CHECK_MIN_PAIRS,
+        SPEED_CHECK_TOLERANCE,
+        speed_check_note,
+    )
+
+    n = SPEED_CHECK_MIN_PAIRS
+    used = [80.0] * n
+    assert speed_check_note(used, [80.0] * n, "topic", 13.0) == ""
+    inside = 80.0 * (1 + 0.9 * SPEED_CHECK_TOLERANCE)
+    assert speed_check_note(used, [inside] * n, "topic", 13.0) == ""
+    # too few pairs with a delay speed: no check, however far off
+    assert speed_check_note(used, [50.0] * (n - 1) + [float("nan")], "topic", 13.0) == ""
+    note = speed_check_note(used, [50.0] * n, "topic", 13.0)
+    assert "0.625 x the speed used (the speed topic)" in note and "car.length_m = 13 m" in note
+    assert "speed.fixed_mps" in speed_check_note(used, [100.0] * n, "fixed", 13.0)
+    # the median: one wild pair does not raise the note, nor hide it
+    assert speed_check_note(used * 2, [80.0] * (2 * n - 1) + [500.0], "topic", 13.0) == ""
+    assert speed_check_note(used * 2, [50.0] * (2 * n - 1) + [80.0], "topic", 13.0) != ""
+
+
+@pytest.mark.parametrize(("scale", "noted"), [(1.0, False), (0.9, True), (1.08, True)])
+def test_a_speed_topic_off_by_a_factor_is_noted_on_the_estimate(scale, noted):
+    """A miscalibrated odometer (the speed topic off by 10 % / 8 %): the front/rear delay
+    speed disagrees and every estimate with enough pairs says so; a right one is not noted
+    (A_v, which goes with the speed to the power -3, is what the note warns about)."""
+    from beam_comfort_ros.core.params import Settings
+    from beam_comfort_ros.core.pipeline import ComfortPipeline
+    from beam_comfort_ros.core.speed_estimation import SPEED_CHECK_MIN_PAIRS
+
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=3)
+    p = ComfortPipeline(Settings())
+    p.push_imu("front", rec.imu_stamps_s, rec.front_mps2)
+    p.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+    p.push_speed(rec.speed_stamps_s, rec.speed_mps * scale)
+    outs = p.pop_outputs()
+    assert len(outs) > 10
+    late = [o for o in outs if o.estimate.segments >= 2 * SPEED_CHECK_MIN_PAIRS]
+    assert late
+    assert all(bool(o.estimate.speed_note) is noted for o in late)
+    if noted:
+        assert f"{1 / scale:.3g} x the speed used" in late[-1].estimate.speed_note

@@ -361,6 +361,9 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
     if speed_topic not in reader.topics:
         notes.append(f"no topic {speed_topic} in the recording; speed.source="
                      f"{settings.speed.source}")
+    body_note = absent_car_body_note(settings, inputs, reader.topics)
+    if body_note is not None:
+        notes.append(body_note)
     for topic, inp in inputs.items():
         info = reader.topics.get(topic)
         if info is not None and info.msgtype != inp.expected_type:
@@ -426,8 +429,8 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         writer.add_topic(car_body_report.VALIDATION_BAG_TOPIC, "sensor_msgs/msg/JointState")
         writer.add_topic(car_body_report.IDENTIFIED_BAG_TOPIC, "sensor_msgs/msg/JointState")
 
-    def emit(more_to_come: Collection[str] = ()) -> None:
-        for output in pipeline.pop_outputs(more_to_come):
+    def emit(more_to_come: Collection[str] = (), end_of_input: bool = False) -> None:
+        for output in pipeline.pop_outputs(more_to_come, end_of_input=end_of_input):
             outputs.append(output)
             sec, nanosec = conversions.split_seconds(output.stamp_s)
             log_ns = max(0, sec * 1_000_000_000 + nanosec)
@@ -490,7 +493,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                 firsts[batch.topic] = min(firsts.get(batch.topic, math.inf),
                                           float(stamps_s.min()))
             pipeline.push(inp.channel, stamps_s, values)
-        emit()
+        emit(end_of_input=True)
     finally:
         writer.close()
     # what the reader met while reading (a chunk it could not decompress, ...)
@@ -525,6 +528,11 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
                 f"{n} {reason}" for reason, n in sorted(inp.dropped.items())))
     for note in dict.fromkeys(o.estimate.band_note for o in outputs if o.estimate.band_note):
         notes.append(note)
+    checked = [o.estimate.speed_note for o in outputs if o.estimate.speed_note]
+    if checked:  # the speed used against the front/rear delay speed
+        notes.append(f"{checked[-1]} (at {len(checked)} of {len(outputs)} outputs; the "
+                     "figure is the last one's)")
+    notes.extend(settings.unused())
     if not outputs:
         notes.append(no_output_note(settings, pipeline.status().reason))
 
@@ -626,6 +634,21 @@ def spectrum_json(output: Any) -> dict[str, Any]:
                                                dtype=float).tolist(),
             "a_v_m_rad": est.a_v_m_rad, "omega_c_rad_m": est.omega_c_rad_m,
             "omega_r_rad_m": est.omega_r_rad_m, "speed_mps": est.speed_mps}
+
+
+def absent_car_body_note(settings: Settings, inputs: Mapping[str, _Input],
+                         recorded: Collection[str]) -> str | None:
+    """The configured car-body topics the recording does not hold, in words (None when it
+    holds every one): ``car_body.positions_m`` expects topic ``i`` at position ``i``; no c_I
+    is measured at the positions of the absent ones."""
+    absent = [(t, registry.car_body_index(inp.channel)) for t, inp in inputs.items()
+              if registry.stream(inp.channel).kind == "car_body" and t not in recorded]
+    if not absent:
+        return None
+    positions = list(settings.car_body.positions_m)
+    at = ", ".join(f"{positions[i]:g} m" for _, i in absent)
+    return (f"no topic {', '.join(t for t, _ in absent)} in the recording, configured by "
+            f"car_body.positions_m={positions}: no car-body c_I measured at {at}")
 
 
 def no_output_note(settings: Any, reason: str | None) -> str:

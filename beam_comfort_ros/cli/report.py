@@ -455,13 +455,16 @@ def figure_heatmap(summary: dict[str, Any]) -> Any:
         mesh = ax.pcolormesh(tg, x, cig.T, shading="nearest", cmap="viridis")
         finite = ci[np.isfinite(ci)]
         levels = [v for v in CLASS_LIMITS if finite.size and finite.min() < v < finite.max()]
-        if levels:
-            cs = ax.contour(tg, x, cig.T, levels=levels, colors="white", linewidths=0.8)
-            ax.clabel(cs, fmt=LIMIT_LABELS, fontsize=7)
+        cs = ax.contour(tg, x, cig.T, levels=levels, colors="white", linewidths=0.8) \
+            if levels else None
     else:
         mesh = ax.scatter(np.repeat(t, len(x)), np.tile(x, len(t)), c=ci.ravel(),
                           cmap="viridis")
     fig.colorbar(mesh, ax=ax, label=f"comfort index {label} [m/s²]")
+    if grid and cs is not None:  # labelled once the axes have their final size
+        from .replay_figures import label_contours
+
+        label_contours(cs, LIMIT_LABELS, fontsize=7)
     ax.set_xlabel("time since the start of the recording [s]")
     ax.set_ylabel("position along the car x [m]")
     _km_axis(ax, t, distances_m(summary))
@@ -740,15 +743,16 @@ def _results_section(summary: dict[str, Any], baseline: dict[str, Any] | None) -
     head = f"<tr><th>x [m]</th><th>{_sym(cols.main_label)}</th><th>EN 12299 class</th>"
     if cols.other_key:
         head += f"<th>{_sym(cols.other_label)}</th><th>EN 12299 class</th>"
-    bmain: list[Any] = []
+    bfinal = (baseline.get("final") or {}) if baseline is not None else {}
+    bmain: list[Any] = bfinal.get(cols.main_key) or []
+    bpos: list[Any] = (baseline.get("positions_m") or []) if baseline is not None else []
+    baseline_output = baseline is not None and bfinal.get("a_v_m_rad") is not None
     if baseline is not None:
-        bmain = (baseline.get("final") or {}).get(cols.main_key) or []
         head += "<th>baseline c<sub>I</sub></th><th>EN 12299 class</th><th>change</th>"
     rows = [head + "</tr>"]
     main = final.get(cols.main_key) or []
     other = (final.get(cols.other_key) or []) if cols.other_key else []
-    same_positions = baseline is not None and _same(baseline.get("positions_m"),
-                                                    summary.get("positions_m"))
+    unmatched: list[float] = []
     for i, x in enumerate(summary.get("positions_m") or []):
         a = main[i] if i < len(main) else None
         row = _cell(x, ".3f", f"positions_m.{i}") + _cell(a, ".3f", f"final.{cols.main_key}.{i}")
@@ -757,15 +761,46 @@ def _results_section(summary: dict[str, Any], baseline: dict[str, Any] | None) -
             b = other[i] if i < len(other) else None
             row += _cell(b, ".3f", f"final.{cols.other_key}.{i}") + _class_cell(b)
         if baseline is not None:
-            c = bmain[i] if same_positions and i < len(bmain) else None
-            row += _cell(c, ".3f", None) + _class_cell(c)
-            row += _cell(_num(a) - _num(c), "+.3f", None)
+            j = position_index(bpos, x)
+            if j is None and baseline_output:
+                unmatched.append(_num(x))
+                row += ('<td class="num" data-baseline="no-position">n/a<sup>*</sup></td>'
+                        '<td>n/a</td><td class="num">n/a</td>')
+            else:
+                c = bmain[j] if j is not None and j < len(bmain) else None
+                row += _cell(c, ".3f", None) + _class_cell(c)
+                row += _cell(_num(a) - _num(c), "+.3f", None)
         rows.append(f"<tr>{row}</tr>")
     parts.append(f'<table id="comfort">{"".join(rows)}</table>')
+    if baseline is not None and not baseline_output:
+        parts.append('<p class="note" id="baseline-none">The baseline run has no output (see '
+                     "its notes): there is no baseline c<sub>I</sub> to compare with.</p>")
+    elif unmatched:
+        at = ", ".join(f"{x:g} m" for x in unmatched)
+        theirs = ", ".join(f"{_num(x):g}" for x in bpos) or "none"
+        parts.append(f'<p class="note" id="baseline-positions"><sup>*</sup> The baseline has '
+                     f"no position at x = {_e(at)} (its positions: {_e(theirs)} m); positions "
+                     "are matched by x to 1e-9 m.</p>")
     parts.append('<p class="note">c<sub>I</sub> = 6 × rms of the W<sub>b</sub>-weighted '
                  "vertical acceleration (m/s²), predicted by the car-body model; classes on the "
                  f"{_e(CLASS_CAPTION)}.</p>")
     return "".join(parts)
+
+
+#: two positions along the car closer than this are the same position (report, baseline), m
+POSITION_TOLERANCE_M = 1e-9
+
+
+def position_index(positions: Sequence[Any], x: Any) -> int | None:
+    """Index of the position of ``positions`` within :data:`POSITION_TOLERANCE_M` of ``x``
+    (the closest; None when there is none)."""
+    fx = _num(x)
+    best: int | None = None
+    for j, p in enumerate(positions):
+        d = abs(_num(p) - fx)
+        if d <= POSITION_TOLERANCE_M and (best is None or d < abs(_num(positions[best]) - fx)):
+            best = j
+    return best
 
 
 @dataclass(frozen=True)

@@ -288,6 +288,9 @@ class AlongLine:
 # -- sections -------------------------------------------------------------------------------
 SECTION_COLUMNS = ("start_m", "end_m", "speed_mps", "a_v_m_rad", "sigma_d1_mm", "sigma_d2_mm",
                    "comfort_index_max")
+#: the last column of a section row: how many outputs are stamped in the section (0: none,
+#: its values are NaN)
+OUTPUTS_COLUMN = "outputs"
 
 
 def _nanmean(values: Sequence[float]) -> float:
@@ -296,67 +299,125 @@ def _nanmean(values: Sequence[float]) -> float:
     return float(np.mean(a)) if a.size else math.nan
 
 
-def sections(outputs: Sequence[Any], length_m: float) -> list[dict[str, Any]]:
-    """One row per ``length_m`` of distance holding at least one output stamp.
-
-    A row has :data:`SECTION_COLUMNS`, then ``comfort_index_x=<x>m`` per position, and
-    ``lat_deg, lon_deg`` (section start and end: ``lat_start_deg``...) when the outputs have
-    positions. Values are the means over the outputs stamped in the section (each output's
-    estimate covers its estimation window before the stamp); ``comfort_index_max`` is the
-    largest of the per-position means. Outputs of another time line (distance restarting)
-    start new rows.
-    """
-    if not (math.isfinite(length_m) and length_m > 0):
-        raise ParameterError("sections.length_m", length_m, "must be > 0 m")
-    rows: list[dict[str, Any]] = []
-    groups: list[list[Any]] = []
-    keys: list[tuple[int, int]] = []
-    line = 0
-    last_d = -math.inf
+def _lines(outputs: Sequence[Any]) -> list[list[Any]]:
+    """The outputs with a finite distance, per time line (a new one where distance restarts)."""
+    lines: list[list[Any]] = []
+    last_d = math.inf
     for o in outputs:
         d = float(o.distance_m)
         if not math.isfinite(d):
             continue
         if d < last_d:
-            line += 1
+            lines.append([])
         last_d = d
-        key = (line, int(math.floor(d / length_m)))
-        if not keys or keys[-1] != key:
-            keys.append(key)
-            groups.append([])
-        groups[-1].append(o)
-    for (_, k), group in zip(keys, groups, strict=True):
-        positions = [float(x) for x in np.asarray(group[0].positions_m)]
+        lines[-1].append(o)
+    return lines
+
+
+class _LinePositions:
+    """The positions of one time line's outputs, by distance: ``(lon, lat)`` at a distance,
+    linear in distance between the outputs with a position on either side of it."""
+
+    def __init__(self, line: Sequence[Any]) -> None:
+        d = np.array([float(o.distance_m) for o in line])
+        lat = np.array([float(o.lat_deg) for o in line])
+        lon = np.array([float(o.lon_deg) for o in line])
+        have = np.isfinite(lat) & np.isfinite(lon)
+        self._d, self._lat, self._lon = d[have], lat[have], lon[have]
+
+    def at(self, d: float) -> tuple[float, float] | None:
+        """``(lon, lat)`` at distance ``d`` (None where one side has no position)."""
+        i = int(np.searchsorted(self._d, d, side="right")) - 1  # last at or before d
+        j = int(np.searchsorted(self._d, d, side="left"))  # first at or after d
+        if i < 0 or j >= self._d.size:
+            return None
+        da, db = float(self._d[i]), float(self._d[j])
+        f = 0.0 if db <= da else (d - da) / (db - da)
+        return (float(self._lon[i] + f * (self._lon[j] - self._lon[i])),
+                float(self._lat[i] + f * (self._lat[j] - self._lat[i])))
+
+
+def sections(outputs: Sequence[Any], length_m: float) -> list[dict[str, Any]]:
+    """One row per ``length_m`` of distance along the run, from 0 m to the distance of the
+    last output.
+
+    A row has :data:`SECTION_COLUMNS`, then ``comfort_index_x=<x>m`` per position, ``lat_deg,
+    lon_deg`` when the outputs in it have positions, and :data:`OUTPUTS_COLUMN`, the number of
+    outputs stamped in the section. Values are the means over those outputs (each output's
+    estimate covers its estimation window before the stamp); ``comfort_index_max`` is the
+    largest of the per-position means. A section with no output stamped in it has a row too:
+    ``outputs`` 0, every value NaN. The last section of a time line ends at its last output's
+    distance (``end_m`` clipped to the distance run), not at the next multiple of
+    ``length_m``. Outputs of another time line (distance restarting) start new rows from 0 m.
+
+    A row whose outputs have positions holds them (``_line``, for :func:`sections_geojson`);
+    a row without outputs holds the positions at its start and end, interpolated in distance
+    between the outputs with positions before and after it, when there are such outputs.
+
+    Raises
+    ------
+    ParameterError
+        For ``length_m`` not finite and > 0.
+    """
+    if not (math.isfinite(length_m) and length_m > 0):
+        raise ParameterError("sections.length_m", length_m, "must be > 0 m")
+    rows: list[dict[str, Any]] = []
+    for line in _lines(outputs):
+        positions = [float(x) for x in np.asarray(line[0].positions_m)]
+        run_m = float(line[-1].distance_m)
+        groups: dict[int, list[Any]] = {}
+        for o in line:
+            groups.setdefault(int(math.floor(float(o.distance_m) / length_m)), []).append(o)
+        where = _LinePositions(line)
+        for k in range(max(groups) + 1):
+            start, end = k * length_m, min((k + 1) * length_m, max(run_m, k * length_m))
+            rows.append(_section_row(groups.get(k, []), positions, start, end, where))
+    return rows
+
+
+def _section_row(group: Sequence[Any], positions: Sequence[float], start: float, end: float,
+                 where: _LinePositions) -> dict[str, Any]:
+    nan = math.nan
+    if group:
         ci = np.array([np.asarray(o.comfort_index, dtype=float) for o in group])
         ci_mean = [_nanmean(col) for col in ci.T]
-        row: dict[str, Any] = {
-            "start_m": k * length_m, "end_m": (k + 1) * length_m,
-            "speed_mps": _nanmean([o.estimate.speed_mps for o in group]),
-            "a_v_m_rad": _nanmean([o.estimate.a_v_m_rad for o in group]),
-            "sigma_d1_mm": _nanmean([o.sigma_d1_mm for o in group]),
-            "sigma_d2_mm": _nanmean([o.sigma_d2_mm for o in group]),
-            "comfort_index_max": max(ci_mean) if ci_mean else math.nan,
-        }
-        for x, c in zip(positions, ci_mean, strict=True):
-            row[f"comfort_index_x={x:g}m"] = c
-        lats = [float(o.lat_deg) for o in group]
-        lons = [float(o.lon_deg) for o in group]
-        if any(math.isfinite(v) for v in lats):
-            row["lat_deg"] = _nanmean(lats)
-            row["lon_deg"] = _nanmean(lons)
-            row["_line"] = [(lo, la) for la, lo in zip(lats, lons, strict=True)
-                            if math.isfinite(la) and math.isfinite(lo)]
-        rows.append(row)
-    return rows
+    else:
+        ci_mean = [nan] * len(positions)
+    row: dict[str, Any] = {
+        "start_m": start, "end_m": end,
+        "speed_mps": _nanmean([o.estimate.speed_mps for o in group]),
+        "a_v_m_rad": _nanmean([o.estimate.a_v_m_rad for o in group]),
+        "sigma_d1_mm": _nanmean([o.sigma_d1_mm for o in group]),
+        "sigma_d2_mm": _nanmean([o.sigma_d2_mm for o in group]),
+        "comfort_index_max": max(ci_mean) if group and ci_mean else nan,
+    }
+    for x, c in zip(positions, ci_mean, strict=True):
+        row[f"comfort_index_x={x:g}m"] = c
+    lats = [float(o.lat_deg) for o in group]
+    lons = [float(o.lon_deg) for o in group]
+    if any(math.isfinite(v) for v in lats):
+        row["lat_deg"] = _nanmean(lats)
+        row["lon_deg"] = _nanmean(lons)
+        row["_line"] = [(lo, la) for la, lo in zip(lats, lons, strict=True)
+                        if math.isfinite(la) and math.isfinite(lo)]
+    elif not group:
+        ends = [where.at(start), where.at(end)]
+        if ends[0] is not None and ends[1] is not None:
+            row["_line"] = ends
+    row[OUTPUTS_COLUMN] = len(group)
+    return row
 
 
 def sections_csv(rows: Sequence[dict[str, Any]]) -> str:
     """CSV text of :func:`sections` rows (NaN as empty)."""
     if not rows:
         return ",".join(SECTION_COLUMNS) + "\n"
-    cols = [c for c in rows[0] if not c.startswith("_")]
-    for r in rows[1:]:
-        cols += [c for c in r if not c.startswith("_") and c not in cols]
+    cols: list[str] = []
+    for r in rows:
+        cols += [c for c in r if not c.startswith("_") and c not in cols
+                 and c != OUTPUTS_COLUMN]
+    if any(OUTPUTS_COLUMN in r for r in rows):
+        cols.append(OUTPUTS_COLUMN)
     lines = [",".join(cols)]
     for r in rows:
         cells = []
@@ -369,9 +430,15 @@ def sections_csv(rows: Sequence[dict[str, Any]]) -> str:
 
 
 def sections_geojson(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """GeoJSON FeatureCollection: a LineString per section with a position (the output
-    positions in it, extended to the next section's first so that the line is continuous;
-    a single point is repeated), properties = the row."""
+    """GeoJSON FeatureCollection: a LineString per section with a position, properties = the
+    row (NaN as null).
+
+    The line of a section with outputs runs through their positions; that of a section
+    without outputs (``outputs`` 0) from the position at its start to that at its end,
+    interpolated in distance between the outputs with positions around it (no feature when
+    one side has none). Each line is extended to the next section's first point so that the
+    line is continuous; a single point is repeated.
+    """
     feats = []
     with_pos = [r for r in rows if r.get("_line")]
     for i, r in enumerate(with_pos):

@@ -44,8 +44,6 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import DataError, ParameterError
 from .welch import WelchSegment, segment_periodograms
 
-#: stamps further back than this restart the distance, s (the Welch time-jump rule)
-TIME_JUMP_S = 1.0
 #: half-width of the band-limited interpolation kernel, samples
 LANCZOS_TAPS = 8
 #: a segment whose speed range (max - min over the segment, of the interpolated speed

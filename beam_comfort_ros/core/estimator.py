@@ -186,6 +186,9 @@ class TrackEstimate(FitResult):
     band_note : str
         Empty when ``estimation.band_hz`` was fitted as configured; else how it was clipped
         to the journal boxes' sample rate (:func:`.band.usable_band`).
+    speed_note : str
+        Empty unless the speed used disagrees with the front/rear delay speed
+        (:func:`.speed_estimation.speed_check_note`).
     """
 
     stamp_s: float
@@ -195,6 +198,7 @@ class TrackEstimate(FitResult):
     delay_speed_mps: float
     delay_coherence: float
     band_note: str = ""
+    speed_note: str = ""
 
     @classmethod
     def of(cls, fit: FitResult, *, stamp_s: float, speed_mps: float, segments: int,

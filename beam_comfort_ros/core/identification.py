@@ -55,13 +55,24 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import DataError, ParameterError
 from .model import TransferModel
 from .modes import mode_shapes
-from .params import Settings
+from .params import PARAMETERS, Settings
 from .welch import hann
 
 #: the identified parameters, by contract name
 IDENTIFIED: tuple[str, ...] = ("structure.first_bending_frequency_hz",
                                "structure.loss_factor", "suspension.bounce_frequency_hz",
                                "suspension.damping_ratio")
+#: the fit's box: the log of each identified parameter's range (``PARAMETERS``; a loss factor
+#: of 0 as 1e-6), so that no step of the fit leaves what the settings accept
+_LO = np.array([max(float(PARAMETERS[n].minimum or 0.0), 1e-6) for n in IDENTIFIED])
+_HI = np.array([float(PARAMETERS[n].maximum or math.inf) for n in IDENTIFIED])
+_LOG_LO, _LOG_HI = np.log(_LO), np.log(_HI)
+
+
+def _values(theta: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The parameters of the fit's log parameters ``theta``, within their ranges (``exp`` of
+    a bound's log can pass the bound by a rounding)."""
+    return np.clip(np.exp(theta), _LO, _HI)
 #: segment length of the cross-spectra, s (resolution 1/16 Hz)
 SEGMENT_S = 16.0
 #: overlap of the segments
@@ -329,7 +340,7 @@ def _build_problem(cs: CrossSpectra, settings: Settings) -> _Problem:
 
 
 def _model_h1(problem: _Problem, theta: NDArray[np.float64]) -> NDArray[np.complex128]:
-    f3, eta, fb, xi = np.exp(theta)
+    f3, eta, fb, xi = _values(theta)
     s = problem.settings.replace({IDENTIFIED[0]: f3, IDENTIFIED[1]: eta,
                                   IDENTIFIED[2]: fb, IDENTIFIED[3]: xi})
     m = problem.model.retuned(s.suspension, s.structure)
@@ -420,11 +431,17 @@ def identifiability(settings: Settings, positions_m: Sequence[float], speed_mps:
     return out
 
 
-def _start_grid(settings: Settings, free: NDArray[np.bool_]) -> list[NDArray[np.float64]]:
-    base = np.log([settings.structure.first_bending_frequency_hz,
+def _configured(settings: Settings) -> NDArray[np.float64]:
+    """The configured values of :data:`IDENTIFIED` as the fit's log parameters (a loss factor
+    below 1e-3 as 1e-3)."""
+    return np.log([settings.structure.first_bending_frequency_hz,
                    max(settings.structure.loss_factor, 1e-3),
                    settings.suspension.bounce_frequency_hz,
                    settings.suspension.damping_ratio])
+
+
+def _start_grid(settings: Settings, free: NDArray[np.bool_]) -> list[NDArray[np.float64]]:
+    base = _configured(settings)
     starts = []
     f3_factors = (0.7, 0.8, 0.9, 1.0, 1.12, 1.25, 1.4, 1.6) if free[0] else (1.0,)
     fb_factors = (0.7, 0.85, 1.0, 1.2, 1.4) if free[2] else (1.0,)
@@ -433,7 +450,7 @@ def _start_grid(settings: Settings, free: NDArray[np.bool_]) -> list[NDArray[np.
             t = base.copy()
             t[0] += math.log(a)
             t[2] += math.log(b)
-            starts.append(t)
+            starts.append(np.clip(t, _LOG_LO, _LOG_HI))
     return starts
 
 
@@ -481,10 +498,7 @@ def identify_steps(cs: CrossSpectra, settings: Settings, *,
         why = f"only {n_seg} of {MIN_SEGMENTS} cross-spectrum segments so far"
         reasons = {n: why for n in IDENTIFIED}
     free = np.array([n not in reasons for n in IDENTIFIED])
-    base = np.log([settings.structure.first_bending_frequency_hz,
-                   max(settings.structure.loss_factor, 1e-3),
-                   settings.suspension.bounce_frequency_hz,
-                   settings.suspension.damping_ratio])
+    base = _configured(settings)
     if not free.any():
         return _result(reasons, base, None, n_seg, math.nan, 0, False)
     problem = _build_problem(cs, settings)
@@ -500,13 +514,16 @@ def identify_steps(cs: CrossSpectra, settings: Settings, *,
         jac = np.zeros((r0.size, 4))
         for k in np.flatnonzero(free):
             tk = t.copy()
-            tk[k] += _JACOBIAN_STEP
-            jac[:, k] = ((yield from evaluate(tk)) - r0) / _JACOBIAN_STEP
+            # forward, or backward at the top of the box
+            h = _JACOBIAN_STEP if t[k] + _JACOBIAN_STEP <= _LOG_HI[k] else -_JACOBIAN_STEP
+            tk[k] += h
+            jac[:, k] = ((yield from evaluate(tk)) - r0) / h
         return jac
 
     if start is not None:
         theta = np.asarray(start, dtype=float).copy()
         theta[~free] = base[~free]
+        theta = np.clip(theta, _LOG_LO, _LOG_HI)
         r = yield from evaluate(theta)
     else:
         best = None
@@ -530,6 +547,7 @@ def identify_steps(cs: CrossSpectra, settings: Settings, *,
             step = np.linalg.solve(jtj + lam * np.diag(np.diag(jtj) + 1e-12), -grad)
             trial = theta.copy()
             trial[free] += np.clip(step, -0.3, 0.3)
+            trial = np.clip(trial, _LOG_LO, _LOG_HI)  # within the parameters' ranges
             r_trial = yield from evaluate(trial)
             c_trial = float(r_trial @ r_trial)
             if c_trial < cost or lam > 1e8:
@@ -552,11 +570,12 @@ def identify_steps(cs: CrossSpectra, settings: Settings, *,
     except np.linalg.LinAlgError:
         inv = np.full((int(free.sum()),) * 2, np.inf)
     meat = _bin_correlation_sandwich(jf, len(cs.positions_m), problem.bins.size)
-    cov = inv @ meat @ inv * max(1.0, red)
+    with np.errstate(invalid="ignore", over="ignore"):  # a singular fit: "not determined"
+        cov = inv @ meat @ inv * max(1.0, red)
     sd = np.full(4, math.nan)
     sd[free] = np.sqrt(np.clip(np.diag(cov), 0.0, np.inf))
     sd[free] = np.hypot(sd[free], SYSTEMATIC_SD[free])
-    fitted = settings.replace(dict(zip(IDENTIFIED, np.exp(theta).tolist(), strict=True)))
+    fitted = settings.replace(dict(zip(IDENTIFIED, _values(theta).tolist(), strict=True)))
     hints = identifiability(fitted, cs.positions_m, speed, cs.fs_hz)
     return _result(reasons, theta, sd, n_seg, red, iterations, converged, hints)
 
@@ -579,7 +598,7 @@ def _result(reasons: dict[str, str], theta: NDArray[np.float64], sd: NDArray[np.
                 why += ": " + hints[name]
             values.append(IdentifiedValue(name, math.nan, math.nan, math.nan, why))
             continue
-        values.append(IdentifiedValue(name, float(math.exp(theta[k])),
+        values.append(IdentifiedValue(name, float(_values(theta)[k]),
                                       float(math.exp(theta[k] - _Z95 * s)),
                                       float(math.exp(theta[k] + _Z95 * s))))
     return Identification(tuple(values), segments, red, iterations, converged,

@@ -494,6 +494,24 @@ class Settings:
                     raise ParameterError(name, list(positions), f"position {x:g} m is given "
                                          "twice")
 
+    def unused(self) -> list[str]:
+        """Notes on parameters set away from their default that these settings do not use
+        (``speed.fixed_mps`` unless ``speed.source`` is ``fixed``; the bending parameters of
+        a rigid car): a what-if that changes nothing should say so."""
+        notes = []
+        if self.speed.source != "fixed" and self.speed.fixed_mps != _default("speed.fixed_mps"):
+            notes.append(f"speed.fixed_mps={self.speed.fixed_mps:g} is not used: speed.source "
+                         f"is {self.speed.source!r} (speed.source=fixed uses it, and reads "
+                         "the measured track at that speed)")
+        if self.structure.rigid:
+            names = [n for n, spec in PARAMETERS.items()
+                     if spec.group == "structure" and n != "structure.rigid"
+                     and self.get(n) != spec.default]
+            if names:
+                notes.append(f"{', '.join(names)} not used: structure.rigid is true (no "
+                             "bending modes)")
+        return notes
+
     # -- flat (contract-name) view ---------------------------------------------------------
     def to_flat(self) -> dict[str, Value]:
         """Every parameter by contract name, arrays as lists."""

@@ -19,7 +19,9 @@ Finality of a boundary
     boundaries settled before a stream reached them are counted per stream in
     :attr:`ComfortPipeline.settled_without`. A driver reading a recording passes the streams
     that still have messages to come to :meth:`~ComfortPipeline.pop_outputs` (the offline
-    hold-back); a live driver may wake at :meth:`~ComfortPipeline.wake_stamp_ns`.
+    hold-back), and ``end_of_input`` once it has read them all (the boundaries both journal
+    boxes reached are settled then, without the streams that stopped or never came); a live
+    driver may wake at :meth:`~ComfortPipeline.wake_stamp_ns`.
 
 What a boundary does
     Welch segments (see :mod:`.welch`) that end at or before ``t_k`` get their speed and join
@@ -59,7 +61,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -72,9 +74,23 @@ from .car_body import CarBodyAnalysis, CarBodyOutput
 from .errors import DataError, ParameterError
 from .estimator import CHANNELS, KeptSegment, NoEstimate, TrackEstimate, TrackEstimator
 from .params import MAX_SPEED_MPS, EstimationParams, Settings, TrackParams
-from .speed_estimation import DelayCache, DelayEstimate, estimate_delay, pair_segments
+from .speed_estimation import (
+    DelayCache,
+    DelayEstimate,
+    estimate_delay,
+    pair_segments,
+    speed_check_note,
+)
 from .streams import Role, StreamSpec, car_body_index, car_body_name, merge_counts, stream, streams
-from .welch import TIME_JUMP_S, StreamingWelch, WelchSegment
+from .time_line import (
+    Verdict,
+    far_ahead,
+    far_behind,
+    judge_ahead,
+    judge_behind,
+    returns_from_ahead,
+)
+from .welch import StreamingWelch, WelchSegment
 
 if TYPE_CHECKING:  # pragma: no cover
     from .model import CarBodyModel
@@ -255,10 +271,11 @@ class ComfortPipeline:
         self._speed_t = np.empty(0)
         self._speed_v = np.empty(0)
         self._speed_last_t = -math.inf
-        #: a last speed sample more than TIME_JUMP_S behind, held for the next one to decide
+        #: a last speed sample far behind or ahead (time_line), held for the next one to decide
         self._speed_suspect: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
-        #: the last speed stamp before the latest jump ahead of more than TIME_JUMP_S
-        self._speed_ahead_from = math.inf
+        #: the last speed stamp before the latest jump ahead (time_line; -inf: none since the
+        #: last jump back)
+        self._speed_ahead_from = -math.inf
         self._speed_received = 0
         self._speed_drops: dict[str, int] = {}
         self._seg_drops: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
@@ -372,7 +389,7 @@ class ComfortPipeline:
             lead = np.maximum.accumulate(np.concatenate((
                 [before if before is not None else -math.inf], np.where(np.isfinite(t), t,
                                                                        -math.inf))))[:-1]
-            self._note_first(t[~(t < lead - TIME_JUMP_S)])
+            self._note_first(t[~far_behind(t, lead)])
         self._along.note_box_stamps(stamps_s)
         self._pending[channel].extend(segs)
         if channel == "front" and self._car_body is not None:
@@ -415,68 +432,86 @@ class ComfortPipeline:
         self._push_speed_stamped(t, v)
 
     def _push_speed_stamped(self, t: NDArray[np.float64], v: NDArray[np.float64]) -> None:
-        """:meth:`push_speed` after the counting: a stamp more than ``TIME_JUMP_S`` behind
-        the ones before it starts a new time line when the next one is behind as well; one
-        followed by a stamp on the old line was out of place (an ``out_of_order`` drop)."""
-        fin = np.isfinite(t)
-        # far ahead of the samples before it and not followed by a later one: out of place
-        # (dropped as out_of_order; kept, it would make every sample after it look late)
-        with np.errstate(invalid="ignore"):
-            ahead = np.flatnonzero(fin & (t > self._speed_prev_t(t) + TIME_JUMP_S)).tolist()
-        if ahead and ahead[-1] + 1 == t.size:
-            i = ahead.pop()
-            self._speed_suspect = (t[i:], v[i:])  # the next sample decides
-            t, v, fin = t[:i], v[:i], fin[:i]
-        out = [i for i in ahead if not t[i + 1] > t[i]]
-        real = [i for i in ahead if i not in out]
-        if real:  # a pause (or a stretch stamped ahead): where it began
-            prev = self._speed_prev_t(t)
-            self._speed_ahead_from = float(prev[real[-1]])
-        if out:
-            self._count_speed("out_of_order", len(out))
-            keep = np.ones(t.size, dtype=bool)
-            keep[out] = False
-            t, v, fin = t[keep], v[keep], fin[keep]
-        run_max = np.maximum.accumulate(np.concatenate(([self._speed_last_t],
-                                                        np.where(fin, t, -np.inf))))[:-1]
-        for i in np.flatnonzero(fin & (t < run_max - TIME_JUMP_S)).tolist():
-            if i + 1 == t.size:  # the next sample decides
+        """:meth:`push_speed` after the counting: each stamp far behind or ahead of the
+        stream is judged by the next one (:mod:`.time_line`), in stamp order as a journal
+        box's are; one out of place is an ``out_of_order`` drop."""
+        latest = self._speed_last_t  # the stream's latest stamp
+        line = np.maximum.accumulate(np.concatenate(([latest], np.where(
+            np.isfinite(t), t, -np.inf))))[:-1]
+        far = np.flatnonzero(far_behind(t, line) | far_ahead(t, line))
+        if far.size == 0:  # the usual case: nothing to judge
+            self._accept_speed(t, v)
+            return
+        first = int(far[0])
+        self._accept_speed(t[:first], v[:first])
+        latest = float(line[first])
+        stamps = t.tolist()
+        start = first  # the samples from here to the current one are kept unless out
+        out: list[int] = []
+        i = first
+        while i < t.size:
+            ti = stamps[i]
+            behind = far_behind(ti, latest)
+            if not (behind or far_ahead(ti, latest)):
+                if math.isfinite(ti):
+                    latest = max(latest, ti)
+                i += 1
+                continue
+            following = stamps[i + 1] if i + 1 < t.size else None
+            verdict = (judge_behind(ti, following, latest) if behind
+                       else judge_ahead(ti, following))
+            if verdict is Verdict.OUT_OF_PLACE:
+                # (dropped; one kept far ahead would make every sample after it look late)
+                out.append(i)
+                i += 1
+                continue
+            self._accept_speed_except(t[start:i], v[start:i], [j - start for j in out])
+            out, start = [], i
+            if verdict is Verdict.HOLD:  # the next sample decides
                 self._speed_suspect = (t[i:], v[i:])
-                t, v = t[:i], v[:i]
-                break
-            if not t[i] < t[i + 1] < run_max[i] - TIME_JUMP_S:
-                continue  # out of place: counted as out_of_order below
-            returned = t[i] >= self._speed_ahead_from
-            self._speed_ahead_from = math.inf
+                return
+            if not behind:  # a pause (or a stretch stamped ahead): where it began
+                self._speed_ahead_from = latest
+                latest = ti
+                i += 1
+                continue
+            returned = returns_from_ahead(ti, self._speed_ahead_from)
+            self._speed_ahead_from = -math.inf
             if self._stream_epoch["speed"] == self._epoch and returned:
                 # back to where it was before a stretch stamped ahead: the same time line;
                 # the samples of the stretch are dropped
-                self._push_speed_samples(t[:i], v[:i])
-                keep = self._speed_t < t[i]
+                keep = self._speed_t < ti
                 self._count_speed("time_jump", int(np.count_nonzero(~keep)))
                 self._speed_t, self._speed_v = self._speed_t[keep], self._speed_v[keep]
                 self._speed_last_t = (float(self._speed_t[-1]) if self._speed_t.size
                                       else -math.inf)
-                self._push_speed_stamped(t[i:], v[i:])
-                return
-            self._push_speed_samples(t[:i], v[:i])
-            self._count_speed("time_jump", 1)
-            self._speed_t = np.empty(0)
-            self._speed_v = np.empty(0)
-            self._speed_last_t = -math.inf
-            self._restart_stream("speed", t[i:])
-            self._push_speed_stamped(t[i:], v[i:])
-            return
+            else:
+                self._count_speed("time_jump", 1)
+                self._speed_t = np.empty(0)
+                self._speed_v = np.empty(0)
+                self._speed_last_t = -math.inf
+                self._restart_stream("speed", t[i:])
+            latest = self._speed_last_t  # the sample is judged again on the new line
+        self._accept_speed_except(t[start:], v[start:], [j - start for j in out])
+
+    def _accept_speed_except(self, t: NDArray[np.float64], v: NDArray[np.float64],
+                             out: list[int]) -> None:
+        """:meth:`_accept_speed` of the samples but those at ``out`` (out of place, counted
+        as ``out_of_order``)."""
+        if out:
+            self._count_speed("out_of_order", len(out))
+            keep = np.ones(t.size, dtype=bool)
+            keep[out] = False
+            t, v = t[keep], v[keep]
+        self._accept_speed(t, v)
+
+    def _accept_speed(self, t: NDArray[np.float64], v: NDArray[np.float64]) -> None:
+        """Speed samples with no far stamp among them: kept, or counted as ``time_jump``
+        while the speed stream is still on an old time line."""
         if self._stream_epoch["speed"] < self._epoch:
             self._count_speed("time_jump", int(t.size))
             return
         self._push_speed_samples(t, v)
-
-    def _speed_prev_t(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The stamp before each of ``t`` (the last accepted one for the first; NaN where
-        there is none)."""
-        prev = np.concatenate(([self._speed_last_t], t[:-1]))
-        return np.where(np.isfinite(prev), prev, np.nan)
 
     def _push_speed_samples(self, t: NDArray[np.float64], v: NDArray[np.float64]) -> None:
         if t.size == 0:
@@ -516,18 +551,27 @@ class ComfortPipeline:
         return self._fix_drops
 
     # -- outputs -------------------------------------------------------------------------
-    def pop_outputs(self, more_to_come: Collection[str] = ()) -> list[ComfortOutput]:
+    def pop_outputs(self, more_to_come: Collection[str] = (), *,
+                    end_of_input: bool = False) -> list[ComfortOutput]:
         """Settle every boundary the data has passed; return their outputs (oldest first).
 
         ``more_to_come``: offline, the streams of which the recording still holds messages.
         While one of them lags the others by more than :data:`~.readiness.LAG_S`, nothing is
         settled and the list is empty (:func:`~.readiness.may_settle_offline`): a live run
         would have had that stream's data in time.
+
+        ``end_of_input``: offline, the recording has been read to its end (no stream has data
+        to come): the boundaries both journal boxes have reached are settled without the
+        streams that stopped before them or never came (counted in :attr:`settled_without`;
+        :mod:`.readiness`, "End of input"). A live driver never passes it.
         """
+        if end_of_input and more_to_come:
+            raise ParameterError("more_to_come", sorted(more_to_come),
+                                 "must be empty with end_of_input (nothing is to come)")
         if more_to_come and not readiness.may_settle_offline(self._heads, self._reaches(),
                                                              more_to_come):
             return []
-        self._settle()
+        self._settle(end_of_input)
         out, self._outputs = self._outputs, []
         return out
 
@@ -736,7 +780,7 @@ class ComfortPipeline:
         return [readiness.Reach(s.name, self._reached_s(s), s.role(self._settings))
                 for s in streams()]
 
-    def _settle(self) -> None:
+    def _settle(self, end_of_input: bool = False) -> None:
         reaches = self._reaches()
         settling = [r.reached_s for r in reaches
                     if r.role is Role.SETTLES and math.isfinite(r.reached_s)]
@@ -746,7 +790,8 @@ class ComfortPipeline:
         if self._next_k is None:
             first = self._first_stamp if self._first_stamp is not None else max(settling)
             self._next_k = readiness.boundary_after(first, p)
-        for k, t_k, missing in readiness.due_boundaries(self._next_k, p, reaches):
+        for k, t_k, missing in readiness.due_boundaries(self._next_k, p, reaches,
+                                                        end_of_input=end_of_input):
             for name in missing:
                 self.settled_without[name] = self.settled_without.get(name, 0) + 1
             self._boundary(t_k)
@@ -943,6 +988,14 @@ class ComfortPipeline:
             self._fail(f"speed at the stamp is {v_stamp:g} m/s: no comfort prediction")
             return
         items = self._estimator.usable(t_k, override)
+        if src != "delay":  # the speed used, checked against the front/rear delay
+            delay = self._delay_speeds(win, band)
+            front = [(v_used, delay.get(seg, math.nan)) for c, seg, v_used in items
+                     if c == "front"]
+            note = speed_check_note([u for u, _ in front], [d for _, d in front], src,
+                                    settings.car.length_m)
+            if note:
+                est = replace(est, speed_note=note)
         along = self._along.evaluate(model, items, est, band, v, t_k)
         self._along.trim_fixes(t_k - settings.estimation.window_s)
         body = None

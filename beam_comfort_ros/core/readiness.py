@@ -13,6 +13,15 @@ Settle rule
     journal box lags the other by more than the grace time and each stream arrives in stamp
     order.
 
+End of input
+    Offline, once a recording holds no more messages, no stream will come to settle the last
+    boundaries, nor will a journal box run :data:`GRACE_S` past them. With ``end_of_input``,
+    a boundary every ``SETTLES`` stream has reached is final too; the ``AWAITED`` streams
+    that had not reached it are named (``settled_without``), as for the grace rule. The
+    outputs are then those of a run without the streams that stopped early or never came,
+    up to where both journal boxes reach. A live run has no end of input: a node keeps
+    waiting for its streams.
+
 Offline hold-back
     In a recording, a stream being ahead only means the others come later in the file: a
     reader that pops outputs while a stream that still has messages to come lags the lead by
@@ -61,11 +70,14 @@ def boundary_after(t_s: float, period_s: float) -> int:
     return int(math.floor(t_s / period_s + _EPS)) + 1
 
 
-def due_boundaries(next_k: int, period_s: float, reaches: Sequence[Reach]
+def due_boundaries(next_k: int, period_s: float, reaches: Sequence[Reach], *,
+                   end_of_input: bool = False
                    ) -> Iterator[tuple[int, float, tuple[str, ...]]]:
     """The boundaries final from ``next_k`` on: ``(k, t_k, streams it is settled without)``.
 
-    Nothing while no ``SETTLES`` stream has data.
+    Nothing while no ``SETTLES`` stream has data. ``end_of_input``: no stream has data to
+    come (a recording read to its end): a boundary every ``SETTLES`` stream has reached is
+    final as well (see End of input above).
     """
     waits = [r for r in reaches if r.role is not Role.IGNORED]
     settling = [r.reached_s for r in waits if r.role is Role.SETTLES
@@ -74,10 +86,11 @@ def due_boundaries(next_k: int, period_s: float, reaches: Sequence[Reach]
         return
     latest = max(settling)
     lowest = min(r.reached_s for r in waits)
+    boxes = min(r.reached_s for r in waits if r.role is Role.SETTLES)
     k = next_k
     while True:
         t_k = k * period_s
-        if not (lowest >= t_k or latest - GRACE_S > t_k):
+        if not (lowest >= t_k or latest - GRACE_S > t_k or (end_of_input and boxes >= t_k)):
             return
         missing = () if lowest >= t_k else tuple(r.name for r in waits if r.reached_s < t_k)
         yield k, t_k, missing

@@ -295,3 +295,50 @@ def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
     return DelayEstimate(delay_s=tau, speed_mps=speed, coherence=float(coh_band.mean()),
                          delay_std_s=std, speed_std_mps=speed * std / abs(tau), pairs=n,
                          phase_consistency=consistency)
+
+
+#: the speed used (the speed topic's, or ``speed.fixed_mps``) and the front/rear delay speed
+#: may differ by this much (median over the window's front/rear pairs of delay speed / speed
+#: used, minus 1) before the estimate says so. On synthetic recordings (constant speed,
+#: ramps, braking, stops, 12-83 m/s, 0.02-0.2 m/s^2 of noise) the median stays within 0.2 %;
+#: a speed 5 % off puts A_v about 15 % off (A_v goes with the speed to the power -3).
+SPEED_CHECK_TOLERANCE = 0.05
+#: pairs with a delay speed the check needs (fewer: no check)
+SPEED_CHECK_MIN_PAIRS = 5
+
+
+def speed_check_note(used_mps: Sequence[float], delay_mps: Sequence[float], source: str,
+                     car_length_m: float) -> str:
+    """A note when the speed used disagrees with the front/rear delay speed, else ``""``.
+
+    Parameters
+    ----------
+    used_mps, delay_mps : sequences of float
+        Per front/rear pair of the window: the speed the estimate used, and the pair's
+        delay speed (NaN where its phase does not follow a delay), m/s.
+    source : str
+        ``speed.source`` of the speed used (``"topic"`` or ``"fixed"``), named in the note.
+    car_length_m : float
+        ``car.length_m``, which the delay speed is made from, m.
+
+    Returns
+    -------
+    str
+        Empty when the two agree within :data:`SPEED_CHECK_TOLERANCE`, or with fewer than
+        :data:`SPEED_CHECK_MIN_PAIRS` pairs holding both.
+    """
+    u = np.asarray(used_mps, dtype=np.float64)
+    d = np.asarray(delay_mps, dtype=np.float64)
+    ok = np.isfinite(u) & np.isfinite(d) & (u > 0)
+    if int(np.count_nonzero(ok)) < SPEED_CHECK_MIN_PAIRS:
+        return ""
+    r = np.sort(d[ok] / u[ok])
+    ratio = 0.5 * float(r[(r.size - 1) // 2] + r[r.size // 2])  # the median (np.median
+    # would import numpy.ma, which nothing else of a replay needs)
+    if abs(ratio - 1.0) <= SPEED_CHECK_TOLERANCE:
+        return ""
+    what = "the speed topic" if source == "topic" else "speed.fixed_mps"
+    return (f"speed check: the front/rear delay speed is {ratio:.3g} x the speed used "
+            f"({what}), median over {int(np.count_nonzero(ok))} pairs of the window, more "
+            f"than {SPEED_CHECK_TOLERANCE:.0%} off: the speed used, or car.length_m = "
+            f"{car_length_m:g} m, is wrong, and so are A_v and c_I")

@@ -43,12 +43,13 @@ Drops (counted per reason in :attr:`StreamingWelch.drops`, in segments)
     ``"rate_change"``
         see above.
     ``"time_jump"``
-        a stamp more than :data:`TIME_JUMP_S` earlier than the last accepted one, the next
-        stamp too (a recording played again, a clock reset): the segments in progress are
-        dropped and the stream restarts from that sample, keeping its sample rate
-        (:attr:`StreamingWelch.restarts` counts these). One such stamp followed by a stamp
-        on the old time line is ``"out_of_order"`` (a last sample of a chunk that far behind
-        is held until the next one decides).
+        a jump back (:mod:`.time_line`: a stamp more than ``TIME_JUMP_S`` earlier than the
+        last accepted one, the next stamp too; a recording played again, a clock reset): the
+        segments in progress are dropped and the stream restarts from that sample, keeping
+        its sample rate (:attr:`StreamingWelch.restarts` counts these). Such a stamp followed
+        by one on the old time line, or one far ahead not followed by a later stamp, is
+        ``"out_of_order"`` (a last sample of a chunk that far off is held until the next one
+        decides).
 
 Memory is bounded by one segment plus the chunk being pushed.
 """
@@ -64,6 +65,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import DataError, ParameterError
+from .time_line import (
+    Verdict,
+    far_ahead,
+    far_behind,
+    judge_ahead,
+    judge_behind,
+    returns_from_ahead,
+)
 
 DROP_REASONS: tuple[str, ...] = ("gap", "duplicate", "out_of_order", "bad_stamp", "nan", "inf",
                                  "out_of_range", "clipped", "rate_change", "time_jump")
@@ -71,9 +80,6 @@ DROP_REASONS: tuple[str, ...] = ("gap", "duplicate", "out_of_order", "bad_stamp"
 #: no accelerometer on a journal box or a car body measures this much (about 1000 g): a value
 #: beyond it is a corrupt sample (m/s^2), dropped as ``"out_of_range"`` like a NaN
 PLAUSIBLE_MPS2 = 1.0e4
-
-#: a stamp this much earlier than the last accepted one restarts the stream, s
-TIME_JUMP_S = 1.0
 
 #: spacing larger than this many sample periods is a gap
 GAP_FACTOR = 1.5
@@ -249,6 +255,11 @@ class _Run:
     flag: NDArray[np.int8] = field(default_factory=lambda: np.empty(0, dtype=np.int8))
 
 
+def _next(t: NDArray[np.float64], i: int) -> float | None:
+    """The stamp after ``t[i]`` (None for the last one)."""
+    return float(t[i + 1]) if i + 1 < t.size else None
+
+
 class StreamingWelch:
     """Streaming Welch segments of one channel.
 
@@ -418,6 +429,26 @@ class StreamingWelch:
         self._last_x = math.nan
         return dropped
 
+    def _far_ahead_held_or_dropped(self, t: NDArray[np.float64], x: NDArray[np.float64],
+                                   event: int) -> bool:
+        """For the gap at sample ``event``: hold it (the next sample decides) or drop it when it
+        lies far ahead and is not followed by a later sample (:mod:`.time_line`), and say
+        whether it was; a pause (or a stretch stamped ahead) marks where it began."""
+        ti = float(t[event])
+        if not far_ahead(ti, self._last_t):
+            return False
+        verdict = judge_ahead(ti, _next(t, event))
+        if verdict is Verdict.JUMP:
+            self._ahead_from = self._last_t
+            return False
+        if verdict is Verdict.HOLD:
+            self._suspect = (t[event:], x[event:])
+        else:  # out of place: dropped like one behind
+            self._gap_streak_mark = -1
+            self._break("out_of_order")
+            self.samples_discarded += 1
+        return True
+
     def _process(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> None:
         while t.size:
             dt = self.dt_s
@@ -451,17 +482,15 @@ class StreamingWelch:
                 return
             if kind == "reject":
                 self._gap_streak_mark = -1
-                ti = t[event]
-                if math.isfinite(ti) and ti < self._last_t - TIME_JUMP_S and event + 1 == t.size:
+                ti = float(t[event])
+                verdict = (judge_behind(ti, _next(t, event), self._last_t)
+                           if far_behind(ti, self._last_t) else Verdict.OUT_OF_PLACE)
+                if verdict is Verdict.HOLD:
                     self._suspect = (t[event:], x[event:])  # the next sample decides
                     return
-                if math.isfinite(ti) and ti < self._last_t - TIME_JUMP_S and (
-                        ti < t[event + 1] < self._last_t - TIME_JUMP_S):
-                    # the next sample is behind as well, and after this one: a new time line
-                    # (a recording played again, a clock reset); one that is not was a sample
-                    # out of place (a run of equal bad stamps, zeros, confirms nothing)
-                    self.last_jump_returned = (math.isfinite(self._ahead_from)
-                                               and ti >= self._ahead_from)
+                if verdict is Verdict.JUMP:
+                    # a new time line (time_line: a recording played again, a clock reset)
+                    self.last_jump_returned = returns_from_ahead(ti, self._ahead_from)
                     self._ahead_from = -math.inf
                     self._break("time_jump")
                     self.restarts += 1
@@ -479,20 +508,10 @@ class StreamingWelch:
                     reason = "out_of_order"
                 self._break(reason)
                 self.samples_discarded += 1
-            elif kind == "gap" and d[event] > TIME_JUMP_S and (
-                    event + 1 == t.size or not t[event + 1] > t[event]):
-                # far ahead of the stream: a pause, or a sample out of place; the next sample
-                # decides (after it: a pause; else the sample was out of place, and dropped
-                # like one behind)
-                if event + 1 == t.size:
-                    self._suspect = (t[event:], x[event:])
+            elif kind == "gap" and self._far_ahead_held_or_dropped(t, x, event):
+                if self._suspect is not None:
                     return
-                self._gap_streak_mark = -1
-                self._break("out_of_order")
-                self.samples_discarded += 1
             elif kind == "gap":
-                if d[event] > TIME_JUMP_S:
-                    self._ahead_from = self._last_t
                 in_streak = self._gap_streak_mark == self.samples_used
                 dropped = self._break("gap")
                 if not in_streak:  # a gap after good samples opens a streak

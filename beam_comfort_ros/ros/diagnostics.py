@@ -18,7 +18,9 @@ Concerns and levels
     OK for a fresh speed; WARN when the speed topic is older than ``stale_s`` of data time,
     ERROR when older than ``lost_s`` or never received although the boxes send data; WARN when
     the train is slower than ``estimation.min_speed_mps`` or faster than
-    :data:`~beam_comfort_ros.core.params.MAX_SPEED_MPS` (segments are not used).
+    :data:`~beam_comfort_ros.core.params.MAX_SPEED_MPS` (segments are not used), and when the
+    speed used disagrees with the front/rear delay speed
+    (:func:`~beam_comfort_ros.core.speed_estimation.speed_check_note`).
 ``<node>: fit``
     STALE before any data; WARN while data comes in without an estimate yet, with too few
     segments in the window, a poor fit
@@ -125,6 +127,9 @@ class SpeedSnapshot:
     age_s: float | None
     min_speed_mps: float
     imu_active: bool
+    #: the latest estimate's speed check against the front/rear delay (empty: agreed, or
+    #: not checked)
+    check_note: str = ""
 
 
 @dataclass(frozen=True)
@@ -261,6 +266,8 @@ def speed_status(prefix: str, speed: SpeedSnapshot, stale_s: float,
         return StatusReport(name, WARN, f"implausible: {speed.speed_mps:.4g} m/s is above "
                             f"{MAX_SPEED_MPS:g} m/s ({MAX_SPEED_MPS * 3.6:g} km/h): segments "
                             "not used", values)
+    if speed.check_note:
+        return StatusReport(name, WARN, speed.check_note, values)
     return StatusReport(name, OK, f"{speed.speed_mps:.2f} m/s from {speed.source}", values)
 
 

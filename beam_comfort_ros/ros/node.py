@@ -323,6 +323,8 @@ class ComfortNode(Node):
             f"{self._topics['speed']}, {self._topics['fix']}; "
             f"speed.source={settings.speed.source}, "
             f"publish_period_s={settings.publish_period_s:g}")
+        for note in settings.unused():
+            self.get_logger().warning(note)
 
     # -- callbacks (cheap) -----------------------------------------------------------------
     def _message_callback(self, buf: _Buffer, spec: StreamSpec,
@@ -371,6 +373,8 @@ class ComfortNode(Node):
         changed = ", ".join(sorted(new.changed_groups(old))) or "none"
         self.get_logger().info(f"parameters changed (groups: {changed}); applied at the "
                                "next output")
+        for note in new.unused():
+            self.get_logger().warning(note)
 
     # -- accessors -------------------------------------------------------------------------
     @property
@@ -581,6 +585,7 @@ def _speed_snapshot(status: PipelineStatus, settings: Settings,
         age_s=_finite(speed.age_s),
         min_speed_mps=settings.estimation.min_speed_mps,
         imu_active=imu_active,
+        check_note="" if status.estimate is None else status.estimate.speed_note,
     )
 
 
