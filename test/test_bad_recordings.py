@@ -376,3 +376,32 @@ def test_play_interrupted_exits_130(good_bag, tmp_path) -> None:
             proc.wait(10)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
+
+
+def test_replay_of_a_box_whose_first_stamps_are_zeros(tmp_path, capsys) -> None:
+    """A driver publishing before its clock was set: the front box's first 3 stamps are 0,
+    then ROS-epoch stamps. The replay hung (every boundary from 1 s on was settled one by
+    one); once that was fixed, the distance ran from 0 s at the first speed (1.4e11 m) and the
+    figures counted time from 0. Now: the outputs, distance and start of the clean
+    recording."""
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=1)
+    imu = np.round(rec.imu_stamps_s * 1e9).astype(np.int64)
+    sp = np.round(rec.speed_stamps_s * 1e9).astype(np.int64)
+    summaries = []
+    for name, front in (("clean", imu), ("zeros", np.concatenate(([0, 0, 0], imu[3:])))):
+        with BagWriter(tmp_path / name) as w:
+            w.add_topic(FRONT, cdr.IMU_TYPE)
+            w.add_topic(REAR, cdr.IMU_TYPE)
+            w.add_topic(SPEED, cdr.TWIST_STAMPED_TYPE)
+            w.write_many(FRONT, cdr.encode_imu_batch(front, "f", rec.front_mps2), imu)
+            w.write_many(REAR, cdr.encode_imu_batch(imu, "r", rec.rear_mps2), imu)
+            w.write_many(SPEED, cdr.encode_twist_stamped_batch(sp, "b", rec.speed_mps), sp)
+        code, _, summary = replay(tmp_path / name, tmp_path / f"out_{name}", capsys)
+        assert code == 0 and summary is not None
+        summaries.append(summary)
+    clean, zeros = summaries
+    assert zeros["bag"]["first_stamp_s"] == clean["bag"]["first_stamp_s"] == imu[0] / 1e9
+    assert [t["stamp_s"] for t in zeros["timeline"]] == [t["stamp_s"] for t in clean["timeline"]]
+    assert zeros["final"]["distance_m"] == pytest.approx(clean["final"]["distance_m"],
+                                                         rel=1e-3)
+    assert zeros["inputs"][FRONT]["segments_dropped"] == {"duplicate": 1}

@@ -26,7 +26,7 @@ equal the node's for the same recording. Written to ``DIR``:
     ``--baseline RUN_DIR`` the run beside an earlier one.
 
 summary.json also holds ``spectrum`` (the last window's measured spatial spectrum and its ORE
-fit) and ``bag.first_stamp_s`` (the first journal-box stamp: times in the plots and the report
+fit) and ``bag.first_stamp_s`` (where the journal-box data begin: times in the plots and the report
 count from it).
 """
 
@@ -584,7 +584,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         "bag": {"path": str(bag), "files": [str(f) for f in reader.files],
                 "messages": reader.message_count, "duration_s": data_s,
                 "start_time_ns": reader.start_time_ns,
-                "first_stamp_s": min(firsts.values()) if firsts else None},
+                "first_stamp_s": first_data_stamp(pipeline, firsts)},
         "notes": notes,
     }
     if outputs:
@@ -634,6 +634,16 @@ def spectrum_json(output: Any) -> dict[str, Any]:
                                                dtype=float).tolist(),
             "a_v_m_rad": est.a_v_m_rad, "omega_c_rad_m": est.omega_c_rad_m,
             "omega_r_rad_m": est.omega_r_rad_m, "speed_mps": est.speed_mps}
+
+
+def first_data_stamp(pipeline: Any, firsts: Mapping[str, float]) -> float | None:
+    """``bag.first_stamp_s``: where the journal-box data begin (the first Welch segment's
+    first sample, which stamps out of place before the data do not move), else the first
+    journal-box stamp read; None without one."""
+    start = pipeline.first_segment_start_s
+    if start is not None:
+        return float(start)
+    return min(firsts.values()) if firsts else None
 
 
 def absent_car_body_note(settings: Settings, inputs: Mapping[str, _Input],

@@ -153,14 +153,12 @@ class AlongLine:
         self._fix_lat = np.empty(0)
         self._fix_lon = np.empty(0)
 
-    def note_box_stamps(self, stamps_s: ArrayLike) -> None:
-        """Journal-box stamps: the first one starts the distance."""
-        if self._distance.started:
-            return
-        t = np.asarray(stamps_s, dtype=float).ravel()
-        t = t[np.isfinite(t)]
-        if t.size:
-            self._distance.start(float(np.min(t)))
+    def note_first_segment(self, start_s: float) -> None:
+        """The start of a journal-box segment: the first one of the time line starts the
+        distance (its first sample; stamps out of place before the data, such as a driver's
+        zeros before its clock was set, do not)."""
+        if not self._distance.started:
+            self._distance.start(float(start_s))
 
     def push_fix(self, stamps_s: ArrayLike, latitude_deg: ArrayLike, longitude_deg: ArrayLike,
                  valid: ArrayLike | None = None) -> int:

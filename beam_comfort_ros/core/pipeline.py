@@ -239,6 +239,22 @@ class PipelineStatus:
     outputs: int
 
 
+def _speed_value_drops(v: NDArray[np.float64]) -> list[tuple[str, NDArray[np.bool_]]]:
+    """Why speed values are dropped, by reason (a mask each; above MAX_SPEED_MPS, 720 km/h:
+    no train, a corrupt sample; kept, it would be the speed at the stamp and the
+    distance's)."""
+    return [("nan", np.isnan(v)), ("inf", np.isinf(v)), ("negative", v < 0),
+            ("high_speed", v > MAX_SPEED_MPS)]
+
+
+def _speed_value_ok(v: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Speed values that are kept (none of :func:`_speed_value_drops`)."""
+    ok = np.ones(v.shape, dtype=bool)
+    for _, mask in _speed_value_drops(v):
+        ok &= ~mask
+    return ok
+
+
 class ComfortPipeline:
     """Streaming track estimation and comfort prediction (see the module docstring).
 
@@ -281,6 +297,8 @@ class ComfortPipeline:
         self._seg_drops: dict[str, dict[str, int]] = {c: {} for c in CHANNELS}
         self._next_k: int | None = None
         self._first_stamp: float | None = None
+        #: start of the earliest journal-box segment of the run (any time line)
+        self._first_segment_s: float | None = None
         self._settled_stamp: float | None = None
         self._outputs: list[ComfortOutput] = []
         self._n_outputs = 0
@@ -390,7 +408,11 @@ class ComfortPipeline:
                 [before if before is not None else -math.inf], np.where(np.isfinite(t), t,
                                                                        -math.inf))))[:-1]
             self._note_first(t[~far_behind(t, lead)])
-        self._along.note_box_stamps(stamps_s)
+        if segs:
+            start = min(g.start_s for g in segs)
+            self._along.note_first_segment(start)
+            if self._first_segment_s is None or start < self._first_segment_s:
+                self._first_segment_s = start
         self._pending[channel].extend(segs)
         if channel == "front" and self._car_body is not None:
             self._car_body.push_front(stamps_s, accel_z_mps2)
@@ -435,10 +457,13 @@ class ComfortPipeline:
         """:meth:`push_speed` after the counting: each stamp far behind or ahead of the
         stream is judged by the next one (:mod:`.time_line`), in stamp order as a journal
         box's are; one out of place is an ``out_of_order`` drop."""
+        # a sample whose value is dropped (NaN, negative, ...) neither moves the stream's
+        # time line nor is judged by it: it is counted by its value
+        good = _speed_value_ok(v)
         latest = self._speed_last_t  # the stream's latest stamp
         line = np.maximum.accumulate(np.concatenate(([latest], np.where(
-            np.isfinite(t), t, -np.inf))))[:-1]
-        far = np.flatnonzero(far_behind(t, line) | far_ahead(t, line))
+            np.isfinite(t) & good, t, -np.inf))))[:-1]
+        far = np.flatnonzero(good & (far_behind(t, line) | far_ahead(t, line)))
         if far.size == 0:  # the usual case: nothing to judge
             self._accept_speed(t, v)
             return
@@ -446,18 +471,21 @@ class ComfortPipeline:
         self._accept_speed(t[:first], v[:first])
         latest = float(line[first])
         stamps = t.tolist()
+        ok = good.tolist()
+        goods = np.flatnonzero(good)
         start = first  # the samples from here to the current one are kept unless out
         out: list[int] = []
         i = first
         while i < t.size:
             ti = stamps[i]
-            behind = far_behind(ti, latest)
-            if not (behind or far_ahead(ti, latest)):
-                if math.isfinite(ti):
+            behind = ok[i] and far_behind(ti, latest)
+            if not (behind or (ok[i] and far_ahead(ti, latest))):
+                if ok[i] and math.isfinite(ti):
                     latest = max(latest, ti)
                 i += 1
                 continue
-            following = stamps[i + 1] if i + 1 < t.size else None
+            n = int(goods.searchsorted(i, side="right"))  # the next sample with a value
+            following = stamps[int(goods[n])] if n < goods.size else None
             verdict = (judge_behind(ti, following, latest) if behind
                        else judge_ahead(ti, following))
             if verdict is Verdict.OUT_OF_PLACE:
@@ -506,8 +534,8 @@ class ComfortPipeline:
         self._accept_speed(t, v)
 
     def _accept_speed(self, t: NDArray[np.float64], v: NDArray[np.float64]) -> None:
-        """Speed samples with no far stamp among them: kept, or counted as ``time_jump``
-        while the speed stream is still on an old time line."""
+        """Speed samples the time-line rule has passed (:meth:`_push_speed_stamped`): kept, or
+        counted as ``time_jump`` while the speed stream is still on an old time line."""
         if self._stream_epoch["speed"] < self._epoch:
             self._count_speed("time_jump", int(t.size))
             return
@@ -517,11 +545,7 @@ class ComfortPipeline:
         if t.size == 0:
             return
         ok = np.ones(t.size, dtype=bool)
-        # (above MAX_SPEED_MPS, 720 km/h: no train, a corrupt sample; kept, it would be the
-        # speed at the stamp and the distance's)
-        for reason, mask in (("bad_stamp", ~np.isfinite(t)), ("nan", np.isnan(v)),
-                             ("inf", np.isinf(v)), ("negative", v < 0),
-                             ("high_speed", v > MAX_SPEED_MPS)):
+        for reason, mask in (("bad_stamp", ~np.isfinite(t)), *_speed_value_drops(v)):
             mask = mask & ok
             self._count_speed(reason, int(np.sum(mask)))
             ok &= ~mask
@@ -546,6 +570,13 @@ class ComfortPipeline:
         self._fix_drops += self._along.push_fix(stamps_s, latitude_deg, longitude_deg, valid)
 
     @property
+    def first_segment_start_s(self) -> float | None:
+        """Start of the earliest journal-box Welch segment (data time, s; None before one):
+        where the data of the run begin, stamps out of place before them (a driver's zeros
+        before its clock was set) not counted."""
+        return self._first_segment_s
+
+    @property
     def fix_drops(self) -> int:
         """Fixes dropped (invalid, out of range, not later than the previous one)."""
         return self._fix_drops
@@ -563,11 +594,16 @@ class ComfortPipeline:
         ``end_of_input``: offline, the recording has been read to its end (no stream has data
         to come): the boundaries both journal boxes have reached are settled without the
         streams that stopped before them or never came (counted in :attr:`settled_without`;
-        :mod:`.readiness`, "End of input"). A live driver never passes it.
+        :mod:`.readiness`, "End of input"). A live driver never passes it. A last speed sample
+        held for the next one to judge (:mod:`.time_line`) has none: it is an
+        ``out_of_order`` drop.
         """
         if end_of_input and more_to_come:
             raise ParameterError("more_to_come", sorted(more_to_come),
                                  "must be empty with end_of_input (nothing is to come)")
+        if end_of_input and self._speed_suspect is not None:
+            self._count_speed("out_of_order", int(self._speed_suspect[0].size))
+            self._speed_suspect = None
         if more_to_come and not readiness.may_settle_offline(self._heads, self._reaches(),
                                                              more_to_come):
             return []
@@ -790,6 +826,7 @@ class ComfortPipeline:
         if self._next_k is None:
             first = self._first_stamp if self._first_stamp is not None else max(settling)
             self._next_k = readiness.boundary_after(first, p)
+        self._next_k = max(self._next_k, self._first_boundary_with_data(self._next_k, p))
         for k, t_k, missing in readiness.due_boundaries(self._next_k, p, reaches,
                                                         end_of_input=end_of_input):
             for name in missing:
@@ -797,6 +834,25 @@ class ComfortPipeline:
             self._boundary(t_k)
             self._next_k = k + 1
         self._trim_speed()
+
+    def _first_boundary_with_data(self, next_k: int, period_s: float) -> int:
+        """The first boundary from ``next_k`` whose window can hold a segment.
+
+        A boundary whose window holds no segment gives no output. After a pause longer than
+        the window (a recording stopped for an hour; a stream whose first stamps are zeros,
+        before its clock was set) the boundaries of the pause are passed over at once, not
+        one by one: 1.7e9 s of them from a stamp of 0 would never end.
+        """
+        if self._estimator.window(next_k * period_s):
+            return next_k
+        # no segment kept reaches that far: the next one to come ends at the earliest among
+        # those pending, or after a journal box's last stamp (a segment still in progress)
+        ends = [seg.end_s for c in CHANNELS for seg in self._pending[c]]
+        ends += [r.reached_s for r in self._reaches()
+                 if r.role is Role.SETTLES and math.isfinite(r.reached_s)]
+        if not ends:
+            return next_k
+        return max(next_k, math.ceil(min(ends) / period_s - 1e-9))
 
     def _trim_speed(self) -> None:
         if self._speed_t.size < 2 or self._settled_stamp is None:

@@ -9,8 +9,8 @@ after it decides:
   reset) when the next stamp is later than it and that far behind as well; else the stamp
   was *out of place* (one corrupt stamp, or a run of equal bad stamps such as zeros, which
   confirms nothing) and is dropped;
-* **ahead** of the stamp before it: a *jump ahead* (a pause, or a stretch stamped ahead) when
-  the stream goes on after it; else out of place, and dropped like one behind;
+* **ahead** of the latest accepted stamp: a *jump ahead* (a pause, or a stretch stamped
+  ahead) when the stream goes on after it; else out of place, and dropped like one behind;
 * the last stamp of a batch cannot be decided: it is held until the next batch comes.
 
 A jump back that lands at or after the stamp where the latest jump ahead started *returns*
@@ -33,8 +33,8 @@ from numpy.typing import NDArray
 __all__ = ["TIME_JUMP_S", "Verdict", "far_ahead", "far_behind", "judge_ahead", "judge_behind",
            "returns_from_ahead"]
 
-#: a stamp this far (s) behind the latest accepted one, or ahead of the one before it, is
-#: judged by the stamp after it
+#: a stamp this far (s) behind or ahead of the latest accepted one is judged by the stamp
+#: after it
 TIME_JUMP_S = 1.0
 
 
@@ -43,7 +43,8 @@ class Verdict(Enum):
 
     #: the last stamp of its batch: held until the next one decides
     HOLD = "hold"
-    #: a jump confirmed by the next stamp (behind: a new time line; ahead: a pause)
+    #: a jump confirmed by the next stamp (behind: a new time line, or the return from a
+    #: stretch stamped ahead, :func:`returns_from_ahead`; ahead: a pause)
     JUMP = "jump"
     #: a stamp out of place, dropped
     OUT_OF_PLACE = "out_of_place"
@@ -68,22 +69,22 @@ def far_behind(stamps_s: float | NDArray[np.float64], latest_s: float | NDArray[
 
 
 @overload
-def far_ahead(stamps_s: float, previous_s: float) -> bool: ...
+def far_ahead(stamps_s: float, latest_s: float) -> bool: ...
 @overload
-def far_ahead(stamps_s: NDArray[np.float64], previous_s: float | NDArray[np.float64]
+def far_ahead(stamps_s: NDArray[np.float64], latest_s: float | NDArray[np.float64]
               ) -> NDArray[np.bool_]: ...
 
 
-def far_ahead(stamps_s: float | NDArray[np.float64], previous_s: float | NDArray[np.float64]
+def far_ahead(stamps_s: float | NDArray[np.float64], latest_s: float | NDArray[np.float64]
               ) -> bool | NDArray[np.bool_]:
-    """Whether stamps lie more than :data:`TIME_JUMP_S` ahead of ``previous_s`` (s; False for
+    """Whether stamps lie more than :data:`TIME_JUMP_S` ahead of ``latest_s`` (s; False for
     a stamp that is not finite, or where there is no finite stamp before it)."""
-    if isinstance(stamps_s, float) and isinstance(previous_s, float):
-        return (math.isfinite(stamps_s) and math.isfinite(previous_s)
-                and stamps_s > previous_s + TIME_JUMP_S)
+    if isinstance(stamps_s, float) and isinstance(latest_s, float):
+        return (math.isfinite(stamps_s) and math.isfinite(latest_s)
+                and stamps_s > latest_s + TIME_JUMP_S)
     with np.errstate(invalid="ignore"):
-        out = (np.isfinite(stamps_s) & np.isfinite(previous_s)
-               & (stamps_s > previous_s + TIME_JUMP_S))
+        out = (np.isfinite(stamps_s) & np.isfinite(latest_s)
+               & (stamps_s > latest_s + TIME_JUMP_S))
     return bool(out) if np.ndim(out) == 0 else out
 
 
@@ -98,7 +99,7 @@ def judge_behind(stamp_s: float, next_s: float | None, latest_s: float) -> Verdi
 
 
 def judge_ahead(stamp_s: float, next_s: float | None) -> Verdict:
-    """What a stamp :func:`far_ahead` of the one before it is, given the stamp after it
+    """What a stamp :func:`far_ahead` of the latest accepted one is, given the stamp after it
     (``next_s``; None when it is the last of its batch)."""
     if next_s is None:
         return Verdict.HOLD

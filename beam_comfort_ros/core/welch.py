@@ -330,14 +330,14 @@ class StreamingWelch:
         #: the mark (nothing but the last gap's sample added since)
         self._gap_streak = [0, 0]
         self._gap_streak_mark = -1
-        #: a last sample that lies more than TIME_JUMP_S behind: a jump back or a sample out
-        #: of place, told apart by the sample after it (held until it comes)
+        #: a last sample far behind or ahead of the stream (:mod:`.time_line`), held until
+        #: the next one decides what it is
         self._suspect: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         #: start of the last segment in progress counted as dropped (:meth:`_break`)
         self._drop_mark = -math.inf
-        #: the last stamp before the latest jump ahead of more than TIME_JUMP_S (a pause, or a
-        #: stretch stamped ahead), and whether the latest jump back returned to it or beyond
-        #: (the stream came back from a stretch ahead: no new time line)
+        #: the last stamp before the latest jump ahead (a pause, or a stretch stamped ahead),
+        #: and whether the latest jump back returned to it or beyond (the stream came back
+        #: from a stretch ahead: no new time line)
         self._ahead_from = -math.inf
         self.last_jump_returned = False
 
@@ -429,25 +429,25 @@ class StreamingWelch:
         self._last_x = math.nan
         return dropped
 
-    def _far_ahead_held_or_dropped(self, t: NDArray[np.float64], x: NDArray[np.float64],
-                                   event: int) -> bool:
-        """For the gap at sample ``event``: hold it (the next sample decides) or drop it when it
-        lies far ahead and is not followed by a later sample (:mod:`.time_line`), and say
-        whether it was; a pause (or a stretch stamped ahead) marks where it began."""
+    def _gap(self, t: NDArray[np.float64], x: NDArray[np.float64], d: NDArray[np.float64],
+             event: int) -> None:
+        """A gap before sample ``event`` (spacing ``d[event]``): the segments in progress are
+        dropped and the sample starts a new run."""
+        in_streak = self._gap_streak_mark == self.samples_used
+        dropped = self._break("gap")
+        if not in_streak:  # a gap after good samples opens a streak
+            self._gap_streak = [dropped, 0]
+        else:  # the one-sample run the last gap left is broken again
+            self._gap_streak[1] += dropped
+        self._hist = np.concatenate((self._hist, d[event:event + 1]))[-(_HISTORY - 1):]
+        self._append(t[event:event + 1], x[event:event + 1])
+        self._gap_streak_mark = self.samples_used
+
+    def _judge_gap(self, t: NDArray[np.float64], event: int) -> Verdict | None:
+        """What the gap at sample ``event`` is when it lies far ahead of the stream
+        (:mod:`.time_line`); None for an ordinary gap."""
         ti = float(t[event])
-        if not far_ahead(ti, self._last_t):
-            return False
-        verdict = judge_ahead(ti, _next(t, event))
-        if verdict is Verdict.JUMP:
-            self._ahead_from = self._last_t
-            return False
-        if verdict is Verdict.HOLD:
-            self._suspect = (t[event:], x[event:])
-        else:  # out of place: dropped like one behind
-            self._gap_streak_mark = -1
-            self._break("out_of_order")
-            self.samples_discarded += 1
-        return True
+        return judge_ahead(ti, _next(t, event)) if far_ahead(ti, self._last_t) else None
 
     def _process(self, t: NDArray[np.float64], x: NDArray[np.float64]) -> None:
         while t.size:
@@ -508,19 +508,20 @@ class StreamingWelch:
                     reason = "out_of_order"
                 self._break(reason)
                 self.samples_discarded += 1
-            elif kind == "gap" and self._far_ahead_held_or_dropped(t, x, event):
-                if self._suspect is not None:
-                    return
             elif kind == "gap":
-                in_streak = self._gap_streak_mark == self.samples_used
-                dropped = self._break("gap")
-                if not in_streak:  # a gap after good samples opens a streak
-                    self._gap_streak = [dropped, 0]
-                else:  # the one-sample run the last gap left is broken again
-                    self._gap_streak[1] += dropped
-                self._hist = np.concatenate((self._hist, d[event:event + 1]))[-(_HISTORY - 1):]
-                self._append(t[event:event + 1], x[event:event + 1])
-                self._gap_streak_mark = self.samples_used
+                ahead = self._judge_gap(t, event)
+                if ahead is Verdict.HOLD:
+                    self._suspect = (t[event:], x[event:])  # the next sample decides
+                    return
+                if ahead is Verdict.OUT_OF_PLACE:
+                    # far ahead and not followed by a later sample: dropped like one behind
+                    self._gap_streak_mark = -1
+                    self._break("out_of_order")
+                    self.samples_discarded += 1
+                else:
+                    if ahead is Verdict.JUMP:  # a pause, or a stretch stamped ahead
+                        self._ahead_from = self._last_t
+                    self._gap(t, x, d, event)
             else:  # the median spacing moved away from the sample period at sample `event`
                 # more than half of the last _HISTORY spacings are new: the last half are
                 window = np.concatenate((self._hist, d[event:event + 1]))[-(_HISTORY // 2):]
