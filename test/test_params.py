@@ -243,3 +243,8 @@ def test_settings_say_which_parameters_they_do_not_use() -> None:
                              "structure.loss_factor": 0.02}).unused()
     assert note == ("structure.first_bending_frequency_hz, structure.loss_factor not used: "
                     "structure.rigid is true (no bending modes)")
+    (note,) = Settings().replace({"car_body.validation_tolerance": 0.1}).unused()
+    assert note == ("car_body.validation_tolerance not used: car_body.positions_m is empty "
+                    "(no car-body accelerometer is analysed)")
+    assert Settings().replace({"car_body.validation_tolerance": 0.1,
+                               "car_body.positions_m": [6.5]}).unused() == []

@@ -325,3 +325,23 @@ def test_replay_of_a_right_speed_has_no_speed_note(tmp_path) -> None:
     assert main(["replay", str(bag), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
     notes = json.loads((tmp_path / "o" / "summary.json").read_text())["notes"]
     assert not [n for n in notes if "speed" in n], notes
+
+
+def test_replay_names_car_body_topics_it_does_not_analyse(tmp_path) -> None:
+    """A recording with car-body accelerometers replayed without car_body.positions_m: their
+    topics are named, and so are the car-body settings that then change nothing."""
+    bag = tmp_path / "body"
+    assert main(["synth", str(bag), "--seconds", "20", "--rate-hz", "200",
+                 "--body-positions", "1.5,6.5"]) == 0
+    assert main(["replay", str(bag), "--out", str(tmp_path / "o"), "--no-plots",
+                 "--set", "car_body.use_identified=true"]) == 0
+    notes = json.loads((tmp_path / "o" / "summary.json").read_text())["notes"]
+    assert ("topics /car_body/imu_0, /car_body/imu_1 (car-body accelerometers) are not "
+            "analysed: car_body.positions_m is empty") in " ".join(notes)
+    assert any(n.startswith("car_body.use_identified not used") for n in notes), notes
+    assert main(["replay", str(bag), "--out", str(tmp_path / "o1"), "--no-plots",
+                 "--set", "car_body.positions_m=[1.5]"]) == 0
+    notes = json.loads((tmp_path / "o1" / "summary.json").read_text())["notes"]
+    assert any(n.startswith("topics /car_body/imu_1 (car-body accelerometers) are not "
+                            "analysed: car_body.positions_m=[1.5] gives 1 position")
+               for n in notes), notes

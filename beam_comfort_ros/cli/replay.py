@@ -361,9 +361,10 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
     if speed_topic not in reader.topics:
         notes.append(f"no topic {speed_topic} in the recording; speed.source="
                      f"{settings.speed.source}")
-    body_note = absent_car_body_note(settings, inputs, reader.topics)
-    if body_note is not None:
-        notes.append(body_note)
+    for body_note in (absent_car_body_note(settings, inputs, reader.topics),
+                      unconfigured_car_body_note(settings, reader.topics)):
+        if body_note is not None:
+            notes.append(body_note)
     for topic, inp in inputs.items():
         info = reader.topics.get(topic)
         if info is not None and info.msgtype != inp.expected_type:
@@ -659,6 +660,24 @@ def absent_car_body_note(settings: Settings, inputs: Mapping[str, _Input],
     at = ", ".join(f"{positions[i]:g} m" for _, i in absent)
     return (f"no topic {', '.join(t for t, _ in absent)} in the recording, configured by "
             f"car_body.positions_m={positions}: no car-body c_I measured at {at}")
+
+
+def unconfigured_car_body_note(settings: Settings, recorded: Collection[str]) -> str | None:
+    """The car-body accelerometer topics the recording holds beyond ``car_body.positions_m``
+    (not analysed: their positions along the car are not known), in words; None without."""
+    n = len(settings.car_body.positions_m)
+    extra = [t for t in (registry.stream(registry.car_body_name(i)).bag_topic
+                         for i in range(n, registry.MAX_CAR_BODY_CHANNELS)) if t in recorded]
+    if not extra:
+        return None
+    if n == 0:
+        return (f"topics {', '.join(extra)} (car-body accelerometers) are not analysed: "
+                "car_body.positions_m is empty; give their positions along the car, in "
+                "topic order (--set car_body.positions_m=[x0,x1,...], m from the front "
+                "support)")
+    return (f"topics {', '.join(extra)} (car-body accelerometers) are not analysed: "
+            f"car_body.positions_m={list(settings.car_body.positions_m)} gives {n} "
+            "position(s)")
 
 
 def no_output_note(settings: Any, reason: str | None) -> str:

@@ -496,13 +496,20 @@ class Settings:
 
     def unused(self) -> list[str]:
         """Notes on parameters set away from their default that these settings do not use
-        (``speed.fixed_mps`` unless ``speed.source`` is ``fixed``; the bending parameters of
-        a rigid car): a what-if that changes nothing should say so."""
+        (``speed.fixed_mps`` unless ``speed.source`` is ``fixed``; the car-body settings
+        without car-body positions; the bending parameters of a rigid car): a what-if that
+        changes nothing should say so."""
         notes = []
         if self.speed.source != "fixed" and self.speed.fixed_mps != _default("speed.fixed_mps"):
             notes.append(f"speed.fixed_mps={self.speed.fixed_mps:g} is not used: speed.source "
                          f"is {self.speed.source!r} (speed.source=fixed uses it, and reads "
                          "the measured track at that speed)")
+        if not self.car_body.positions_m:
+            names = [n for n in ("car_body.validation_tolerance", "car_body.use_identified")
+                     if self.get(n) != PARAMETERS[n].default]
+            if names:
+                notes.append(f"{', '.join(names)} not used: car_body.positions_m is empty "
+                             "(no car-body accelerometer is analysed)")
         if self.structure.rigid:
             names = [n for n, spec in PARAMETERS.items()
                      if spec.group == "structure" and n != "structure.rigid"

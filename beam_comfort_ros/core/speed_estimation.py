@@ -340,5 +340,6 @@ def speed_check_note(used_mps: Sequence[float], delay_mps: Sequence[float], sour
     what = "the speed topic" if source == "topic" else "speed.fixed_mps"
     return (f"speed check: the front/rear delay speed is {ratio:.3g} x the speed used "
             f"({what}), median over {int(np.count_nonzero(ok))} pairs of the window, more "
-            f"than {SPEED_CHECK_TOLERANCE:.0%} off: the speed used, or car.length_m = "
-            f"{car_length_m:g} m, is wrong, and so are A_v and c_I")
+            f"than {SPEED_CHECK_TOLERANCE:.0%} off: either the speed used is wrong, and so "
+            f"are A_v and c_I, or car.length_m = {car_length_m:g} m is not the journal "
+            "boxes' spacing on this recording (as in a what-if on car.length_m)")
