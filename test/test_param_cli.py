@@ -10,7 +10,7 @@ import time
 import pytest
 from conftest import BEAM_COMFORT, ros_env
 
-from beam_comfort_ros.cli.param import format_value, node_path, parse_value
+from beam_comfort_ros.cli.param import format_value, local_reason, node_path, parse_value
 from beam_comfort_ros.core.errors import ParameterError
 from beam_comfort_ros.core.params import PARAMETERS, default_positions_m
 
@@ -77,6 +77,9 @@ def test_list_get_set_against_a_live_node(live_node) -> None:
     ("estimation.segment_s", "2", "read-only"),
     ("car.mass_kg", "heavy", "type"),
     ("comfort.positions_m", "[0, 20]", "outside the car"),  # a cross-parameter rule
+    # rclpy's type error names no rule: the package's reason is added
+    ("car.length_m", "1_3", "written without '_'"),
+    ("structure.flexible_modes", "6.0", "must be an integer"),
 ])
 def test_refused_value_prints_the_nodes_reason(live_node, name: str, value: str,
                                                words: str) -> None:
@@ -112,3 +115,19 @@ def test_usage_errors_exit_2(domain_id: int) -> None:
                                                               "needs a value")):
         out = _param(env, *args)
         assert out.returncode == 2 and words in out.stderr, out.stderr
+
+
+def test_parse_value_of_a_contract_parameter_is_converted_as_set_converts_it() -> None:
+    """``param set`` converts one of the package's parameters as ``--set`` does (YAML 1.1
+    reads ``1e1`` as a string; rcl and --set read 10.0); a value --set would refuse goes as
+    typed, for the node to refuse, and :func:`local_reason` says why."""
+    assert parse_value("1e1", 13.0, "car.length_m") == 10.0
+    assert parse_value("[0, 6.5]", [0.0], "comfort.positions_m") == [0.0, 6.5]
+    assert parse_value("7", 6, "structure.flexible_modes") == 7
+    assert parse_value("1_3", 13.0, "car.length_m") == "1_3"
+    assert parse_value("6.0", 6, "structure.flexible_modes") == 6.0
+    assert parse_value("1e1", None, "use_sim_time") == "1e1"  # not the package's: as typed
+    assert "written without '_'" in str(local_reason("car.length_m", "1_3"))
+    assert "must be an integer" in str(local_reason("structure.flexible_modes", "6.0"))
+    assert local_reason("car.length_m", "14") is None
+    assert local_reason("use_sim_time", "x") is None

@@ -58,12 +58,12 @@ def test_no_pairs_and_bad_length():
 
 def test_speed_check_note_closed_cases():
     from beam_comfort_ros.core.speed_estimation import (
-        SPEED_CHECK_MIN_PAIRS,
+        SPEED_CHECK_PAIRS,
         SPEED_CHECK_TOLERANCE,
         speed_check_note,
     )
 
-    n = SPEED_CHECK_MIN_PAIRS
+    n = SPEED_CHECK_PAIRS
     used = [80.0] * n
     assert speed_check_note(used, [80.0] * n, "topic", 13.0) == ""
     inside = 80.0 * (1 + 0.9 * SPEED_CHECK_TOLERANCE)
@@ -76,6 +76,9 @@ def test_speed_check_note_closed_cases():
     # the median: one wild pair does not raise the note, nor hide it
     assert speed_check_note(used * 2, [80.0] * (2 * n - 1) + [500.0], "topic", 13.0) == ""
     assert speed_check_note(used * 2, [50.0] * (2 * n - 1) + [80.0], "topic", 13.0) != ""
+    # the newest pairs decide: a speed put right (or gone wrong) shows within n pairs
+    assert speed_check_note(used * 2, [50.0] * n + [80.0] * n, "topic", 13.0) == ""
+    assert speed_check_note(used * 2, [80.0] * n + [50.0] * n, "topic", 13.0) != ""
 
 
 @pytest.mark.parametrize(("scale", "noted"), [(1.0, False), (0.9, True), (1.08, True)])
@@ -85,7 +88,7 @@ def test_a_speed_topic_off_by_a_factor_is_noted_on_the_estimate(scale, noted):
     (A_v, which goes with the speed to the power -3, is what the note warns about)."""
     from beam_comfort_ros.core.params import Settings
     from beam_comfort_ros.core.pipeline import ComfortPipeline
-    from beam_comfort_ros.core.speed_estimation import SPEED_CHECK_MIN_PAIRS
+    from beam_comfort_ros.core.speed_estimation import SPEED_CHECK_PAIRS
 
     rec = synthesize(seconds=40.0, rate_hz=200.0, seed=3)
     p = ComfortPipeline(Settings())
@@ -94,7 +97,7 @@ def test_a_speed_topic_off_by_a_factor_is_noted_on_the_estimate(scale, noted):
     p.push_speed(rec.speed_stamps_s, rec.speed_mps * scale)
     outs = p.pop_outputs()
     assert len(outs) > 10
-    late = [o for o in outs if o.estimate.segments >= 2 * SPEED_CHECK_MIN_PAIRS]
+    late = [o for o in outs if o.estimate.segments >= 2 * SPEED_CHECK_PAIRS]
     assert late
     assert all(bool(o.estimate.speed_note) is noted for o in late)
     if noted:

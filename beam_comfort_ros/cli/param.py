@@ -40,18 +40,25 @@ def node_path(name: str) -> str:
     return "/" + name.strip("/")
 
 
-def parse_value(text: str, current: Any = None) -> Any:
+def parse_value(text: str, current: Any = None, name: str | None = None) -> Any:
     """VALUE of ``set`` as the node should get it: YAML, with whole numbers made floats where
     the current value is a float (or a list of floats).
 
     A number written with ``_`` (``1_3``), which YAML 1.1 reads as 13, stays the string
-    ``'1_3'`` (:func:`~beam_comfort_ros.core.params.load_yaml`), as rcl reads it: the node
-    refuses it for a number parameter.
+    ``'1_3'`` (:func:`~beam_comfort_ros.core.params.load_yaml`), as rcl reads it. For one
+    of the package's parameters (``name`` in the contract table) the value is then converted
+    as ``--set`` and the node's start values are (``1e1`` is 10.0); a value ``--set`` would
+    refuse is sent as typed, and the node refuses it (:func:`local_reason` says why).
+
+    Raises
+    ------
+    ParameterError
+        ``text`` is not a YAML value.
     """
     import yaml
 
     from ..core.errors import ParameterError
-    from ..core.params import load_yaml
+    from ..core.params import PARAMETERS, load_yaml
 
     try:
         value = load_yaml(text)
@@ -59,6 +66,14 @@ def parse_value(text: str, current: Any = None) -> Any:
         raise ParameterError("VALUE", text, "is not a YAML value") from None
     if value is None:
         raise ParameterError("VALUE", text, "is empty")
+    spec = PARAMETERS.get(name) if name is not None else None
+    if spec is not None:
+        try:
+            typed = spec.coerce(value)
+        except ParameterError:
+            pass  # sent as typed: the node refuses it (and set says why, local_reason)
+        else:
+            return list(typed) if isinstance(typed, tuple) else typed
     if isinstance(current, float) and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     if isinstance(current, list) and current and isinstance(current[0], float) \
@@ -66,6 +81,23 @@ def parse_value(text: str, current: Any = None) -> Any:
                                                 isinstance(v, bool) for v in value):
         return [float(v) for v in value]
     return value
+
+
+def local_reason(name: str, text: str) -> str | None:
+    """Why ``--set NAME=TEXT`` would refuse the value (None when it would not, or when
+    ``name`` is not one of the package's parameters): added to the node's refusal, which
+    for a value of the wrong type is rclpy's and names no rule."""
+    from ..core.errors import ParameterError
+    from ..core.params import PARAMETERS
+
+    spec = PARAMETERS.get(name)
+    if spec is None:
+        return None
+    try:
+        spec.coerce(text)
+    except ParameterError as exc:
+        return str(exc)
+    return None
 
 
 def format_value(value: Any) -> str:
@@ -171,7 +203,7 @@ class ParamClient:
             if self.args.action == "get":
                 print(format_value(current))
                 return EXIT_OK
-            value = parse_value(self.args.value, current)
+            value = parse_value(self.args.value, current, name)
             try:
                 param = Parameter(name, value=value)
             except (TypeError, ValueError) as exc:
@@ -181,7 +213,10 @@ class ParamClient:
             return self._fail(str(exc))
         result = response.results[0]
         if not result.successful:
+            why = local_reason(name, self.args.value)
             return self._fail(f"node {self.node_name} refused {name}={self.args.value}: "
-                              f"{result.reason or 'no reason given'}")
+                              f"{result.reason or 'no reason given'}"
+                              + ("" if why is None or why in (result.reason or "")
+                                 else f" ({why})"))
         print(f"{name} = {format_value(value)}")
         return EXIT_OK

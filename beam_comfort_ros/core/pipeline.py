@@ -1046,8 +1046,8 @@ class ComfortPipeline:
         items = self._estimator.usable(t_k, override)
         if src != "delay":  # the speed used, checked against the front/rear delay
             delay = self._delay_speeds(win, band)
-            front = [(v_used, delay.get(seg, math.nan)) for c, seg, v_used in items
-                     if c == "front"]
+            front = [(v_used, delay.get(seg, math.nan)) for c, seg, v_used in
+                     sorted(items, key=lambda it: it[1].end_s) if c == "front"]
             note = speed_check_note([u for u, _ in front], [d for _, d in front], src,
                                     settings.car.length_m)
             if note:

@@ -298,13 +298,15 @@ def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
 
 
 #: the speed used (the speed topic's, or ``speed.fixed_mps``) and the front/rear delay speed
-#: may differ by this much (median over the window's front/rear pairs of delay speed / speed
+#: may differ by this much (median over the newest front/rear pairs of delay speed / speed
 #: used, minus 1) before the estimate says so. On synthetic recordings (constant speed,
 #: ramps, braking, stops, 12-83 m/s, 0.02-0.2 m/s^2 of noise) the median stays within 0.2 %;
 #: a speed 5 % off puts A_v about 15 % off (A_v goes with the speed to the power -3).
 SPEED_CHECK_TOLERANCE = 0.05
-#: pairs with a delay speed the check needs (fewer: no check)
-SPEED_CHECK_MIN_PAIRS = 5
+#: the check takes the newest this many front/rear pairs with a delay speed (fewer: no
+#: check): a speed that goes wrong (a parameter set live, an odometer fault) is noted within
+#: as many hops, not once it holds over most of the window
+SPEED_CHECK_PAIRS = 5
 
 
 def speed_check_note(used_mps: Sequence[float], delay_mps: Sequence[float], source: str,
@@ -314,8 +316,8 @@ def speed_check_note(used_mps: Sequence[float], delay_mps: Sequence[float], sour
     Parameters
     ----------
     used_mps, delay_mps : sequences of float
-        Per front/rear pair of the window: the speed the estimate used, and the pair's
-        delay speed (NaN where its phase does not follow a delay), m/s.
+        Per front/rear pair of the window, oldest first: the speed the estimate used, and
+        the pair's delay speed (NaN where its phase does not follow a delay), m/s.
     source : str
         ``speed.source`` of the speed used (``"topic"`` or ``"fixed"``), named in the note.
     car_length_m : float
@@ -324,22 +326,22 @@ def speed_check_note(used_mps: Sequence[float], delay_mps: Sequence[float], sour
     Returns
     -------
     str
-        Empty when the two agree within :data:`SPEED_CHECK_TOLERANCE`, or with fewer than
-        :data:`SPEED_CHECK_MIN_PAIRS` pairs holding both.
+        Empty when the median ratio over the newest :data:`SPEED_CHECK_PAIRS` pairs holding
+        both is within :data:`SPEED_CHECK_TOLERANCE` of 1, or with fewer such pairs.
     """
     u = np.asarray(used_mps, dtype=np.float64)
     d = np.asarray(delay_mps, dtype=np.float64)
-    ok = np.isfinite(u) & np.isfinite(d) & (u > 0)
-    if int(np.count_nonzero(ok)) < SPEED_CHECK_MIN_PAIRS:
+    newest = np.flatnonzero(np.isfinite(u) & np.isfinite(d) & (u > 0))[-SPEED_CHECK_PAIRS:]
+    if newest.size < SPEED_CHECK_PAIRS:
         return ""
-    r = np.sort(d[ok] / u[ok])
+    r = np.sort(d[newest] / u[newest])
     ratio = 0.5 * float(r[(r.size - 1) // 2] + r[r.size // 2])  # the median (np.median
     # would import numpy.ma, which nothing else of a replay needs)
     if abs(ratio - 1.0) <= SPEED_CHECK_TOLERANCE:
         return ""
     what = "the speed topic" if source == "topic" else "speed.fixed_mps"
     return (f"speed check: the front/rear delay speed is {ratio:.3g} x the speed used "
-            f"({what}), median over {int(np.count_nonzero(ok))} pairs of the window, more "
+            f"({what}), median over the newest {SPEED_CHECK_PAIRS} front/rear pairs, more "
             f"than {SPEED_CHECK_TOLERANCE:.0%} off: either the speed used is wrong, and so "
             f"are A_v and c_I, or car.length_m = {car_length_m:g} m is not the journal "
             "boxes' spacing on this recording (as in a what-if on car.length_m)")

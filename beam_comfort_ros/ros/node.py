@@ -374,7 +374,8 @@ class ComfortNode(Node):
         self.get_logger().info(f"parameters changed (groups: {changed}); applied at the "
                                "next output")
         for note in new.unused():
-            self.get_logger().warning(note)
+            if note not in old.unused():  # said once, when it starts to hold
+                self.get_logger().warning(note)
 
     # -- accessors -------------------------------------------------------------------------
     @property
