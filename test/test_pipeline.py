@@ -501,3 +501,19 @@ def test_speed_samples_no_train_reaches_are_dropped_one_by_one(bad):
         assert b.estimate.speed_mps == pytest.approx(a.estimate.speed_mps, rel=0.02)
         assert b.estimate.a_v_m_rad == pytest.approx(a.estimate.a_v_m_rad, rel=0.05)
         assert b.distance_m == pytest.approx(a.distance_m, rel=0.01)
+
+
+def test_after_a_jump_back_the_old_time_lines_output_is_not_current():
+    """A recording played again into a running pipeline: once the stamps jump back, the
+    status has no last output until the new time line gives one (the node's comfort
+    diagnostic read the first pass's c_I during the second pass's window fill)."""
+    rec = synthesize(seconds=30.0, rate_hz=200.0, seed=12)
+    p = ComfortPipeline(Settings().replace(FAST))
+    assert _feed_interleaved(p, rec, seed=1)
+    assert p.status().last_output_stamp_s is not None
+    n = 400  # 2 s of the second pass: no output yet
+    p.push_imu("front", rec.imu_stamps_s[:n], rec.front_mps2[:n])
+    p.push_imu("rear", rec.imu_stamps_s[:n], rec.rear_mps2[:n])
+    assert p.pop_outputs() == []
+    status = p.status()
+    assert status.last_output_stamp_s is None and status.estimate is None

@@ -764,6 +764,7 @@ class ComfortPipeline:
                 self._pending[c] = []
             self._next_k = None
             self._first_stamp = None
+            self._last_output_stamp = None  # the old line's outputs are no longer current
             self._settled_stamp = None
             self._along.restart()
             est = self._settings.estimation

@@ -528,16 +528,17 @@ class ComfortNode(Node):
         settings = self._settings
         imu_active = any(c.silent_s is not None for c in channels
                          if self._streams[c.channel].kind == "journal_box")
+        # the last output, unless the stamps jumped back since (a bag played again): then
+        # none of the new time line yet
+        latest = self._last_output if status.last_output_stamp_s is not None else None
         reports = [
             diag.inputs_status(prefix, channels, self.input_timeout_s),
             diag.speed_status(prefix, _speed_snapshot(status, settings, imu_active),
                               SPEED_STALE_S, SPEED_LOST_S),
-            diag.fit_status(prefix, _fit_snapshot(status, settings, self._last_output),
-                            imu_active),
-            diag.comfort_status(prefix, _comfort_snapshot(self._last_output)),
+            diag.fit_status(prefix, _fit_snapshot(status, settings, latest), imu_active),
+            diag.comfort_status(prefix, _comfort_snapshot(latest)),
         ]
         if settings.car_body.positions_m:
-            latest = self._last_output
             reports.append(diag.car_body_status(
                 prefix, None if latest is None else latest.car_body,
                 settings.car_body.validation_tolerance))
