@@ -448,6 +448,50 @@ def test_resume_redoes_runs_whose_inputs_changed(tmp_path: Path, capsys) -> None
     assert read_table(out / "campaign.csv") == list(third.values())
 
 
+def test_topic_options_reach_every_run_and_key_its_resume(tmp_path: Path, capsys,
+                                                          monkeypatch) -> None:
+    """A bag recorded on other topics: campaign takes them as replay does, records them in
+    run.json, and redoes the runs when they change."""
+    import beam_comfort_ros.cli.synth as synth_module
+
+    for name, topic, frame in (("FRONT_TOPIC", "/imu/front", "journal_box_front"),
+                               ("REAR_TOPIC", "/imu/rear", "journal_box_rear")):
+        monkeypatch.setattr(synth_module, name, topic)
+        monkeypatch.setitem(synth_module.FRAMES, topic, frame)
+    bag = write_bag(synthesize(seconds=20.0, rate_hz=200.0, seed=7, a_v_m_rad=6e-7),
+                    tmp_path / "other_topics")
+    out = tmp_path / "campaign"
+    args = ["campaign", str(bag), "--out", str(out), *_set_args(), "--workers", "1",
+            "--no-plots", "--front-topic", "/imu/front", "--rear-topic", "/imu/rear"]
+    assert main(args) == 0, capsys.readouterr().err
+    assert "1 runs; 0 already done, 1 to run\n" in capsys.readouterr().err
+    doc = json.loads((out / "runs" / "other_topics" / "base" / "run.json").read_text())
+    assert doc["row"]["status"] == "ok" and doc["row"]["outputs"] > 0
+    assert doc["inputs"]["topics"] == {"front_topic": "/imu/front", "rear_topic": "/imu/rear",
+                                       "speed_topic": "/speed"}
+    assert main(args) == 0
+    assert "1 runs; 1 already done, 0 to run\n" in capsys.readouterr().err
+    # other topics: the run is redone (and fails, naming options campaign has)
+    assert main([*args, "--rear-topic", "/journal_box/rear/imu"]) == 1
+    err = capsys.readouterr().err
+    assert "1 to run (1 of them because their inputs changed)" in err
+    assert "no topic /journal_box/rear/imu" in err and "--front-topic/--rear-topic" in err
+    assert main([*args, "--speed-topic", "/imu/front"]) == 2
+    assert "the three input topics must differ" in capsys.readouterr().err
+
+
+def test_runs_recorded_without_topics_are_those_of_the_default_topics(tmp_path: Path) -> None:
+    from beam_comfort_ros.cli.campaign import RunSpec, previous_run, topic_inputs
+
+    spec = RunSpec("/b", "b", "base", (), str(tmp_path), False)
+    inputs = {"bag_files": [["b.mcap", 1, 2]], "settings": {"car.length_m": 24.0}}
+    (tmp_path / "run.json").write_text(json.dumps(
+        {"row": {"bag": "/b", "status": "ok"}, "inputs": inputs}))
+    assert previous_run(spec, {**inputs, "topics": topic_inputs()})[0] == "done"
+    other = RunSpec("/b", "b", "base", (), str(tmp_path), False, front_topic="/imu/front")
+    assert previous_run(other, {**inputs, "topics": other.topics})[0] == "changed"
+
+
 # -- a real Dask cluster --------------------------------------------------------------------
 def _free_port() -> int:
     with socket.socket() as s:

@@ -171,6 +171,31 @@ def test_timeout_without_node(children, domain_id: int) -> None:
     assert "missing: comfort/profile, track/estimate, /diagnostics" in mon.stderr
 
 
+def test_waiting_line_names_what_has_not_come() -> None:
+    from beam_comfort_ros.cli.monitor import waiting_line
+
+    state = MonitorState(publishers={"profile": 0, "estimate": 0, "diagnostics": 1})
+    assert waiting_line(state) == (
+        "waiting for /track/estimate ... (no publisher); waiting for /comfort/profile ... "
+        "(no publisher); waiting for /diagnostics ... (1 publisher, nothing of this node yet)")
+    state.statuses = {"beam_comfort: inputs": REPORTS[0]}
+    assert waiting_line(state) is not None and "/diagnostics" not in waiting_line(state)
+
+
+def test_says_once_on_a_pipe_what_it_waits_for(children, domain_id: int) -> None:
+    """No node: on a terminal the view says "waiting for ..."; on a pipe a single line does,
+    not repeated while the wait goes on."""
+    mon = children([BEAM_COMFORT, "monitor"], ros_env(domain_id), "monitor")
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and "waiting for" not in mon.stdout:
+        time.sleep(0.1)
+    time.sleep(2.5)  # two more looks at the graph
+    assert mon.stop(signal.SIGINT) == 0, mon.stderr
+    assert mon.stdout.strip() == (
+        "waiting for /track/estimate ... (no publisher); waiting for /comfort/profile ... "
+        "(no publisher); waiting for /diagnostics ... (no publisher)")
+
+
 def test_appends_a_block_per_profile(ros_context, children, domain_id: int,
                                      outputs: list) -> None:
     pub = Publisher(ros_context)

@@ -173,8 +173,19 @@ def test_play_warns_when_nobody_subscribes(tmp_path: Path, children, domain_id: 
                      "--wait-for-subscribers", wait], ros_env(domain_id), "play")
     assert play.wait(60) == 0, play.stderr
     lines = [ln for ln in play.stderr.splitlines() if "warning" in ln]
-    assert lines == ["beam-comfort play: warning: nobody subscribes after "
+    assert lines == ["beam-comfort play: warning: nobody subscribes to "
+                     "/journal_box/front/imu, /journal_box/rear/imu, /speed after "
                      f"{max(float(wait), 1.0):g} s; playing anyway (the messages are lost)"]
+
+
+def test_unsubscribed_warning_names_the_topics() -> None:
+    from beam_comfort_ros.cli.play import unsubscribed_warning
+
+    assert unsubscribed_warning(["/speed", "/a"], 2, 1.0) == (
+        "beam-comfort play: warning: nobody subscribes to /a, /speed after 1 s; playing "
+        "anyway (the messages are lost)")
+    assert unsubscribed_warning(["/speed"], 3, 2.5).startswith(
+        "beam-comfort play: warning: no subscriber on /speed after 2.5 s;")
 
 
 def test_record_stopped_by_sigterm_exits_0(tmp_path: Path, children, domain_id: int) -> None:

@@ -76,6 +76,21 @@ def test_power_law_csv(tmp_path):
         load_power_law_csv(f)
 
 
+@pytest.mark.parametrize(("text", "match"), [
+    ("omega_rad_m,exponent\n0.01,2\n0.5,4\n", r":2: the first row needs psd_m2_rad_m"),
+    ("0.01,2\n0.5,4\n", r":1: the first row needs psd_m2_rad_m"),
+    ("# spectrum\n0.01\n", r":2: expected 'omega_rad_m,exponent', got '0.01' \(no exponent\)"),
+    ("omega_rad_m,exponent,psd_m2_rad_m\n0.01,2,1e-4\n0.5\n", r":3: .*no exponent"),
+    ("0.01,2,x\n", r":1: expected a number for psd_m2_rad_m, got 'x'"),
+    ("omega,exponent,psd\nomega,exponent,psd\n", r":2: expected a number for omega_rad_m"),
+])
+def test_power_law_csv_names_the_row_and_what_is_missing(tmp_path, text, match):
+    f = tmp_path / "pl.csv"
+    f.write_text(text)
+    with pytest.raises(DataError, match=match):
+        load_power_law_csv(f)
+
+
 def test_named_spectra():
     assert named_spectrum("ore-mid")(np.array([0.3]))[0] == pytest.approx(
         ore_psd(0.3, 6e-7))

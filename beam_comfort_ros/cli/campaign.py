@@ -2,7 +2,8 @@
 
 Every bag found in the INPUTs (bag directories, ``.mcap`` and ``.db3`` files, or folders
 searched for them) is replayed once for every combination of the ``--grid NAME=v1,v2,...``
-values, with ``--params``/``--set`` for the rest. Each run is :func:`.replay.replay`, the
+values, with ``--params``/``--set`` for the rest and the input topics of
+``--front-topic``/``--rear-topic``/``--speed-topic``. Each run is :func:`.replay.replay`, the
 function ``beam-comfort replay`` calls, so a run's figures equal a single replay's. The runs go
 to a Dask distributed cluster: by default a local one on this machine (one single-threaded
 worker process per core, everything bound to 127.0.0.1, no dashboard), or an existing one with
@@ -13,12 +14,12 @@ Written to ``DIR``:
 ``runs/<bag>/<variant>/``
     the run's replay outputs (``summary.json``, ``comfort/``, plots) and ``run.json``, its row
     of the table and the inputs it ran on (size and ``mtime_ns`` of each of the bag's files,
-    the run's flat settings), written last: a run whose ``run.json`` says ``ok`` for the same
-    inputs is done, and a second call with the same ``--out`` skips it; a run whose inputs
-    changed is redone, as every run with ``--force``. A run that is redone starts from an empty
-    folder. ``<bag>`` and ``<variant>`` are folder names unique per bag path and per variant
-    (:func:`bag_labels`, :func:`folder_name`); the full assignments are in ``run.json`` and in
-    the table's ``variant`` column.
+    the run's flat settings, its input topics), written last: a run whose ``run.json`` says
+    ``ok`` for the same inputs is done, and a second call with the same ``--out`` skips it; a
+    run whose inputs changed is redone, as every run with ``--force``. A run that is redone
+    starts from an empty folder. ``<bag>`` and ``<variant>`` are folder names unique per bag
+    path and per variant (:func:`bag_labels`, :func:`folder_name`); the full assignments are
+    in ``run.json`` and in the table's ``variant`` column.
 ``campaign.csv``, ``campaign.parquet``
     one row per run: ``bag, variant, status`` (``ok``/``failed``), ``error``, one column per
     grid parameter (its contract name), ``a_v_m_rad, speed_mps, comfort_index_max,
@@ -51,6 +52,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import BagError, BeamComfortError, ParameterError
+from .replay import DEFAULT_FRONT_TOPIC, DEFAULT_REAR_TOPIC, DEFAULT_SPEED_TOPIC
 
 RESULT_COLUMNS = ("a_v_m_rad", "speed_mps", "comfort_index_max", "sigma_d1_mm", "distance_m",
                   "outputs")
@@ -93,6 +95,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    dest="assignments", help="override one parameter for every run "
                    "(repeatable)")
     p.add_argument("--params", metavar="FILE", help="ROS 2 params file (config/comfort.yaml)")
+    p.add_argument("--front-topic", default=DEFAULT_FRONT_TOPIC, metavar="T",
+                   help=f"front journal-box Imu topic of every bag (default "
+                   f"{DEFAULT_FRONT_TOPIC})")
+    p.add_argument("--rear-topic", default=DEFAULT_REAR_TOPIC, metavar="T",
+                   help=f"rear journal-box Imu topic of every bag (default {DEFAULT_REAR_TOPIC})")
+    p.add_argument("--speed-topic", default=DEFAULT_SPEED_TOPIC, metavar="T",
+                   help=f"TwistStamped speed topic of every bag (default {DEFAULT_SPEED_TOPIC})")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on this Dask scheduler (tcp://HOST:PORT) instead of a local "
                    "cluster")
@@ -373,10 +382,24 @@ class RunSpec:
     assignments: tuple[str, ...]
     out_dir: str
     plots: bool
+    front_topic: str = DEFAULT_FRONT_TOPIC
+    rear_topic: str = DEFAULT_REAR_TOPIC
+    speed_topic: str = DEFAULT_SPEED_TOPIC
 
     @property
     def key(self) -> str:
         return f"{self.bag_label}/{self.variant}"
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """The input topics, by the name of the :func:`.replay.replay` argument."""
+        return topic_inputs(self.front_topic, self.rear_topic, self.speed_topic)
+
+
+def topic_inputs(front_topic: str = DEFAULT_FRONT_TOPIC, rear_topic: str = DEFAULT_REAR_TOPIC,
+                 speed_topic: str = DEFAULT_SPEED_TOPIC) -> dict[str, str]:
+    """The input topics of a run as its inputs (:func:`run_inputs`) record them."""
+    return {"front_topic": front_topic, "rear_topic": rear_topic, "speed_topic": speed_topic}
 
 
 # -- one run (on a worker) ------------------------------------------------------------------
@@ -408,9 +431,12 @@ def plain(value: Any) -> Any:
     return json.loads(json.dumps(value))
 
 
-def run_inputs(bag: str | Path, settings: Any) -> dict[str, Any]:
-    """What a run depends on: its bag's files (:func:`bag_files`) and its flat settings."""
-    return {"bag_files": bag_files(bag), "settings": plain(settings.to_flat())}
+def run_inputs(bag: str | Path, settings: Any,
+               topics: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """What a run depends on: its bag's files (:func:`bag_files`), its flat settings and its
+    input topics (:func:`topic_inputs`; replay's defaults when None)."""
+    return {"bag_files": bag_files(bag), "settings": plain(settings.to_flat()),
+            "topics": dict(topic_inputs() if topics is None else topics)}
 
 
 def empty_run_dir(out: Path) -> None:
@@ -447,8 +473,10 @@ def run_one(spec: RunSpec, params: str | None, assignments: Sequence[str]) -> di
     try:
         empty_run_dir(out)
         settings = load_settings(params, [*assignments, *spec.assignments])
-        inputs = run_inputs(spec.bag, settings)
-        result = replay(spec.bag, out, settings, plots=spec.plots, jobs=1)
+        inputs = run_inputs(spec.bag, settings, spec.topics)
+        result = replay(spec.bag, out, settings, front_topic=spec.front_topic,
+                        rear_topic=spec.rear_topic, speed_topic=spec.speed_topic,
+                        plots=spec.plots, jobs=1)
         row.update(status="ok", error="")
         row.update(row_from_summary(result.summary, result.outputs))
         if result.outputs == 0:
@@ -491,7 +519,8 @@ def previous_run(spec: RunSpec, inputs: Mapping[str, Any] | None
     that is ok (its ``run.json``) with the same bag and the same ``inputs``
     (:func:`run_inputs`), ``("changed", None)`` for one that is ok with the same bag but other
     inputs (or none recorded), ``("new", None)`` for anything else (no run, a failed or
-    interrupted one, another bag's)."""
+    interrupted one, another bag's). Recorded inputs without ``topics`` (a run of a version
+    that had no topic options) are those of replay's default topics."""
     try:
         doc = json.loads((Path(spec.out_dir) / RUN_FILE).read_text())
     except (OSError, ValueError):
@@ -499,7 +528,10 @@ def previous_run(spec: RunSpec, inputs: Mapping[str, Any] | None
     row = doc.get("row") if isinstance(doc, dict) else None
     if not isinstance(row, dict) or row.get("status") != "ok" or row.get("bag") != spec.bag:
         return "new", None
-    if inputs is None or doc.get("inputs") != plain(inputs):
+    recorded = doc.get("inputs")
+    if isinstance(recorded, dict) and "topics" not in recorded:
+        recorded = {**recorded, "topics": topic_inputs()}
+    if inputs is None or recorded != plain(inputs):
         return "changed", None
     return "done", row
 
@@ -782,14 +814,19 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
              assignments: Sequence[str] = (), params: str | None = None,
              scheduler: str | None = None, workers: int | None = None, force: bool = False,
              plots: bool = True, progress: RunProgress | None = None,
-             stream: Any = None) -> CampaignResult:
+             stream: Any = None, front_topic: str = DEFAULT_FRONT_TOPIC,
+             rear_topic: str = DEFAULT_REAR_TOPIC,
+             speed_topic: str = DEFAULT_SPEED_TOPIC) -> CampaignResult:
     """Run the campaign and write its outputs (see the module docstring).
+
+    ``front_topic``, ``rear_topic`` and ``speed_topic`` are the input topics of every bag,
+    as :func:`.replay.replay` takes them.
 
     Raises
     ------
     ParameterError
-        For a bad ``--grid``/``--set``/``--workers``/``--scheduler`` value (before anything
-        runs).
+        For a bad ``--grid``/``--set``/``--workers``/``--scheduler`` value, or input topics
+        that are not three different ones (before anything runs).
     BagError
         An INPUT that does not exist or holds no bag, an output folder that cannot be
         written, a scheduler that cannot be reached.
@@ -804,6 +841,11 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
                              "cluster of --scheduler has its own workers")
     if scheduler is not None:
         check_scheduler_address(scheduler)
+    if len({front_topic, rear_topic, speed_topic}) != 3:
+        raise ParameterError("--front-topic/--rear-topic/--speed-topic",
+                             [front_topic, rear_topic, speed_topic],
+                             "the three input topics must differ")
+    topics = topic_inputs(front_topic, rear_topic, speed_topic)
     base = load_settings(params, list(assignments))
     grid_names, variant_list = variants(grid, base)
     out = Path(out_dir).resolve()
@@ -811,7 +853,8 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
     labels = bag_labels(bags)
     params_path = str(Path(params).resolve()) if params else None
     specs = [RunSpec(str(bag), labels[bag], v.name, v.assignments,
-                     str(out / "runs" / labels[bag] / v.folder), plots)
+                     str(out / "runs" / labels[bag] / v.folder), plots, front_topic,
+                     rear_topic, speed_topic)
              for bag in bags for v in variant_list]
     grid_values = {v.name: dict(v.values) for v in variant_list}
     try:
@@ -822,7 +865,8 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
     rows: dict[str, dict[str, Any]] = {}
     todo = []
     changed = 0
-    expected = {} if force else _expected_inputs(bags, variant_list, params_path, assignments)
+    expected = {} if force else _expected_inputs(bags, variant_list, params_path, assignments,
+                                                 topics)
     for spec in specs:
         state, row = "new", None
         if not force:
@@ -860,7 +904,8 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
 
 
 def _expected_inputs(bags: Sequence[Path], variant_list: Sequence[Variant],
-                     params: str | None, assignments: Sequence[str]
+                     params: str | None, assignments: Sequence[str],
+                     topics: Mapping[str, str]
                      ) -> dict[tuple[str, str], dict[str, Any] | None]:
     """The inputs (:func:`run_inputs`) of each run, by ``(bag, variant name)``, as they are
     now; None for a bag whose files cannot be examined (its run says why)."""
@@ -876,7 +921,7 @@ def _expected_inputs(bags: Sequence[Path], variant_list: Sequence[Variant],
             files = None
         for v in variant_list:
             out[str(bag), v.name] = None if files is None else \
-                {"bag_files": files, "settings": settings[v.name]}
+                {"bag_files": files, "settings": settings[v.name], "topics": dict(topics)}
     return out
 
 
@@ -913,7 +958,9 @@ def _run_all(client: Any, todo: Sequence[RunSpec], params: str | None,
 def run(args: argparse.Namespace) -> int:
     result = campaign(args.inputs, args.out, grid=args.grid, assignments=args.assignments,
                       params=args.params, scheduler=args.scheduler, workers=args.workers,
-                      force=args.force, plots=not args.no_plots)
+                      force=args.force, plots=not args.no_plots,
+                      front_topic=args.front_topic, rear_topic=args.rear_topic,
+                      speed_topic=args.speed_topic)
     ok = len(result.rows) - result.failed
     print(f"campaign: {ok} ok, {result.failed} failed, {result.skipped} skipped (done before), "
           f"{result.redone} redone (inputs changed) of {len(result.rows)} runs in "

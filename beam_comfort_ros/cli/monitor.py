@@ -4,11 +4,12 @@ Subscribes to ``comfort/profile``, ``track/estimate`` (under ``--namespace``) an
 ``/diagnostics`` and shows c_I per position with its EN 12299 class (the headline c_I and the
 ORE-fit c_I), A_v with its 95 % interval, speed, segments, and every diagnostic status of
 the node (level and message). On a terminal the view is redrawn in place; otherwise a block is
-appended for every new profile (at most one per ``--period`` seconds). ``--once`` prints the
-first complete view (profile, estimate and diagnostics all received) and exits: 0 when it
-came, 1 after ``--timeout`` without it. A topic not received yet is shown as waiting, with
-"(no publisher)" when the graph has none (a node without ``/diagnostics``, say); appended
-blocks then come without the diagnostics.
+appended for every new profile (at most one per ``--period`` seconds), after a single line,
+about a second in, saying what the monitor waits for while no block can be shown yet.
+``--once`` prints the first complete view (profile, estimate and diagnostics all received) and
+exits: 0 when it came, 1 after ``--timeout`` without it. A topic not received yet is shown as
+waiting, with "(no publisher)" when the graph has none (a node without ``/diagnostics``, say);
+appended blocks then come without the diagnostics.
 """
 
 from __future__ import annotations
@@ -121,6 +122,16 @@ def waiting(state: MonitorState, key: str) -> str:
         return f"waiting for {topic} ... (no publisher)"
     extra = " of this node" if key == "diagnostics" else ""
     return f"waiting for {topic} ... ({n} publisher{'s' if n > 1 else ''}, nothing{extra} yet)"
+
+
+def waiting_line(state: MonitorState) -> str | None:
+    """What has not been received yet, on one line (:func:`waiting` of each); None when
+    everything came."""
+    missing = [key for key, value in (("estimate", state.estimate), ("profile", state.profile),
+                                      ("diagnostics", state.statuses)) if not value]
+    if not missing:
+        return None
+    return "; ".join(waiting(state, key) for key in missing)
 
 
 def _place(state: MonitorState, stamp_s: float) -> str:
@@ -286,6 +297,7 @@ class Monitor:
         start = time.monotonic()
         last_draw = 0.0
         last_block = -math.inf
+        said_waiting = False
         code = 0
         while True:
             executor.spin_once(timeout_sec=0.1)
@@ -324,6 +336,13 @@ class Monitor:
                 self.out.flush()
                 self._new_profile = False
                 last_block = now
+            elif (not self.tty and not said_waiting and self.state.publishers
+                  and last_block == -math.inf and not self._showable()):
+                line = waiting_line(self.state)
+                if line is not None:
+                    self.out.write(line + "\n\n")
+                    self.out.flush()
+                said_waiting = True
         return code
 
 

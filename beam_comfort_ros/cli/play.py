@@ -65,6 +65,30 @@ def parse_remaps(items: list[str]) -> dict[str, str]:
     return out
 
 
+def unsubscribed_warning(alone: list[str], played: int, waited_s: float) -> str:
+    """The warning about the topics ``alone`` that nobody subscribes to.
+
+    Parameters
+    ----------
+    alone : list of str
+        The published topics without a subscriber.
+    played : int
+        How many topics are published in all.
+    waited_s : float
+        How long the player waited for subscribers, s.
+
+    Returns
+    -------
+    str
+        ``beam-comfort play: warning: ...``, naming every topic of ``alone``.
+    """
+    names = ", ".join(sorted(alone))
+    who = f"nobody subscribes to {names}" if len(alone) == played \
+        else f"no subscriber on {names}"
+    return (f"beam-comfort play: warning: {who} after {waited_s:g} s; playing anyway (the "
+            "messages are lost)")
+
+
 def _offered_profiles(info) -> list:
     from ..bag.schemas import QosProfile, parse_qos_profiles
     from ..core.errors import BagError
@@ -193,10 +217,8 @@ class Player:
         alone = [name for name, pub in self._publishers_by_topic.items()
                  if pub.get_subscription_count() == 0]
         if alone:
-            who = "nobody subscribes" if len(alone) == len(self._publishers_by_topic) \
-                else "no subscriber on " + ", ".join(sorted(alone))
-            print(f"beam-comfort play: warning: {who} after {self._waited_s():g} s; "
-                  "playing anyway (the messages are lost)", file=sys.stderr)
+            print(unsubscribed_warning(alone, len(self._publishers_by_topic),
+                                       self._waited_s()), file=sys.stderr)
         return alone
 
     def _waited_s(self) -> float:

@@ -129,9 +129,12 @@ def add_track_options(p: argparse.ArgumentParser) -> None:
     """``--spectrum`` (the track spectrum) and ``--fix`` (a NavSatFix topic)."""
     p.add_argument("--spectrum", nargs="+", default=["ore"], metavar="FORM",
                    help="track spectrum: 'ore' (ORE B176 of level --a-v, the default), "
-                   "'power-law FILE' (CSV omega_rad_m,exponent[,psd_m2_rad_m]) or a "
-                   "published form by name: ore-low, ore-mid, ore-high, fra-4, fra-5, fra-6, "
-                   "china-hsr")
+                   "'power-law FILE' (a CSV whose first row is omega_rad_m,exponent,"
+                   "psd_m2_rad_m, then omega_rad_m,exponent rows in increasing omega; each "
+                   "row starts a piece S ~ Omega^-exponent, so a falling spectrum has "
+                   "positive exponents; psd_m2_rad_m is S at the first omega in m^2/(rad/m); "
+                   "an optional header line and # comments) or a published form by name: "
+                   "ore-low, ore-mid, ore-high, fra-4, fra-5, fra-6, china-hsr")
     p.add_argument("--fix", action="store_true",
                    help=f"also write {FIX_TOPIC} (sensor_msgs/NavSatFix) along a made-up "
                    "great circle (latitude/longitude integrate the speed)")

@@ -75,6 +75,7 @@ from .errors import DataError, ParameterError
 from .estimator import CHANNELS, KeptSegment, NoEstimate, TrackEstimate, TrackEstimator
 from .params import MAX_SPEED_MPS, EstimationParams, Settings, TrackParams
 from .speed_estimation import (
+    SPEED_CHECK_PAIRS,
     DelayCache,
     DelayEstimate,
     estimate_delay,
@@ -311,6 +312,8 @@ class ComfortPipeline:
         #: kept while the pair is in the window, and the segments' speeds of the last boundary
         self._pair_speeds: dict[tuple[WelchSegment, WelchSegment], float] = {}
         self._segment_delay_speeds: dict[WelchSegment, float] = {}
+        #: the speed check's pair speeds (``speed.source`` topic or fixed), newest pairs only
+        self._check_speeds: dict[tuple[WelchSegment, WelchSegment], float] = {}
         self._model: CarBodyModel | None = None
         self._model_key: tuple[object, ...] | None = None
         self._epoch = 0
@@ -918,7 +921,6 @@ class ComfortPipeline:
         has each segment at its own speed; a segment without a pair whose phase follows its
         delay (:data:`PAIR_MIN_PHASE_CONSISTENCY`: a standstill, a speed below the method's
         2 l / T, noise) has none, and is not used."""
-        length = self._settings.car.length_m
         known = self._pair_speeds
         pairs: dict[tuple[WelchSegment, WelchSegment], float] = {}
         out: dict[WelchSegment, float] = {}
@@ -926,15 +928,44 @@ class ComfortPipeline:
                                   [k.segment for k in win if k.channel == "rear"]):
             v = known.get(pair)
             if v is None:
-                one = estimate_delay([pair[0]], [pair[1]], length, band)
-                v = (one.speed_mps if one is not None and math.isfinite(one.speed_mps)
-                     and one.phase_consistency >= PAIR_MIN_PHASE_CONSISTENCY else math.nan)
+                v = self._pair_delay_speed(pair, band)
             pairs[pair] = v
             if math.isfinite(v):
                 out[pair[0]] = out[pair[1]] = v
         self._pair_speeds = pairs
         self._segment_delay_speeds = out
         return out
+
+    def _pair_delay_speed(self, pair: tuple[WelchSegment, WelchSegment],
+                          band: tuple[float, float]) -> float:
+        """The delay speed of one front/rear pair, m/s; NaN unless its phase follows the
+        delay (:data:`PAIR_MIN_PHASE_CONSISTENCY`)."""
+        one = estimate_delay([pair[0]], [pair[1]], self._settings.car.length_m, band)
+        if one is None or not math.isfinite(one.speed_mps):
+            return math.nan
+        return one.speed_mps if one.phase_consistency >= PAIR_MIN_PHASE_CONSISTENCY else math.nan
+
+    def _speed_check(self, items: Sequence[tuple[str, WelchSegment, float]],
+                     band: tuple[float, float]) -> str:
+        """:func:`.speed_estimation.speed_check_note` of the newest front/rear pairs of the
+        window (each pair's delay speed computed once, as for ``speed.source = delay``)."""
+        length = self._settings.car.length_m
+        # the newest pairs only (a few more than the check takes: some have no delay speed)
+        n = SPEED_CHECK_PAIRS + 4
+        used = {seg: v for c, seg, v in items if c == "front"}
+        front = sorted(used, key=lambda seg: seg.end_s)[-n:]
+        rear = sorted((seg for c, seg, _ in items if c == "rear"),
+                      key=lambda seg: seg.end_s)[-(n + 2):]
+        known, pairs = self._check_speeds, {}
+        for pair in pair_segments(front, rear):
+            v = known.get(pair)
+            if v is None:
+                v = self._pair_delay_speed(pair, band)
+            pairs[pair] = v
+        self._check_speeds = pairs
+        newest = sorted(pairs, key=lambda p: p[0].end_s)
+        return speed_check_note([used[f] for f, _ in newest], [pairs[p] for p in newest],
+                                self._settings.speed.source, length)
 
     def _span_speed(self, a: float, b: float, t_k: float) -> float:
         s = self._settings.speed
@@ -1046,11 +1077,7 @@ class ComfortPipeline:
             return
         items = self._estimator.usable(t_k, override)
         if src != "delay":  # the speed used, checked against the front/rear delay
-            delay = self._delay_speeds(win, band)
-            front = [(v_used, delay.get(seg, math.nan)) for c, seg, v_used in
-                     sorted(items, key=lambda it: it[1].end_s) if c == "front"]
-            note = speed_check_note([u for u, _ in front], [d for _, d in front], src,
-                                    settings.car.length_m)
+            note = self._speed_check(items, band)
             if note:
                 est = replace(est, speed_note=note)
         along = self._along.evaluate(model, items, est, band, v, t_k)

@@ -169,17 +169,32 @@ class PiecewisePowerLaw:
         return total
 
 
+def _csv_number(path: Path, lineno: int, line: str, field: str, text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise DataError(f"{path}:{lineno}: expected a number for {field}, got {text!r} "
+                        f"in {line!r}") from None
+
+
 def load_power_law_csv(path: str | Path) -> PiecewisePowerLaw:
     """Read a piecewise power law from a CSV.
 
-    Rows ``omega_rad_m,exponent`` (breakpoint, exponent of the piece that starts there), in
-    increasing Omega; the first row also gives ``psd_m2_rad_m``, S at the first breakpoint
-    (m^2/(rad/m)). A header line and ``#`` comments are allowed::
+    Rows ``omega_rad_m,exponent`` (breakpoint, exponent ``n`` with ``S ~ Omega^-n`` of the
+    piece that starts there), in increasing Omega; the first row also gives
+    ``psd_m2_rad_m``, S at the first breakpoint (m^2/(rad/m)). A header line (a first row
+    that does not start with a number) and ``#`` comments are allowed::
 
         omega_rad_m,exponent,psd_m2_rad_m
         0.05,2.0,1.0e-4
         0.3,3.5
         1.2,2.5
+
+    Raises
+    ------
+    DataError
+        If the file cannot be read, a row lacks a field or holds a non-number (the message
+        names the row), or the rows do not make a :class:`PiecewisePowerLaw`.
     """
     path = Path(path)
     try:
@@ -189,23 +204,28 @@ def load_power_law_csv(path: str | Path) -> PiecewisePowerLaw:
     omegas: list[float] = []
     exps: list[float] = []
     level: float | None = None
+    first = True
     for lineno, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
         if not line:
             continue
         parts = [p.strip() for p in line.split(",")]
-        try:
-            om, n = float(parts[0]), float(parts[1])
-            if not omegas:
-                if len(parts) < 3 or not parts[2]:
-                    raise DataError(f"{path}:{lineno}: the first row needs psd_m2_rad_m, "
-                                    f"got {line!r}")
-                level = float(parts[2])
-        except (ValueError, IndexError):
-            if not omegas:
+        if first:
+            first = False
+            try:
+                float(parts[0])
+            except ValueError:
                 continue  # header
-            raise DataError(f"{path}:{lineno}: expected 'omega_rad_m,exponent', got "
-                            f"{line!r}") from None
+        om = _csv_number(path, lineno, line, "omega_rad_m", parts[0])
+        if len(parts) < 2 or not parts[1]:
+            raise DataError(f"{path}:{lineno}: expected 'omega_rad_m,exponent', got {line!r} "
+                            "(no exponent)")
+        n = _csv_number(path, lineno, line, "exponent", parts[1])
+        if not omegas:
+            if len(parts) < 3 or not parts[2]:
+                raise DataError(f"{path}:{lineno}: the first row needs psd_m2_rad_m (S at the "
+                                f"first breakpoint) after omega_rad_m,exponent, got {line!r}")
+            level = _csv_number(path, lineno, line, "psd_m2_rad_m", parts[2])
         omegas.append(om)
         exps.append(n)
     if not omegas or level is None:
