@@ -343,10 +343,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Start the node, play the bundled recording to it over "
                        "localhost DDS with the monitor showing, summarise the estimate and "
                        "comfort; then print the predicted comfort profile of the paper's car "
-                       "at 300 km/h on an ORE-mid track and write the paper's figures.")
+                       "at 300 km/h on an ORE-mid track and write the paper's figures; then "
+                       "replay a synthetic recording with car-body accelerometers of a car "
+                       "unlike the configured one, with the configured and the identified "
+                       "car, and print measured beside predicted comfort.")
     p.add_argument("--out", metavar="DIR", default="out/demo",
-                   help="output directory (figures go to DIR/figures, logs to DIR/live; "
-                   "default out/demo)")
+                   help="output directory (figures go to DIR/figures, logs to DIR/live, the "
+                   "car-body runs to DIR/car_body; default out/demo)")
     p.add_argument("--bag", metavar="BAG", help="recording to play (default: the bundled "
                    "bags/ore_mid_300kmh)")
     p.add_argument("--true-a-v", type=float, metavar="X",
