@@ -187,3 +187,7 @@ def test_a_speed_sample_held_at_the_end_of_the_input_is_counted() -> None:
     assert p.drops["speed"] == {}
     p.pop_outputs(end_of_input=True)
     assert p.drops["speed"] == {"out_of_order": 1}
+    q = pipeline_mod.ComfortPipeline(Settings())  # the samples after it have NaN values
+    q.push_speed([0.0, 0.1, 0.2, 5.0, 5.1], [50.0] * 4 + [float("nan")])
+    q.pop_outputs(end_of_input=True)
+    assert q.drops["speed"] == {"out_of_order": 1, "nan": 1}

@@ -605,8 +605,10 @@ class ComfortPipeline:
             raise ParameterError("more_to_come", sorted(more_to_come),
                                  "must be empty with end_of_input (nothing is to come)")
         if end_of_input and self._speed_suspect is not None:
-            self._count_speed("out_of_order", int(self._speed_suspect[0].size))
-            self._speed_suspect = None
+            # the held sample is out of place; those after it only have values to drop
+            (t, v), self._speed_suspect = self._speed_suspect, None
+            self._count_speed("out_of_order", 1)
+            self._accept_speed(t[1:], v[1:])
         if more_to_come and not readiness.may_settle_offline(self._heads, self._reaches(),
                                                              more_to_come):
             return []
