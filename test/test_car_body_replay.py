@@ -148,4 +148,8 @@ def test_an_absent_car_body_topic_is_noted_and_loses_no_output(tmp_path) -> None
     notes = [n for n in body["notes"] if "/car_body/imu_0" in n]
     assert notes == ["no topic /car_body/imu_0 in the recording, configured by "
                      "car_body.positions_m=[1.5, 6.5]: no car-body c_I measured at 1.5 m"]
-    assert not any("car_body" in n for n in plain["notes"])
+    # without the setting: the recorded car-body topic is named as not analysed, no more
+    assert [n for n in plain["notes"] if "car_body" in n] == [
+        "topic /car_body/imu_1 (a car-body accelerometer) is not analysed: "
+        "car_body.positions_m is empty; give the positions along the car, in topic order "
+        "(--set car_body.positions_m=[x0,x1,...], m from the front support)"]

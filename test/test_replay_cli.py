@@ -343,6 +343,6 @@ def test_replay_names_car_body_topics_it_does_not_analyse(tmp_path) -> None:
     assert main(["replay", str(bag), "--out", str(tmp_path / "o1"), "--no-plots",
                  "--set", "car_body.positions_m=[1.5]"]) == 0
     notes = json.loads((tmp_path / "o1" / "summary.json").read_text())["notes"]
-    assert any(n.startswith("topics /car_body/imu_1 (car-body accelerometers) are not "
+    assert any(n.startswith("topic /car_body/imu_1 (a car-body accelerometer) is not "
                             "analysed: car_body.positions_m=[1.5] gives 1 position")
                for n in notes), notes

@@ -670,14 +670,14 @@ def unconfigured_car_body_note(settings: Settings, recorded: Collection[str]) ->
                          for i in range(n, registry.MAX_CAR_BODY_CHANNELS)) if t in recorded]
     if not extra:
         return None
+    what = (f"topic {extra[0]} (a car-body accelerometer) is" if len(extra) == 1 else
+            f"topics {', '.join(extra)} (car-body accelerometers) are")
     if n == 0:
-        return (f"topics {', '.join(extra)} (car-body accelerometers) are not analysed: "
-                "car_body.positions_m is empty; give their positions along the car, in "
-                "topic order (--set car_body.positions_m=[x0,x1,...], m from the front "
-                "support)")
-    return (f"topics {', '.join(extra)} (car-body accelerometers) are not analysed: "
-            f"car_body.positions_m={list(settings.car_body.positions_m)} gives {n} "
-            "position(s)")
+        return (f"{what} not analysed: car_body.positions_m is empty; give the positions "
+                "along the car, in topic order (--set car_body.positions_m=[x0,x1,...], m "
+                "from the front support)")
+    return (f"{what} not analysed: car_body.positions_m={list(settings.car_body.positions_m)}"
+            f" gives {n} position(s)")
 
 
 def no_output_note(settings: Any, reason: str | None) -> str:
