@@ -52,7 +52,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import BagError, BeamComfortError, ParameterError
-from .replay import DEFAULT_FRONT_TOPIC, DEFAULT_REAR_TOPIC, DEFAULT_SPEED_TOPIC
+from .replay import DEFAULT_FRONT_TOPIC, DEFAULT_REAR_TOPIC, DEFAULT_SPEED_TOPIC, check_topics
 
 RESULT_COLUMNS = ("a_v_m_rad", "speed_mps", "comfort_index_max", "sigma_d1_mm", "distance_m",
                   "outputs")
@@ -841,10 +841,7 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
                              "cluster of --scheduler has its own workers")
     if scheduler is not None:
         check_scheduler_address(scheduler)
-    if len({front_topic, rear_topic, speed_topic}) != 3:
-        raise ParameterError("--front-topic/--rear-topic/--speed-topic",
-                             [front_topic, rear_topic, speed_topic],
-                             "the three input topics must differ")
+    check_topics(front_topic, rear_topic, speed_topic)
     topics = topic_inputs(front_topic, rear_topic, speed_topic)
     base = load_settings(params, list(assignments))
     grid_names, variant_list = variants(grid, base)

@@ -294,6 +294,20 @@ def default_jobs(messages: int | None = None) -> int:
     return 2 if (os.cpu_count() or 1) > 1 else 1
 
 
+def check_topics(front_topic: str, rear_topic: str, speed_topic: str) -> None:
+    """Refuse input topics that are not three different ones.
+
+    Raises
+    ------
+    ParameterError
+        Naming the three topics.
+    """
+    if len({front_topic, rear_topic, speed_topic}) != 3:
+        raise ParameterError("--front-topic/--rear-topic/--speed-topic",
+                             [front_topic, rear_topic, speed_topic],
+                             "the three input topics must differ")
+
+
 def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
            front_topic: str = DEFAULT_FRONT_TOPIC, rear_topic: str = DEFAULT_REAR_TOPIC,
            speed_topic: str = DEFAULT_SPEED_TOPIC, plots: bool = True,
@@ -331,10 +345,7 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
     if isinstance(jobs, bool) or jobs not in (1, 2):
         raise ParameterError("--jobs", jobs, "must be 1 (one process) or 2 (reading and "
                              "decoding in a second process)")
-    if len({front_topic, rear_topic, speed_topic}) != 3:
-        raise ParameterError("--front-topic/--rear-topic/--speed-topic",
-                             [front_topic, rear_topic, speed_topic],
-                             "the three input topics must differ")
+    check_topics(front_topic, rear_topic, speed_topic)
     t_start = time.perf_counter()
     reader = open_bag(bag)
     if auto_jobs:
