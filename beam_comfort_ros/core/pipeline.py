@@ -832,7 +832,8 @@ class ComfortPipeline:
         if self._next_k is None:
             first = self._first_stamp if self._first_stamp is not None else max(settling)
             self._next_k = readiness.boundary_after(first, p)
-        self._next_k = max(self._next_k, self._first_boundary_with_data(self._next_k, p))
+        self._next_k = max(self._next_k,
+                           self._first_boundary_with_data(self._next_k, p, settling))
         for k, t_k, missing in readiness.due_boundaries(self._next_k, p, reaches,
                                                         end_of_input=end_of_input):
             for name in missing:
@@ -841,23 +842,21 @@ class ComfortPipeline:
             self._next_k = k + 1
         self._trim_speed()
 
-    def _first_boundary_with_data(self, next_k: int, period_s: float) -> int:
+    def _first_boundary_with_data(self, next_k: int, period_s: float,
+                                  settling: Sequence[float]) -> int:
         """The first boundary from ``next_k`` whose window can hold a segment.
 
         A boundary whose window holds no segment gives no output. After a pause longer than
         the window (a recording stopped for an hour; a stream whose first stamps are zeros,
         before its clock was set) the boundaries of the pause are passed over at once, not
-        one by one: 1.7e9 s of them from a stamp of 0 would never end.
+        one by one: 1.7e9 s of them from a stamp of 0 would never end. ``settling``: how far
+        the streams that settle boundaries (the journal boxes) have reached, s.
         """
         if self._estimator.window(next_k * period_s):
             return next_k
         # no segment kept reaches that far: the next one to come ends at the earliest among
         # those pending, or after a journal box's last stamp (a segment still in progress)
-        ends = [seg.end_s for c in CHANNELS for seg in self._pending[c]]
-        ends += [r.reached_s for r in self._reaches()
-                 if r.role is Role.SETTLES and math.isfinite(r.reached_s)]
-        if not ends:
-            return next_k
+        ends = [seg.end_s for c in CHANNELS for seg in self._pending[c]] + list(settling)
         return max(next_k, math.ceil(min(ends) / period_s - 1e-9))
 
     def _trim_speed(self) -> None:
