@@ -362,13 +362,20 @@ def output_dir(text: str) -> Path:
     from ..core.errors import ParameterError
 
     path = Path(text)
-    for part in (path, *path.parents):
-        if part.exists():
-            if not part.is_dir():
-                where = "is" if part == path else f"{part} is"
-                raise ParameterError("--out", text, f"{where} not a directory")
-            break
+    blocker = file_in_the_way(path)
+    if blocker is not None:
+        where = "is" if blocker == path else f"{blocker} is"
+        raise ParameterError("--out", text, f"{where} not a directory")
     return path
+
+
+def file_in_the_way(folder: Path) -> Path | None:
+    """The first existing part of ``folder`` (itself, then its parents) when it is not a
+    directory: what stops ``folder`` from being made; None when nothing does."""
+    for part in (folder, *folder.parents):
+        if part.exists():
+            return None if part.is_dir() else part
+    return None
 
 
 def run(args: argparse.Namespace) -> int:

@@ -284,14 +284,14 @@ def output_file(option: str, text: str) -> Path:
     ParameterError
         Naming the option and the path.
     """
+    from .figures import file_in_the_way
+
     path = Path(text)
     if text.endswith("/") or path.is_dir():
         raise ParameterError(option, text, "is a directory; give a file name")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ParameterError(option, text, f"{parent} is not a directory")
-            break
+    blocker = file_in_the_way(path.parent)
+    if blocker is not None:
+        raise ParameterError(option, text, f"{blocker} is not a directory")
     return path
 
 
