@@ -39,13 +39,17 @@ from ..core.errors import BagError
 from . import schemas
 from .arrays import first_seen
 from .reader import MessageBatch, RawMessage, TopicInfo
-from .storage import SQLITE_MAGIC, ReaderTotals, ResolvedBag, files_span, resolve_bag
+from .storage import (
+    MAX_MESSAGE_BYTES,
+    SQLITE_MAGIC,
+    ReaderTotals,
+    ResolvedBag,
+    files_span,
+    resolve_bag,
+)
 
 #: rows fetched from SQLite at a time; one :class:`MessageBatch` per topic and such a block
 BLOCK_ROWS = 8192
-#: a single message larger than this is not read (a rosbag2 message of the inputs is a few
-#: hundred bytes; SQLite's own limit is 1 GB); it is counted and reported instead
-MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 
 
 @dataclass

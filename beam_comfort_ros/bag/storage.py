@@ -9,6 +9,9 @@ rosbag2 stores a bag's messages in one of two formats, named by ``storage_identi
 * a bag directory without ``metadata.yaml``: its ``.mcap`` files, else its ``.db3`` files;
 * a single file: ``.db3`` or a file starting with SQLite's magic bytes is ``sqlite3``,
   anything else is read as MCAP (which checks its own magic bytes).
+
+A compressed bag (``compression_mode`` ``FILE`` or ``MESSAGE`` in ``metadata.yaml``, or a
+single ``.zstd`` file) is read through :mod:`.compression`.
 """
 
 from __future__ import annotations
@@ -21,11 +24,19 @@ from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 from ..core.errors import BagError
 
 if TYPE_CHECKING:  # pragma: no cover
+    from .compression import Compression
     from .reader import MessageBatch, RawMessage, TopicInfo
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 #: storage identifiers this package reads, with the suffix of their files
 STORAGE_SUFFIXES = {"mcap": ".mcap", "sqlite3": ".db3"}
+#: a single message larger than this is not read (a rosbag2 message of the inputs is a few
+#: hundred bytes; SQLite's own limit is 1 GB); it is counted and reported instead
+MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+#: the first bytes of a zstd frame (a file that rosbag2 compressed in ``FILE`` mode)
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
+#: the suffix rosbag2 gives such a file
+ZSTD_SUFFIX = ".zstd"
 
 
 class StorageReader(Protocol):
@@ -120,17 +131,33 @@ class ResolvedBag:
     files: tuple[Path, ...]
     metadata: dict[str, Any] | None = None
     problems: tuple[str, ...] = field(default=())
+    #: how the bag is compressed (None: not compressed)
+    compression: Compression | None = None
 
 
-def _file_storage(path: Path) -> str:
-    if path.suffix == ".db3":
-        return "sqlite3"
+def _head(path: Path) -> bytes:
     try:
         with open(path, "rb") as fh:
-            head = fh.read(len(SQLITE_MAGIC))
+            return fh.read(len(SQLITE_MAGIC))
     except OSError as exc:
         raise BagError(f"{path}: cannot read: {exc}") from None
-    return "sqlite3" if head == SQLITE_MAGIC else "mcap"
+
+
+def plain_name(path: Path) -> str:
+    """The name of ``path`` once decompressed: ``x_0.db3.zstd`` -> ``x_0.db3``."""
+    return path.name[:-len(ZSTD_SUFFIX)] if path.name.endswith(ZSTD_SUFFIX) else path.name
+
+
+def file_storage(path: Path) -> str:
+    """The storage of a single file: ``sqlite3`` for ``.db3`` or SQLite's magic bytes, else
+    ``mcap``; a zstd-compressed file by the suffix before ``.zstd``."""
+    if plain_name(path).endswith(STORAGE_SUFFIXES["sqlite3"]):
+        return "sqlite3"
+    return "sqlite3" if _head(path) == SQLITE_MAGIC else "mcap"
+
+
+def _is_zstd_file(path: Path) -> bool:
+    return path.name.endswith(ZSTD_SUFFIX) or _head(path).startswith(ZSTD_MAGIC)
 
 
 def resolve_bag(path: str | Path) -> ResolvedBag:
@@ -146,12 +173,17 @@ def resolve_bag(path: str | Path) -> ResolvedBag:
     if not path.exists():
         raise BagError(f"{path}: no such file or directory")
     if path.is_file():
-        return ResolvedBag(_file_storage(path), (path,))
+        if _is_zstd_file(path):
+            from .compression import Compression
+
+            return ResolvedBag(file_storage(path), (path,), compression=Compression("file"))
+        return ResolvedBag(file_storage(path), (path,))
     meta_path = path / "metadata.yaml"
     if meta_path.is_file():
         import yaml
 
         from . import schemas
+        from .compression import compression_of
 
         try:
             doc = schemas.safe_load_yaml(meta_path.read_text(encoding="utf-8"))
@@ -175,14 +207,21 @@ def resolve_bag(path: str | Path) -> ResolvedBag:
                 problems.append(f"{candidate}: listed in metadata.yaml but missing")
         if not files:
             raise BagError(f"{path}: none of the files listed in metadata.yaml exists")
-        return ResolvedBag(storage, tuple(files), dict(info), tuple(problems))
+        return ResolvedBag(storage, tuple(files), dict(info), tuple(problems),
+                           compression_of(info, meta_path))
     for storage, suffix in STORAGE_SUFFIXES.items():
-        found = sorted(p for p in path.iterdir() if p.suffix == suffix and p.is_file())
+        found = sorted(p for p in path.iterdir() if p.is_file() and (
+            p.suffix == suffix or p.name.endswith(suffix + ZSTD_SUFFIX)))
         if found:
             note = f"{path}: no metadata.yaml; reading " + ", ".join(p.name for p in found)
-            return ResolvedBag(storage, tuple(found), None, (note,))
+            compression = None
+            if any(p.name.endswith(ZSTD_SUFFIX) for p in found):
+                from .compression import Compression
+
+                compression = Compression("file")
+            return ResolvedBag(storage, tuple(found), None, (note,), compression)
     raise BagError(f"{path}: directory without metadata.yaml and without .mcap or .db3 "
-                   "files")
+                   "files (nor their .zstd)")
 
 
 def open_bag(path: str | Path) -> StorageReader:
@@ -194,6 +233,14 @@ def open_bag(path: str | Path) -> StorageReader:
         If the bag cannot be opened (the message names the path and the problem).
     """
     resolved = resolve_bag(path)
+    if resolved.compression is not None:
+        from .compression import open_compressed
+
+        return open_compressed(Path(path), resolved, resolved.compression, _open_plain)
+    return _open_plain(Path(path), resolved)
+
+
+def _open_plain(path: Path, resolved: ResolvedBag) -> StorageReader:
     if resolved.storage == "sqlite3":
         from .sqlite3_reader import Sqlite3Reader
 
@@ -209,5 +256,5 @@ def is_bag(path: str | Path) -> bool:
     path = Path(path)
     if path.is_dir():
         return (path / "metadata.yaml").is_file()
-    return path.is_file() and path.suffix in STORAGE_SUFFIXES.values() and not (
+    return path.is_file() and Path(plain_name(path)).suffix in STORAGE_SUFFIXES.values() and not (
         path.parent / "metadata.yaml").is_file()

@@ -265,7 +265,7 @@ def find_bags(inputs: Sequence[str], exclude: Path | None = None) -> list[Path]:
             found.extend(here / f for f in sorted(files) if _is_bag(here / f))
         if len(found) == before:
             raise BagError(f"{path}: no bag found (no folder with metadata.yaml, no .mcap or "
-                           ".db3 file)")
+                           ".db3 file, nor their .zstd)")
     unique: dict[Path, None] = dict.fromkeys(found)
     return list(unique)
 
@@ -294,8 +294,11 @@ def bag_labels(bags: Sequence[Path]) -> dict[Path, str]:
     BagError
         Two bags that would still share a folder (a hash collision; never seen).
     """
+    from ..bag.storage import plain_name
+
     def stem(p: Path) -> str:
-        return p.stem if p.suffix in (".mcap", ".db3") else p.name
+        plain = Path(plain_name(p))
+        return plain.stem if plain.suffix in (".mcap", ".db3") else p.name
 
     labels = {p: stem(p) for p in bags}
     if _sharing(labels):
