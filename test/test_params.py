@@ -8,6 +8,7 @@ import pytest
 
 from beam_comfort_ros.core.errors import ParameterError
 from beam_comfort_ros.core.params import (
+    CROSS_RULES,
     PARAMETERS,
     Settings,
     load_params_file,
@@ -248,3 +249,45 @@ def test_settings_say_which_parameters_they_do_not_use() -> None:
                     "(no car-body accelerometer is analysed)")
     assert Settings().replace({"car_body.validation_tolerance": 0.1,
                                "car_body.positions_m": [6.5]}).unused() == []
+
+
+#: per cross rule, settings that break it (and the parameter the refusal names)
+_BREAKING = {
+    "comfort.positions_m": ({"comfort.positions_m": [0.0, 30.0]}, "comfort.positions_m"),
+    "car_body.positions_m": ({"car_body.positions_m": [2.0, 2.0]}, "car_body.positions_m"),
+    "car.length_m": ({"car.length_m": 10.0, "comfort.positions_m": [0.0, 12.0]},
+                     "comfort.positions_m"),
+    "estimation.window_s": ({"estimation.window_s": 5.9}, "estimation.window_s"),
+    "estimation.band_hz": ({"estimation.band_hz": [20.0, 5.0]}, "estimation.band_hz"),
+    "track.omega_r_rad_m": ({"track.omega_r_rad_m": 0.9, "track.omega_c_rad_m": 0.8},
+                            "track.omega_r_rad_m"),
+    "track.omega_c_rad_m": ({"track.omega_r_rad_m": 0.5, "track.omega_c_rad_m": 0.4},
+                            "track.omega_r_rad_m"),
+    "structure.flexible_modes": ({"structure.flexible_modes": 0, "structure.rigid": False},
+                                 "structure.flexible_modes"),
+}
+
+
+@pytest.mark.parametrize("rule", sorted(CROSS_RULES))
+def test_every_cross_rule_in_words_is_enforced(rule: str) -> None:
+    """What ``ros2 param describe`` says of the rules between parameters is what the
+    settings refuse; a rule added without a case here fails."""
+    assert set(_BREAKING) == set(CROSS_RULES)
+    values, named = _BREAKING[rule]
+    with pytest.raises(ParameterError) as err:
+        Settings().replace(values)
+    assert err.value.name == named
+
+
+@pytest.mark.parametrize("segment_s, overlap", [(4.0, 0.5), (2.0, 0.0), (8.0, 0.75)])
+def test_window_rule_in_words_is_the_checked_bound(segment_s: float, overlap: float) -> None:
+    """The formula of the words, segment_s x (1 + (1 - overlap) x 1), is the shortest
+    window accepted."""
+    assert "estimation.segment_s x (1 + (1 - estimation.overlap) x 1)" in \
+        CROSS_RULES["estimation.window_s"]
+    bound = segment_s * (1 + (1 - overlap) * 1)
+    base = {"estimation.segment_s": segment_s, "estimation.overlap": overlap}
+    assert Settings().replace({**base, "estimation.window_s": bound}).estimation.window_s \
+        == bound
+    with pytest.raises(ParameterError, match="estimation.window_s"):
+        Settings().replace({**base, "estimation.window_s": bound * 0.99})

@@ -346,3 +346,26 @@ def test_replay_names_car_body_topics_it_does_not_analyse(tmp_path) -> None:
     assert any(n.startswith("topic /car_body/imu_1 (a car-body accelerometer) is not "
                             "analysed: car_body.positions_m=[1.5] gives 1 position")
                for n in notes), notes
+
+
+def test_replay_names_the_boundaries_settled_without_a_stream(tmp_path) -> None:
+    """The speed stops half-way: the boundaries after it settle without it (the node says so
+    on shutdown, and so does replay, in its notes)."""
+    rec = _synthetic()
+    _write_bag(tmp_path / "full", rec)
+    full = BagReader(tmp_path / "full")
+    stop_ns = full.start_time_ns + 15_000_000_000
+    with BagWriter(tmp_path / "bag") as bag:
+        for name, info in full.topics.items():
+            bag.add_topic(name, info.msgtype)
+        for m in full.messages():
+            if m.topic != SPEED or m.log_time_ns <= stop_ns:
+                bag.write(m.topic, m.data, m.log_time_ns)
+    for name in ("full", "bag"):
+        assert main(["replay", str(tmp_path / name), "--out", str(tmp_path / f"o_{name}"),
+                     "--no-plots", *sum((["--set", s] for s in SETS), [])]) == 0
+    notes = json.loads((tmp_path / "o_bag" / "summary.json").read_text())["notes"]
+    settled = [n for n in notes if n.startswith("boundaries settled without a stream")]
+    assert len(settled) == 1 and settled[0].endswith(": speed 14"), notes
+    full_notes = json.loads((tmp_path / "o_full" / "summary.json").read_text())["notes"]
+    assert not any(n.startswith("boundaries settled") for n in full_notes)

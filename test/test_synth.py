@@ -175,10 +175,11 @@ def test_cli_option_errors_name_the_option_and_exit_2(tmp_path, capsys, options,
 
 
 def test_cli_start_stamp_at_the_edges_of_the_range(tmp_path):
-    from beam_comfort_ros.cli.synth import MAX_SAMPLES, MAX_STAMP_S
+    from beam_comfort_ros.cli.synth import MAX_SAMPLES
+    from beam_comfort_ros.core.stamps import SEC_MAX
 
-    assert MAX_STAMP_S == 2**31 - 1 and MAX_SAMPLES == 5_000_000
-    for stamp in ("0", str(MAX_STAMP_S - 1)):
+    assert SEC_MAX == 2**31 - 1 and MAX_SAMPLES == 5_000_000
+    for stamp in ("0", str(SEC_MAX - 1)):
         out = tmp_path / f"run_{stamp}"
         assert main(["synth", str(out), "--seconds", "1", "--rate-hz", "50",
                      "--start-stamp", stamp]) == 0

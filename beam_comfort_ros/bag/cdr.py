@@ -36,6 +36,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import DataError
+from ..core.stamps import NS_PER_S, SEC_MAX, SEC_MIN
+from ..core.streams import IMU_TYPE as IMU_TYPE  # the types this module codes
+from ..core.streams import TWIST_STAMPED_TYPE as TWIST_STAMPED_TYPE
 from .arrays import distinct
 
 #: Encapsulation header of CDR, little endian (XCDR1), options 0.
@@ -47,13 +50,8 @@ _ENCAPSULATION_KINDS = {
     b"\x00\x0b": "PL_CDR2_LE",
 }
 
-IMU_TYPE = "sensor_msgs/msg/Imu"
-TWIST_STAMPED_TYPE = "geometry_msgs/msg/TwistStamped"
-
 _IMU_TAIL = 296  # 37 float64 after the header
 _TWIST_TAIL = 48  # 6 float64
-_NS_PER_S = 1_000_000_000
-_INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
 
 #: Covariance with element 0 = -1: "no estimate of this quantity" (sensor_msgs/Imu convention).
 NO_ESTIMATE = (-1.0,) + (0.0,) * 8
@@ -78,15 +76,15 @@ def split_stamp_ns(stamp_ns: int) -> tuple[int, int]:
     DataError
         If ``sec`` does not fit an int32.
     """
-    sec, nanosec = divmod(int(stamp_ns), _NS_PER_S)
-    if not _INT32_MIN <= sec <= _INT32_MAX:
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    if not SEC_MIN <= sec <= SEC_MAX:
         raise DataError(f"stamp {stamp_ns} ns: seconds {sec} do not fit builtin_interfaces/Time")
     return sec, nanosec
 
 
 def _split_stamps_ns(stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    sec, nanosec = np.divmod(stamps_ns, _NS_PER_S)
-    if sec.size and (sec.min() < _INT32_MIN or sec.max() > _INT32_MAX):
+    sec, nanosec = np.divmod(stamps_ns, NS_PER_S)
+    if sec.size and (sec.min() < SEC_MIN or sec.max() > SEC_MAX):
         raise DataError("stamps: seconds do not fit builtin_interfaces/Time (int32)")
     return sec.astype("<i4"), nanosec.astype("<u4")
 
@@ -288,7 +286,7 @@ def _check_single(data: bytes, tail: int, what: str) -> tuple[int, int, str]:
         raise DataError(f"{what}: {reason}")
     sec, nanosec, strlen = struct.unpack_from("<iII", data, 4)
     frame_id = _utf8(bytes(data[16:16 + strlen - 1]))
-    return sec * _NS_PER_S + nanosec, _align8(12 + strlen), frame_id
+    return sec * NS_PER_S + nanosec, _align8(12 + strlen), frame_id
 
 
 def _problem(data: bytes, tail: int) -> str:
@@ -365,7 +363,7 @@ def encode_joint_state(sec: int, nanosec: int, frame_id: str, names: Sequence[st
     leaves stale memory there) and nothing follows the last field (rclpy appends a few bytes);
     rclpy reads the result back field for field (tested).
     """
-    if not (_INT32_MIN <= sec <= _INT32_MAX and 0 <= nanosec < _NS_PER_S):
+    if not (SEC_MIN <= sec <= SEC_MAX and 0 <= nanosec < NS_PER_S):
         raise DataError(f"stamp ({sec}, {nanosec}) does not fit builtin_interfaces/Time")
     parts = [struct.pack("<iI", sec, nanosec)]
     part, pos = _cdr_string(frame_id, 8)
@@ -489,7 +487,7 @@ def _decode_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray, lengths: np.
             else:
                 for j, text in zip(sel, texts, strict=True):
                     frames[j] = text
-        stamps = (head[:, 4:8].view("<i4").ravel().astype(np.int64) * _NS_PER_S
+        stamps = (head[:, 4:8].view("<i4").ravel().astype(np.int64) * NS_PER_S
                   + head[:, 8:12].view("<u4").ravel().astype(np.int64))
         values = np.empty((members.size, n_fields), dtype=np.float64)
         for column, first, count in runs:
@@ -578,12 +576,6 @@ def decode_twist_stamped_batch(datas: Sequence[bytes]) -> TwistStampedBatch:
     return _twist_batch(_decode_list(datas, _TWIST_TAIL, _TWIST_FIELDS))
 
 
-def decode_twist_stamped_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray,
-                                lengths: np.ndarray) -> TwistStampedBatch:
-    """As :func:`decode_twist_stamped_batch`, for payloads lying in one buffer."""
-    return _twist_batch(_decode_buffer(buffer, offsets, lengths, _TWIST_TAIL, _TWIST_FIELDS))
-
-
 @dataclass(frozen=True)
 class ValueBatch:
     """Header stamps and one float64 field of a batch of messages (the pipeline's input).
@@ -621,7 +613,7 @@ def decode_accel_z_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray,
 def decode_linear_x_buffer(buffer: bytes | np.ndarray, offsets: np.ndarray,
                            lengths: np.ndarray) -> ValueBatch:
     """Stamps and ``twist.linear.x`` of TwistStamped payloads in one buffer (as
-    :func:`decode_twist_stamped_buffer`, only these fields read)."""
+    :func:`decode_twist_stamped_batch`, the same checks, only these fields read)."""
     return _value_batch(_decode_buffer(buffer, offsets, lengths, _TWIST_TAIL, _TWIST_LINEAR_X,
                                        with_frames=False))
 

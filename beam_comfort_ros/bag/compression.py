@@ -369,11 +369,15 @@ class _Unpacker:
         self._dropped.clear()
 
 
-def open_compressed(path: Path, resolved: ResolvedBag, compression: Compression,
+def open_compressed(path: Path, resolved: ResolvedBag,
                     open_plain: Callable[[Path, ResolvedBag], StorageReader]
                     ) -> CompressedBag:
-    """The reader of a compressed bag (see the module docstring); ``open_plain`` opens the
-    plain bag that ``resolved`` describes once its files are readable."""
+    """The reader of the compressed bag ``resolved`` (see the module docstring);
+    ``open_plain`` opens the plain bag that a :class:`~.storage.ResolvedBag` describes once
+    its files are readable."""
+    compression = resolved.compression
+    if compression is None:
+        raise ValueError(f"{path}: not a compressed bag")
     if compression.mode == "message":
         return CompressedBag(open_plain(path, resolved), compression, resolved.files)
     folder = tempfile.mkdtemp(prefix="beam-comfort-unzstd-")

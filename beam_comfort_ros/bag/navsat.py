@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.errors import DataError
+from ..core.stamps import ns_of
 from ..core.streams import NAVSATFIX_TYPE, StreamSamples
 from .cdr import CDR_LE_HEADER, split_stamp_ns
 
@@ -101,7 +102,7 @@ def decode_navsatfix(data: bytes) -> NavSatFixSample:
         frame = raw[:-1].decode("utf-8")
     except UnicodeDecodeError:
         raise DataError("NavSatFix: frame id is not UTF-8") from None
-    return NavSatFixSample(stamp_ns=sec * 1_000_000_000 + nanosec, frame_id=frame,
+    return NavSatFixSample(stamp_ns=ns_of(sec, nanosec), frame_id=frame,
                            status=int(status), service=int(service), latitude_deg=vals[0],
                            longitude_deg=vals[1], altitude_m=vals[2],
                            position_covariance=tuple(vals[3:]),

@@ -1,7 +1,8 @@
 """Reading rosbag2 MCAP recordings: bag directories or bare ``.mcap`` files.
 
 :class:`BagReader` accepts a bag directory (``metadata.yaml`` and the files it lists; without
-``metadata.yaml``, the ``.mcap`` files in it, and says so) or a single ``.mcap`` file. It is
+``metadata.yaml``, the ``.mcap`` files in it, and says so) or a single ``.mcap`` file (which
+bag is MCAP, sqlite3 or compressed is :func:`~.storage.open_bag`'s to say). It is
 tolerant of damaged files and reports, in :attr:`BagReader.problems`, what it could not read:
 
 * a file without a summary (cut short, e.g. the recorder was killed) is read record by record

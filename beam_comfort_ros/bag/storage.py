@@ -2,7 +2,7 @@
 
 rosbag2 stores a bag's messages in one of two formats, named by ``storage_identifier`` in
 ``metadata.yaml``: ``mcap`` (the default since Iron, :class:`~.reader.BagReader`) and
-``sqlite3`` (the default before Iron, :class:`~.sqlite3.Sqlite3Reader`). Both implement
+``sqlite3`` (the default before Iron, :class:`~.sqlite3_reader.Sqlite3Reader`). Both implement
 :class:`StorageReader`; :func:`open_bag` picks the one a path needs:
 
 * a bag directory with ``metadata.yaml``: its ``storage_identifier`` (absent = ``mcap``);
@@ -236,7 +236,7 @@ def open_bag(path: str | Path) -> StorageReader:
     if resolved.compression is not None:
         from .compression import open_compressed
 
-        return open_compressed(Path(path), resolved, resolved.compression, _open_plain)
+        return open_compressed(Path(path), resolved, _open_plain)
     return _open_plain(Path(path), resolved)
 
 

@@ -228,6 +228,7 @@ class Player:
         from builtin_interfaces.msg import Time
         from rosgraph_msgs.msg import Clock
 
+        from ..core.stamps import NS_PER_S
         from .progress import Progress
 
         rate = self.args.rate
@@ -245,7 +246,7 @@ class Player:
             if bag_ns <= last_clock_ns:
                 return
             last_clock_ns = bag_ns
-            clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(bag_ns, 1_000_000_000)
+            clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(bag_ns, NS_PER_S)
             clock_pub.publish(clock_msg)
 
         t0 = time.monotonic()

@@ -7,9 +7,10 @@ equal the node's for the same recording. Written to ``DIR``:
 
 ``summary.json``
     ``positions_m``, ``final`` (last output), ``timeline`` (every output), ``inputs`` (per
-    topic: ``messages`` read, ``used`` = handed to the pipeline and not dropped by it,
-    ``dropped`` = messages by reason: ``wrong_type``, ``undecodable``, and for the speed the
-    pipeline's sample reasons; for the journal boxes ``segments_dropped`` = Welch segments the
+    topic: ``messages`` read, ``used`` = handed to the pipeline (for the speed and the fix:
+    and not dropped by it), ``dropped`` = messages by reason: ``wrong_type``,
+    ``undecodable``, and for the speed and the fix the pipeline's sample reasons; for the
+    journal boxes and car-body accelerometers ``segments_dropped`` = Welch segments the
     pipeline dropped, by reason), ``parameters`` (flat settings); also ``bag`` (what was read)
     and ``notes`` (everything that was skipped, cut or dropped, in words).
 ``comfort/``
@@ -21,6 +22,9 @@ equal the node's for the same recording. Written to ``DIR``:
     One row per ``sections.length_m`` of distance; a LineString per section when the
     recording has a ``/fix`` topic (sensor_msgs/NavSatFix); c_I and sigma_D1 against km
     (:mod:`.along_line_files`).
+``validation.png``
+    With car-body accelerometers: measured and predicted c_I over time at every car-body
+    position (:mod:`.car_body_report`).
 ``report.html``
     One self-contained page of the run, its results and figures (:mod:`.report`); with
     ``--baseline RUN_DIR`` the run beside an earlier one.
@@ -266,7 +270,7 @@ def _chunk_batches(reader: Any, expected_types: Mapping[str, str]) -> Iterator[D
             yield DecodedBatch(batch.block, batch.topic, batch.msgtype, len(batch),
                                fix_samples(batch.datas))
             continue
-        decode = (cdr.decode_linear_x_buffer if expected == cdr.TWIST_STAMPED_TYPE
+        decode = (cdr.decode_linear_x_buffer if expected == registry.TWIST_STAMPED_TYPE
                   else cdr.decode_accel_z_buffer)
         decoded = decode(batch.buffer, batch.data_offsets, batch.data_lengths)
         # What the fixed layout does not cover (another encapsulation, extra bytes) goes
@@ -426,7 +430,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     import numpy as np
 
     from ..bag.writer import BagWriter
-    from ..core.stamps import seconds
+    from ..core.stamps import ns_of, seconds
     from ..ros import conversions
     from . import along_line_files, report
 
@@ -445,7 +449,7 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
         for output in pipeline.pop_outputs(more_to_come, end_of_input=end_of_input):
             outputs.append(output)
             sec, nanosec = conversions.split_seconds(output.stamp_s)
-            log_ns = max(0, sec * 1_000_000_000 + nanosec)
+            log_ns = max(0, ns_of(sec, nanosec))
             writer.write(PROFILE_TOPIC, conversions.comfort_profile_fields(output).to_cdr(),
                          log_ns)
             writer.write(ESTIMATE_TOPIC, conversions.track_estimate_fields(output).to_cdr(),
@@ -544,6 +548,9 @@ def _run_replay(reader: Any, source: Iterator[DecodedBatch], producer: Any,
     if checked:  # the speed used against the front/rear delay speed
         notes.append(f"{checked[-1]} (at {len(checked)} of {len(outputs)} outputs; the "
                      "figure is the last one's)")
+    settle_note = pipeline.settle_note()
+    if settle_note is not None:  # as the node says it on shutdown
+        notes.append(settle_note)
     notes.extend(settings.unused())
     if not outputs:
         notes.append(no_output_note(settings, pipeline.status().reason))

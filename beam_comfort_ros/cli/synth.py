@@ -51,8 +51,6 @@ CAR_GROUPS = ("car", "suspension", "structure")
 #: most IMU samples per channel (and fixes) synth writes: it holds about 2 kB per sample in
 #: memory (the track grid, the channels and their messages), so 5e6 need about 10 GB
 MAX_SAMPLES = 5_000_000
-#: latest stamp a recording may reach, s: builtin_interfaces/Time holds int32 seconds
-MAX_STAMP_S = 2**31 - 1
 #: defaults of the options whose product bounds the size of the recording
 DEFAULT_SECONDS = 90.0
 DEFAULT_RATE_HZ = 500.0
@@ -223,7 +221,8 @@ def check_options(args: argparse.Namespace) -> None:
     ``--seconds`` and ``--rate-hz`` must be finite and positive and give at most
     :data:`MAX_SAMPLES` samples per channel (``--fix-rate-hz`` at most as many fixes);
     ``--seed`` must be >= 0; ``--start-stamp`` must keep every stamp of the recording
-    within [0, :data:`MAX_STAMP_S`] s.
+    within [0, :data:`~beam_comfort_ros.core.stamps.SEC_MAX`] s (builtin_interfaces/Time
+    holds int32 seconds).
 
     Parameters
     ----------
@@ -263,7 +262,9 @@ def check_options(args: argparse.Namespace) -> None:
     if args.seed < 0:
         raise ParameterError("--seed", args.seed, "must be an integer >= 0")
     if args.start_stamp is not None:
-        latest = MAX_STAMP_S - args.seconds
+        from ..core.stamps import SEC_MAX
+
+        latest = SEC_MAX - args.seconds
         if not (math.isfinite(args.start_stamp) and 0 <= args.start_stamp <= latest):
             raise ParameterError("--start-stamp", args.start_stamp,
                                  f"must be a number of seconds since the epoch within "

@@ -174,7 +174,9 @@ class TrackEstimate(FitResult):
     stamp_s : float
         End of the data window (data time), s.
     speed_mps : float
-        Speed the comfort is predicted at: mean speed of the most recent segment, m/s.
+        Speed the comfort is predicted at: the speed at the stamp the caller gives
+        (``estimate(speed_mps=...)``; by default the mean speed of the most recent segment),
+        m/s.
     segments : int
         Segments averaged (both channels).
     speed_source : str
@@ -571,7 +573,7 @@ class _FitCache:
                 omega_c_rad_m: float, omega_r_rad_m: float) -> list[_SegmentTerms]:
         """The terms of every item, computing those missing or out of date (segments sharing
         a speed and a geometry together: the case of one speed for the whole window, e.g.
-        the delay speed)."""
+        ``speed.source = fixed``)."""
         tail = (band_hz[0], band_hz[1], omega_c_rad_m, omega_r_rad_m)
         known = self._terms
         out = [known.get(seg) for _, seg, _ in items]

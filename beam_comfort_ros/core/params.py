@@ -298,11 +298,6 @@ class CarParams(_Group):
     def mass_per_length_kg_m(self) -> float:
         return self.mass_kg / self.length_m
 
-    @property
-    def pitch_inertia_kg_m2(self) -> float:
-        """I_g = m l^2 / 12, the rigid body's pitch inertia about its centre."""
-        return self.mass_kg * self.length_m**2 / 12.0
-
 
 @dataclass(frozen=True)
 class SuspensionParams(_Group):
@@ -378,6 +373,24 @@ class ComfortParams(_Group):
 #: fewest Welch segments, of the two journal boxes together, that make an estimate
 MIN_SEGMENTS = 3
 
+#: segments of one journal box for :data:`MIN_SEGMENTS` of the two
+_SEGMENTS_PER_BOX = math.ceil(MIN_SEGMENTS / 2)
+
+#: The rules between parameters that the settings' checks below enforce, in words, on each
+#: parameter they involve (what ``ros2 param describe`` shows beside its own range).
+CROSS_RULES: dict[str, str] = {
+    "comfort.positions_m": "each position within [0, car.length_m], none given twice",
+    "car_body.positions_m": "each position within [0, car.length_m], none given twice",
+    "car.length_m": "at least the largest of comfort.positions_m and car_body.positions_m",
+    "estimation.window_s": (f"long enough to hold {_SEGMENTS_PER_BOX} segments of each journal "
+                            "box: at least estimation.segment_s x (1 + (1 - "
+                            f"estimation.overlap) x {_SEGMENTS_PER_BOX - 1})"),
+    "estimation.band_hz": "[low, high] with low < high",
+    "track.omega_r_rad_m": "must be below track.omega_c_rad_m",
+    "track.omega_c_rad_m": "must be above track.omega_r_rad_m",
+    "structure.flexible_modes": "at least 1 unless structure.rigid is true",
+}
+
 
 @dataclass(frozen=True)
 class EstimationParams(_Group):
@@ -413,7 +426,7 @@ class EstimationParams(_Group):
     @property
     def segments_per_box(self) -> int:
         """Segments one journal box must give for :data:`MIN_SEGMENTS` of the two."""
-        return math.ceil(MIN_SEGMENTS / 2)
+        return _SEGMENTS_PER_BOX
 
     @property
     def min_data_s(self) -> float:

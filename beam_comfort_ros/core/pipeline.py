@@ -15,7 +15,8 @@ Finality of a boundary
     after every small push. The rule is that of :mod:`.readiness`: ``t_k`` is final when both
     journal-box streams have data at or past ``t_k`` and, when ``speed.source`` is
     ``"topic"``, the speed stream has data at or past ``t_k - SPEED_LOOKBACK_S`` (see Speed),
-    or when a journal-box stream is more than :data:`~.readiness.GRACE_S` past it. The
+    and so have the configured car-body streams (role ``AWAITED``), or when a journal-box
+    stream is more than :data:`~.readiness.GRACE_S` past it. The
     boundaries settled before a stream reached them are counted per stream in
     :attr:`ComfortPipeline.settled_without`. A driver reading a recording passes the streams
     that still have messages to come to :meth:`~ComfortPipeline.pop_outputs` (the offline
@@ -28,8 +29,9 @@ What a boundary does
     the :class:`~.estimator.TrackEstimator` (with ``"topic"``, with the speed samples too: a
     segment over a speed change is taken on equal distance steps, :mod:`.distance`); segments
     that start before ``t_k - window_s`` are forgotten; A_v is fitted to the window; comfort
-    is predicted at the speed at the stamp
-    (:func:`~.along_line.speed_at_stamp`), rounded to 0.01 m/s (so the model's per-speed cache
+    is predicted at the speed at the stamp (``"topic"``: :func:`~.along_line.speed_at_stamp`;
+    ``"delay"``: the line through the newest pair speeds taken to ``t_k``; ``"fixed"``:
+    ``speed.fixed_mps``), rounded to 0.01 m/s (so the model's per-speed cache
     is hit at steady speed): the headline c_I with its 95 % interval from the best shape fit of
     the measured spectrum (:mod:`.along_line`, :mod:`.headline`), the ORE-fit c_I, and the c_I
     of the grid-averaged measured S_z; with EN 13848-5 sigma, the shape fits, the distance and
@@ -44,9 +46,11 @@ Speed
     speed is stale). The look-back lets a boundary settle as soon as the journal boxes pass
     it, instead of waiting up to a speed period for the next speed sample (which would add
     that wait to the live latency), while live and offline runs still use the same
-    samples. ``"fixed"``: ``speed.fixed_mps``. ``"delay"``: the front/rear delay speed of
-    the window (:mod:`.speed_estimation`), applied to all its segments. The delay speed is
-    computed in every mode as a cross-check.
+    samples. ``"fixed"``: ``speed.fixed_mps``. ``"delay"``: each segment's speed is the delay
+    speed of its own front/rear pair (:mod:`.speed_estimation`), so that a train braking over
+    the window has each segment at its own speed; a segment whose pair's phase does not
+    follow a delay (:data:`PAIR_MIN_PHASE_CONSISTENCY`) has none and is not used. The delay
+    speed of the window is computed in every mode as a cross-check.
 
 Settings changes (:meth:`ComfortPipeline.apply_settings`)
     car, suspension, structure, comfort: the model is rebuilt at the next output, the kept
@@ -137,7 +141,8 @@ class ComfortOutput:
         Positions along the car, m.
     comfort_index : ndarray
         Headline c_I at each position (best shape fit of the measured spectrum, the ORE fit
-        outside the measured range), at the speed at the stamp ``estimate.speed_mps``.
+        outside the measured range), at the speed at the stamp ``estimate.speed_mps``
+        rounded to 0.01 m/s.
     comfort_index_measured_psd : ndarray
         c_I from the grid-averaged measured spatial PSD at each position.
     comfort_index_ore_fit : ndarray
@@ -883,8 +888,8 @@ class ComfortPipeline:
 
     def _span_speed_now(self, a: float, b: float) -> float:
         """Mean speed over ``[a, b]`` as the boundary being settled sees it (the car-body
-        identification's segments); the delay speed of the window with ``speed.source =
-        delay``."""
+        identification's segments); with ``speed.source = delay``, the mean of the pair
+        speeds of the segments that overlap ``[a, b]``, else the delay speed of the window."""
         if self._settled_stamp is None:
             return math.nan
         if self._settings.speed.source == "delay":

@@ -15,9 +15,11 @@ from typing import overload
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["NS_PER_S", "seconds", "seconds_of"]
+__all__ = ["NS_PER_S", "SEC_MAX", "SEC_MIN", "ns_of", "seconds", "seconds_of"]
 
 NS_PER_S = 1_000_000_000
+#: the range of ``builtin_interfaces/Time.sec`` (an int32), s
+SEC_MIN, SEC_MAX = -(2**31), 2**31 - 1
 
 
 @overload
@@ -34,6 +36,11 @@ def seconds(stamps_ns: int | NDArray[np.integer] | NDArray[np.floating]
     return np.asarray(stamps_ns).astype(np.float64) / 1e9
 
 
+def ns_of(sec: int, nanosec: int) -> int:
+    """Integer nanoseconds of a ``builtin_interfaces/Time`` given as ``(sec, nanosec)``."""
+    return int(sec) * NS_PER_S + int(nanosec)
+
+
 def seconds_of(sec: int, nanosec: int) -> float:
     """Float seconds of a ``builtin_interfaces/Time`` given as ``(sec, nanosec)``, s."""
-    return seconds(int(sec) * NS_PER_S + int(nanosec))
+    return seconds(ns_of(sec, nanosec))

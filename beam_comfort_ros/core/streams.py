@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, TypeVar
 
 from .errors import ParameterError
-from .params import Settings
+from .params import PARAMETERS, Settings
 
 if TYPE_CHECKING:  # pragma: no cover
     import numpy as np
@@ -218,7 +218,7 @@ register(StreamSpec(name="speed", kind="speed", topic="speed", msgtype=TWIST_STA
 
 
 #: car-body accelerometer streams registered (the length limit of car_body.positions_m)
-MAX_CAR_BODY_CHANNELS = 16
+MAX_CAR_BODY_CHANNELS = PARAMETERS["car_body.positions_m"].length[1]
 
 
 def car_body_name(index: int) -> str:

@@ -74,9 +74,6 @@ from .time_line import (
     returns_from_ahead,
 )
 
-DROP_REASONS: tuple[str, ...] = ("gap", "duplicate", "out_of_order", "bad_stamp", "nan", "inf",
-                                 "out_of_range", "clipped", "rate_change", "time_jump")
-
 #: no accelerometer on a journal box or a car body measures this much (about 1000 g): a value
 #: beyond it is a corrupt sample (m/s^2), dropped as ``"out_of_range"`` like a NaN
 PLAUSIBLE_MPS2 = 1.0e4
@@ -274,7 +271,8 @@ class StreamingWelch:
     saturation_mps2 : float or None
         Absolute value at or above which a sample counts as clipped (None: no such limit).
     rate_samples : int
-        Number of first samples whose median spacing gives the sample rate.
+        Number of first samples whose spacings give the sample rate
+        (:func:`estimate_period_s`).
     rate_tolerance : float
         Relative change of the median spacing that counts as a change of rate.
     """

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..core.errors import DataError
-from ..core.stamps import NS_PER_S, seconds_of
+from ..core.stamps import NS_PER_S, SEC_MAX, SEC_MIN, seconds_of
 from ..core.streams import StreamSamples
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -63,7 +63,7 @@ def split_seconds(stamp_s: float) -> tuple[int, int]:
     nanosec = round((stamp_s - sec) * 1e9)
     if nanosec >= NS_PER_S:
         sec, nanosec = sec + 1, nanosec - NS_PER_S
-    if not -(2**31) <= sec < 2**31:
+    if not SEC_MIN <= sec <= SEC_MAX:
         raise DataError(f"stamp {stamp_s!r} s does not fit builtin_interfaces/Time")
     return int(sec), int(nanosec)
 

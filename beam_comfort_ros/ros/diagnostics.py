@@ -351,8 +351,7 @@ def comfort_status(prefix: str, comfort: ComfortSnapshot) -> StatusReport:
     return StatusReport(name, OK, summary, tuple(values))
 
 
-def car_body_status(prefix: str, out: Any, tolerance: float,
-                    reasons: Mapping[str, str] | None = None) -> StatusReport:
+def car_body_status(prefix: str, out: Any, tolerance: float) -> StatusReport:
     """Status of the car-body validation (a :class:`~..core.car_body.CarBodyOutput` or None).
 
     OK when predicted over measured c_I is within ``1 +- tolerance`` at every car-body
@@ -381,8 +380,6 @@ def car_body_status(prefix: str, out: Any, tolerance: float,
             shown = (f"{v.value:.4g} [{v.low:.4g}, {v.high:.4g}]" if math.isfinite(v.value)
                      else f"not identifiable: {v.reason}")
             values.append((f"identified {v.name}", shown))
-    for key, why in (reasons or {}).items():
-        values.append((key, why))
     finite = [float(r) for r in ratios if math.isfinite(float(r))]
     if not finite:
         return StatusReport(name, WARN, "no predicted/measured c_I ratio yet at the car-body "

@@ -61,10 +61,6 @@ from .params import ParameterBinding, declare_all, node_arguments
 from .qos import output_qos, sensor_qos
 
 NODE_NAME = "beam_comfort"
-TOPIC_FRONT = registry.stream("front").topic
-TOPIC_REAR = registry.stream("rear").topic
-TOPIC_SPEED = registry.stream("speed").topic
-TOPIC_FIX = registry.stream("fix").topic
 TOPIC_PROFILE = "comfort/profile"
 TOPIC_ESTIMATE = "track/estimate"
 TOPIC_DIAGNOSTICS = "/diagnostics"

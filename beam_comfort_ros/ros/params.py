@@ -38,7 +38,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ..core.errors import ParameterError
-from ..core.params import PARAMETERS, ParameterSpec, Settings
+from ..core.params import CROSS_RULES, PARAMETERS, ParameterSpec, Settings
 
 _TYPES: dict[str, int] = {
     "float": ParameterType.PARAMETER_DOUBLE,
@@ -47,18 +47,6 @@ _TYPES: dict[str, int] = {
     "str": ParameterType.PARAMETER_STRING,
     "float_array": ParameterType.PARAMETER_DOUBLE_ARRAY,
 }
-
-#: Extra constraints of the whole settings, stated on the parameters they involve.
-_CROSS_CONSTRAINTS: dict[str, str] = {
-    "comfort.positions_m": "every position must lie within [0, car.length_m]",
-    "car.length_m": "must be at least the largest of comfort.positions_m",
-    "estimation.window_s": "must be at least estimation.segment_s",
-    "estimation.band_hz": "[low, high] with low < high",
-    "track.omega_r_rad_m": "must be below track.omega_c_rad_m",
-    "track.omega_c_rad_m": "must be above track.omega_r_rad_m",
-    "structure.flexible_modes": "at least 1 unless structure.rigid is true",
-}
-
 
 def ros_type(spec: ParameterSpec) -> int:
     """The ``rcl_interfaces/ParameterType`` of a parameter of the table."""
@@ -97,8 +85,8 @@ def descriptor_for(spec: ParameterSpec) -> ParameterDescriptor:
             constraints.append(f"each element in [{lo:g}, {hi:g}]{unit}")
     if spec.choices:
         constraints.append("one of: " + ", ".join(spec.choices))
-    if spec.name in _CROSS_CONSTRAINTS:
-        constraints.append(_CROSS_CONSTRAINTS[spec.name])
+    if spec.name in CROSS_RULES:
+        constraints.append(CROSS_RULES[spec.name])
     if spec.read_only:
         constraints.append("read-only: set it at start-up (params file or --ros-args -p)")
     d.additional_constraints = "; ".join(constraints)

@@ -31,6 +31,7 @@ from ..bag.schemas import (
     RELIABILITY,
     QosProfile,
 )
+from ..core.stamps import NS_PER_S
 
 #: History depth of the node's sensor subscriptions. Best effort and volatile as
 #: ``qos_profile_sensor_data``; much deeper than its 5, so that the samples arriving while the
@@ -92,9 +93,9 @@ def playback_qos(offered: Iterable[QosProfile] | None,
 
 def _sec_nsec(duration: Any) -> tuple[int, int]:
     ns = int(getattr(duration, "nanoseconds", 0))
-    if ns <= 0 or ns >= INFINITE_SEC * 1_000_000_000 + INFINITE_NSEC:
+    if ns <= 0 or ns >= INFINITE_SEC * NS_PER_S + INFINITE_NSEC:
         return (INFINITE_SEC, INFINITE_NSEC)
-    return (ns // 1_000_000_000, ns % 1_000_000_000)
+    return divmod(ns, NS_PER_S)
 
 
 def bag_qos(profile: QoSProfile) -> QosProfile:
