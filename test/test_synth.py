@@ -164,6 +164,9 @@ def test_cli_speed_profile_and_existing_output(tmp_path, capsys):
     (["--body-positions", "15", "--set", "car.length_m=14"], "[0, 14] m"),
     (["--body-positions", "5", "--car-length-m", "14", "--set", "car.length_m=abc"],
      "car.length_m='abc': must be a number"),
+    # the default length given on purpose disagrees too
+    (["--body-positions", "5", "--car-length-m", "13", "--set", "car.length_m=20"],
+     "car.length_m='20': disagrees with --car-length-m 13"),
 ])
 def test_cli_option_errors_name_the_option_and_exit_2(tmp_path, capsys, options, words):
     out = tmp_path / "run"

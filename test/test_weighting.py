@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from beam_comfort_ros.core.errors import ParameterError
-from beam_comfort_ros.core.weighting import comfort_class, wb, wd
+from beam_comfort_ros.core.weighting import comfort_class, comfort_class_or_na, wb, wd
 
 # ISO 8041-1 Annex B test vectors (SPEC section 2)
 WB_VECTORS = [(1.000, 0.3853), (1.995, 0.4168), (3.981, 0.885), (7.943, 1.026),
@@ -55,3 +55,11 @@ def test_comfort_classes(value, label):
 def test_comfort_class_rejects_bad_values(value):
     with pytest.raises(ParameterError):
         comfort_class(value)
+    # where a table shows a missing value
+    assert comfort_class_or_na(value) == "n/a"
+
+
+def test_comfort_class_or_na_is_the_class_of_a_value() -> None:
+    assert comfort_class_or_na(None) == "n/a"
+    assert [comfort_class_or_na(c) for c in (1.0, 2.0, 3.0, 4.0, 5.0)] == \
+        [comfort_class(c) for c in (1.0, 2.0, 3.0, 4.0, 5.0)]

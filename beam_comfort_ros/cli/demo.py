@@ -26,11 +26,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 from ..core.params import Settings
+from ..core.track_spectrum import ORE_MID_A_V_M_RAD
 
 if TYPE_CHECKING:
     from ..ros.conversions import EstimateReading, ProfileReading
-
-DEMO_SPEED_MPS = 300.0 / 3.6
 
 
 def format_profile_table(positions_m: list[float] | tuple[float, ...],
@@ -70,8 +69,11 @@ def print_profile(positions_m: list[float] | tuple[float, ...],
 
 
 def demo_settings() -> Settings:
-    """The paper's Table 1 car (f3 = 8 Hz, eta = 0.01) at 300 km/h on ORE mid."""
-    return Settings().replace({"speed.fixed_mps": DEMO_SPEED_MPS, "track.a_v_m_rad": 6.0e-7})
+    """The paper's Table 1 car (f3 = 8 Hz, eta = 0.01) at 300 km/h on ORE mid (the default
+    track level): the settings of the paper's figures."""
+    from .figures import paper_settings
+
+    return paper_settings()
 
 
 def run_model_demo(out_dir: Path | None, stream: TextIO | None = None) -> int:
@@ -141,7 +143,7 @@ def run_car_body_demo(out_dir: Path, stream: TextIO | None = None,
 
 #: The bundled recording (bags/README.md) and the A_v it was synthesised with.
 BUNDLED_BAG = Path(__file__).resolve().parents[2] / "bags" / "ore_mid_300kmh"
-BUNDLED_TRUE_A_V_M_RAD = 6.0e-7
+BUNDLED_TRUE_A_V_M_RAD = ORE_MID_A_V_M_RAD
 DEFAULT_DOMAIN_ID = "62"
 
 

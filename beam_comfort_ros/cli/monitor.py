@@ -146,12 +146,9 @@ def _fmt(value: float, spec: str = ".4g") -> str:
 
 
 def _label(c_i: float) -> str:
-    from ..core.weighting import comfort_class
+    from ..core.weighting import comfort_class_or_na
 
-    try:
-        return comfort_class(c_i)
-    except ValueError:
-        return "n/a"
+    return comfort_class_or_na(c_i)
 
 
 def render(state: MonitorState) -> str:

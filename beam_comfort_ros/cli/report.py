@@ -158,12 +158,9 @@ def changes_text(changes: Sequence[tuple[str, Any, Any]], against: str = "defaul
 
 def comfort_label(c_i: Any) -> str:
     """EN 12299 class of ``c_i``, ``"n/a"`` for a missing value."""
-    from ..core.weighting import comfort_class
+    from ..core.weighting import comfort_class_or_na
 
-    try:
-        return comfort_class(c_i)
-    except (ValueError, TypeError):
-        return "n/a"
+    return comfort_class_or_na(c_i)
 
 
 @dataclass(frozen=True)

@@ -69,7 +69,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "them as a rosbag2 (MCAP) bag.")
     p.add_argument("out", metavar="OUT", help="bag directory to create (or .mcap file with "
                    "--bare-mcap)")
-    p.add_argument("--a-v", type=float, default=6.0e-7, metavar="X",
+    p.add_argument("--a-v", type=float, default=None, metavar="X",
                    help="ORE track level A_v, m rad (default 6e-7, ORE mid)")
     speed = p.add_mutually_exclusive_group()
     speed.add_argument("--speed-mps", type=float, default=None, metavar="V",
@@ -84,7 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=float, default=0.02, metavar="X",
                    help="white measurement noise, m/s^2 rms (default 0.02)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
-    p.add_argument("--car-length-m", type=float, default=13.0, metavar="L",
+    p.add_argument("--car-length-m", type=float, default=None, metavar="L",
                    help="distance between the journal boxes, m (default 13)")
     p.add_argument("--feature-wavelength-m", type=float, default=None, metavar="W",
                    help="add a periodic irregularity of this wavelength, m")
@@ -284,13 +284,17 @@ def run(args: argparse.Namespace) -> int:
     profile = load_speed_profile(args.speed_profile) if args.speed_profile else None
     spectrum = spectrum_from_args(args.spectrum)
     kwargs: dict[str, Any] = dict(
-        a_v_m_rad=args.a_v, seconds=args.seconds, rate_hz=args.rate_hz,
-        speed_mps=83.333 if args.speed_mps is None else args.speed_mps,
+        seconds=args.seconds, rate_hz=args.rate_hz,
         speed_profile=profile, noise_mps2=args.noise, seed=args.seed,
-        car_length_m=args.car_length_m, feature_wavelength_m=args.feature_wavelength_m,
+        feature_wavelength_m=args.feature_wavelength_m,
         feature_amplitude_m=args.feature_amplitude_m, dropouts=args.dropout,
         start_stamp_s=DEFAULT_START_STAMP_S if args.start_stamp is None else args.start_stamp,
         spatial_psd=spectrum)
+    # options not given take synthesize's defaults (those of the settings)
+    for key, given in (("a_v_m_rad", args.a_v), ("speed_mps", args.speed_mps),
+                       ("car_length_m", args.car_length_m)):
+        if given is not None:
+            kwargs[key] = given
     body = None
     if args.body_positions is None:
         if args.sets or args.body_noise is not None:
@@ -335,10 +339,10 @@ def _with_body(args: argparse.Namespace, kwargs: dict[str, Any]) -> tuple[Any, A
         values[name] = value
     if "car.length_m" in values:
         given = PARAMETERS["car.length_m"].coerce(values["car.length_m"])
-        if args.car_length_m != 13.0 and given != args.car_length_m:
+        if args.car_length_m is not None and given != args.car_length_m:
             raise ParameterError("car.length_m", values["car.length_m"],
                                  f"disagrees with --car-length-m {args.car_length_m:g}")
-    else:
+    elif args.car_length_m is not None:
         values["car.length_m"] = str(args.car_length_m)
     settings = Settings().replace(values)
     length = settings.car.length_m
@@ -349,6 +353,6 @@ def _with_body(args: argparse.Namespace, kwargs: dict[str, Any]) -> tuple[Any, A
                                  f"every position must lie within the car [0, {length:g}] m "
                                  f"(its length from --car-length-m or --set car.length_m), "
                                  f"{x:g} m does not")
-    kwargs.pop("car_length_m")
+    kwargs.pop("car_length_m", None)
     return synthesize_with_car_body(settings, args.body_positions,
                                     body_noise_mps2=args.body_noise, **kwargs)

@@ -35,7 +35,12 @@ from numpy.typing import ArrayLike, NDArray
 from . import stamps
 from .errors import DataError, ParameterError
 from .geo import destination
-from .track_spectrum import OMEGA_C_RAD_M, OMEGA_R_RAD_M, ore_psd
+from .params import PARAMETERS
+from .track_spectrum import OMEGA_C_RAD_M, OMEGA_R_RAD_M, ORE_MID_A_V_M_RAD, ore_psd
+
+#: the speed and the car of a recording when not given: the settings' defaults
+DEFAULT_SPEED_MPS = float(PARAMETERS["speed.fixed_mps"].default)  # type: ignore[arg-type]
+DEFAULT_CAR_LENGTH_M = float(PARAMETERS["car.length_m"].default)  # type: ignore[arg-type]
 
 SpatialPsd = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
@@ -174,10 +179,11 @@ def load_speed_profile(path: str | Path) -> tuple[NDArray[np.float64], NDArray[n
     return t, v
 
 
-def synthesize(*, a_v_m_rad: float = 6.0e-7, seconds: float = 90.0, rate_hz: float = 500.0,
-               speed_mps: float | None = 83.333,
+def synthesize(*, a_v_m_rad: float = ORE_MID_A_V_M_RAD, seconds: float = 90.0,
+               rate_hz: float = 500.0, speed_mps: float | None = DEFAULT_SPEED_MPS,
                speed_profile: tuple[ArrayLike, ArrayLike] | None = None,
-               noise_mps2: float = 0.02, seed: int = 0, car_length_m: float = 13.0,
+               noise_mps2: float = 0.02, seed: int = 0,
+               car_length_m: float = DEFAULT_CAR_LENGTH_M,
                feature_wavelength_m: float | None = None, feature_amplitude_m: float = 0.0,
                dropouts: Sequence[tuple[float, float]] = (), speed_rate_hz: float = 10.0,
                start_stamp_s: float = DEFAULT_START_STAMP_S,

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -124,3 +124,12 @@ def comfort_class(c_i: float) -> str:
         if value < bound:
             return label
     return COMFORT_SCALE[-1][1]  # pragma: no cover
+
+
+def comfort_class_or_na(c_i: Any) -> str:
+    """:func:`comfort_class`, or ``"n/a"`` for a missing value (NaN, None, not a number),
+    as the tables and status lines show it."""
+    try:
+        return comfort_class(c_i)
+    except ParameterError:
+        return "n/a"

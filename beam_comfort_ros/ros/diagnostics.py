@@ -50,7 +50,7 @@ from typing import Any
 
 from ..core.params import MAX_SPEED_MPS
 from ..core.shape_fit import ORE_MISFIT_WARN
-from ..core.weighting import comfort_class
+from ..core.weighting import comfort_class_or_na
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
@@ -336,14 +336,14 @@ def comfort_status(prefix: str, comfort: ComfortSnapshot) -> StatusReport:
     disagree: list[str] = []
     for x, ci, cm in zip(comfort.positions_m, comfort.comfort_index,
                          comfort.comfort_index_ore_fit, strict=False):
-        values.append((f"c_I at x={x:g} m", f"{ci:.3f} ({_label(ci)}); ORE fit "
-                                             f"{cm:.3f} ({_label(cm)})"))
+        values.append((f"c_I at x={x:g} m", f"{ci:.3f} ({comfort_class_or_na(ci)}); ORE fit "
+                                             f"{cm:.3f} ({comfort_class_or_na(cm)})"))
         if math.isfinite(ci) and ci > worst[0]:
             worst = (ci, x)
         if math.isfinite(ci) and math.isfinite(cm) and max(ci, cm) > 0:
             if abs(ci - cm) / max(ci, cm) > PSD_DISAGREEMENT_WARN:
                 disagree.append(f"{x:g} m")
-    summary = f"worst c_I {worst[0]:.2f} ({_label(worst[0])}) at x={worst[1]:g} m"
+    summary = f"worst c_I {worst[0]:.2f} ({comfort_class_or_na(worst[0])}) at x={worst[1]:g} m"
     if disagree:
         return StatusReport(name, WARN, f"{summary}; headline and ORE-fit c_I differ by more "
                             f"than {PSD_DISAGREEMENT_WARN:.0%} at {', '.join(disagree)}",
@@ -390,12 +390,6 @@ def car_body_status(prefix: str, out: Any, tolerance: float) -> StatusReport:
     return StatusReport(name, OK, f"predicted/measured c_I {min(finite):.2f} to "
                         f"{max(finite):.2f}", tuple(values))
 
-
-def _label(c_i: float) -> str:
-    try:
-        return comfort_class(c_i)
-    except ValueError:
-        return "n/a"
 
 
 def to_diagnostic_array(reports: Sequence[StatusReport], stamp, hardware_id: str):
