@@ -448,18 +448,13 @@ def test_resume_redoes_runs_whose_inputs_changed(tmp_path: Path, capsys) -> None
     assert read_table(out / "campaign.csv") == list(third.values())
 
 
-def test_topic_options_reach_every_run_and_key_its_resume(tmp_path: Path, capsys,
-                                                          monkeypatch) -> None:
+def test_topic_options_reach_every_run_and_key_its_resume(tmp_path: Path, capsys) -> None:
     """A bag recorded on other topics: campaign takes them as replay does, records them in
     run.json, and redoes the runs when they change."""
-    import beam_comfort_ros.cli.synth as synth_module
-
-    for name, topic, frame in (("FRONT_TOPIC", "/imu/front", "journal_box_front"),
-                               ("REAR_TOPIC", "/imu/rear", "journal_box_rear")):
-        monkeypatch.setattr(synth_module, name, topic)
-        monkeypatch.setitem(synth_module.FRAMES, topic, frame)
     bag = write_bag(synthesize(seconds=20.0, rate_hz=200.0, seed=7, a_v_m_rad=6e-7),
-                    tmp_path / "other_topics")
+                    tmp_path / "other_topics",
+                    renames={"/journal_box/front/imu": "/imu/front",
+                             "/journal_box/rear/imu": "/imu/rear"})
     out = tmp_path / "campaign"
     args = ["campaign", str(bag), "--out", str(out), *_set_args(), "--workers", "1",
             "--no-plots", "--front-topic", "/imu/front", "--rear-topic", "/imu/rear"]

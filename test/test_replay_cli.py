@@ -261,8 +261,7 @@ def test_one_and_two_processes_write_the_same_outputs(replayed, tmp_path: Path) 
     assert any("truncated" in n for n in b["notes"]), b["notes"]
 
 
-def test_grouping_chunks_does_not_change_the_outputs(replayed, tmp_path: Path,
-                                                     monkeypatch) -> None:
+def test_grouping_chunks_does_not_change_the_outputs(replayed, tmp_path: Path) -> None:
     """Replay hands the pipeline several chunks at once; one chunk at a time gives the same
     summary, to the bit."""
     from beam_comfort_ros.cli import replay as replay_module
@@ -272,9 +271,8 @@ def test_grouping_chunks_does_not_change_the_outputs(replayed, tmp_path: Path,
     settings = Settings().replace(SETTINGS)
     grouped = replay_module.replay(tmp_path / "bag", tmp_path / "grouped", settings,
                                    plots=False, jobs=1)
-    monkeypatch.setattr(replay_module, "GROUP_MESSAGES", 1)
     single = replay_module.replay(tmp_path / "bag", tmp_path / "single", settings,
-                                  plots=False, jobs=1)
+                                  plots=False, jobs=1, group_messages=1)
     assert grouped.outputs > 5 and grouped.summary == single.summary
 
 

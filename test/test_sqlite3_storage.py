@@ -97,10 +97,7 @@ def test_bad_sqlite3_inputs_are_one_line_errors(tmp_path: Path) -> None:
         BagReader(DATA / "talker")
 
 
-def test_damaged_message_table_and_huge_message_are_reported(tmp_path: Path, monkeypatch
-                                                             ) -> None:
-    import beam_comfort_ros.bag.sqlite3_reader as module
-
+def test_damaged_message_table_and_huge_message_are_reported(tmp_path: Path) -> None:
     bag = tmp_path / "talker"
     shutil.copytree(DATA / "talker", bag)
     con = sqlite3.connect(bag / "talker.db3")
@@ -109,8 +106,7 @@ def test_damaged_message_table_and_huge_message_are_reported(tmp_path: Path, mon
     con.execute("INSERT INTO messages(topic_id, timestamp, data) VALUES (99, 1, x'00')")
     con.commit()
     con.close()
-    monkeypatch.setattr(module, "MAX_MESSAGE_BYTES", 1000)
-    reader = open_bag(bag)
+    reader = Sqlite3Reader(bag, max_message_bytes=1000)
     assert any("1 messages of topic ids [99]" in p for p in reader.problems)
     datas = [m.data for m in reader.messages(["/topic"])]
     assert len(datas) == 10

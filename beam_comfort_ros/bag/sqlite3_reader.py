@@ -104,6 +104,9 @@ class Sqlite3Reader(ReaderTotals[_DbFile]):
         files) or ``.db3`` file.
     resolved : ResolvedBag, optional
         The bag's files, when already resolved by :func:`~.storage.resolve_bag`.
+    max_message_bytes : int
+        A message larger than this is skipped and reported (default
+        :data:`~.storage.MAX_MESSAGE_BYTES`).
 
     Raises
     ------
@@ -111,8 +114,11 @@ class Sqlite3Reader(ReaderTotals[_DbFile]):
         If a file is not an SQLite database or has no rosbag2 ``topics``/``messages`` tables.
     """
 
-    def __init__(self, path: str | Path, resolved: ResolvedBag | None = None) -> None:
+    def __init__(self, path: str | Path, resolved: ResolvedBag | None = None, *,
+                 max_message_bytes: int = MAX_MESSAGE_BYTES) -> None:
         self.path = Path(path)
+        #: a message larger than this is skipped and reported (bytes)
+        self.max_message_bytes = max_message_bytes
         resolved = resolve_bag(self.path) if resolved is None else resolved
         if resolved.storage != "sqlite3":
             raise BagError(f"{self.path}: storage {resolved.storage!r} is not sqlite3")
@@ -262,7 +268,7 @@ class Sqlite3Reader(ReaderTotals[_DbFile]):
         try:
             # a connection per pass: a reader may be iterated in a forked process
             con = _connect(state.path)
-            cursor = con.execute(query, [MAX_MESSAGE_BYTES, *ids])
+            cursor = con.execute(query, [self.max_message_bytes, *ids])
             while True:
                 rows = cursor.fetchmany(BLOCK_ROWS)
                 if not rows:
@@ -276,7 +282,7 @@ class Sqlite3Reader(ReaderTotals[_DbFile]):
                     if data is None:
                         self.problems.append(
                             f"{state.path}: message of topic {state.topics[int(tid)].name} at "
-                            f"{stamp} ns is {size} bytes, more than {MAX_MESSAGE_BYTES}; "
+                            f"{stamp} ns is {size} bytes, more than {self.max_message_bytes}; "
                             "skipped")
                     block.append((int(tid), int(stamp),
                                   None if data is None else bytes(data)))

@@ -319,15 +319,16 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
            jobs: int | None = None,
            pipeline_factory: Callable[[Settings], ComfortPipeline] = make_pipeline,
            report_html: bool = True, baseline: str | Path | None = None,
-           clear: bool = False) -> ReplayResult:
+           clear: bool = False, group_messages: int | None = None) -> ReplayResult:
     """Replay ``bag`` through the pipeline and write the outputs to ``out_dir``.
 
     ``clear``: remove an earlier replay's outputs from ``out_dir`` (:func:`clear_outputs`)
     once the options, the recording and its topics have been checked, before writing.
 
     ``on_progress(done_messages, total_messages, outputs)`` is called after every group of
-    chunks (:data:`GROUP_MESSAGES`). ``jobs=2`` reads and decodes the recording in a second
-    (forked) process while this one runs the pipeline; ``jobs=1`` does everything here. The
+    chunks (``group_messages``, default :data:`GROUP_MESSAGES`: see :func:`decoded_batches`).
+    ``jobs=2`` reads and decodes the recording in a second (forked) process while this one
+    runs the pipeline; ``jobs=1`` does everything here. The
     outputs are the same; the default is :func:`default_jobs` (one process for a bag of fewer
     than :data:`FORK_MIN_MESSAGES` messages), and one process is used where
     forking is not safe (:func:`~beam_comfort_ros.cli.prefetch.can_fork`).
@@ -403,11 +404,12 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
         if jobs > 1 and can_fork():
             # reading and decoding in a second process (started first, so that it works
             # while this one sets up), the pipeline here
-            producer = ForkedProducer(lambda: decoded_batches(reader, expected_types),
+            producer = ForkedProducer(lambda: decoded_batches(reader, expected_types,
+                                                              group_messages),
                                       lambda: list(reader.problems))
             source = producer.start()
         else:
-            source = decoded_batches(reader, expected_types)
+            source = decoded_batches(reader, expected_types, group_messages)
         return _run_replay(reader, source, producer, inputs, notes, out, settings, bag,
                            t_start, plots, on_progress, pipeline_factory, report_html,
                            baseline, figure_processes, server)

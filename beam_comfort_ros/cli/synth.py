@@ -10,6 +10,7 @@ Topics: ``/journal_box/front/imu`` and ``/journal_box/rear/imu`` (``sensor_msgs/
 from __future__ import annotations
 
 import argparse
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -162,11 +163,14 @@ def spectrum_from_args(words: list[str]) -> Any:
 
 
 def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
-              overwrite: bool = False, fix: Any = None, body: Any = None) -> Path:
+              overwrite: bool = False, fix: Any = None, body: Any = None,
+              renames: Mapping[str, str] | None = None) -> Path:
     """Write a :class:`~beam_comfort_ros.core.synth.SynthRecording` as a bag (and a
     :class:`~beam_comfort_ros.core.synth.FixTrack` on ``/fix`` when given); return its
     path. ``body`` (a :class:`~beam_comfort_ros.core.car_body_synth.CarBodyChannels`) adds
-    the car-body accelerometers ``/car_body/imu_<i>`` (frame ids ``car_body_<i>``)."""
+    the car-body accelerometers ``/car_body/imu_<i>`` (frame ids ``car_body_<i>``).
+    ``renames`` writes a topic under another name (``{"/journal_box/front/imu":
+    "/imu/front"}``), its messages unchanged."""
     import numpy as np
 
     from ..bag.cdr import encode_imu_batch, encode_twist_stamped_batch
@@ -203,10 +207,11 @@ def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
     which = np.concatenate([np.full(s[1].size, i) for i, s in enumerate(streams)])
     index = np.concatenate([np.arange(s[1].size) for s in streams])
     order = np.lexsort((which, times))
+    renames = renames or {}
     with BagWriter(out, bare_mcap=bare_mcap, overwrite=overwrite) as bag:
         for name, msgtype in topics:
-            bag.add_topic(name, msgtype)
-        names = [s[0] for s in streams]
+            bag.add_topic(renames.get(name, name), msgtype)
+        names = [renames.get(s[0], s[0]) for s in streams]
         datas = [s[2] for s in streams]
         write = bag.write
         for w, i, t in zip(which[order].tolist(), index[order].tolist(),
