@@ -228,3 +228,18 @@ def test_seconds_of_a_stamp_equals_seconds_of_its_nanoseconds() -> None:
     # what sec + nanosec * 1e-9 would give is not always the same double
     sums = np.array([float(s) + n * 1e-9 for s, n in (divmod(int(x), 10**9) for x in ns)])
     assert np.any(sums != arr)
+
+
+@pytest.mark.parametrize("period", [1.0, 0.5, 0.2, 3.0])
+def test_boundary_at_or_after_and_after(period: float) -> None:
+    """Closed forms: the first boundary at or after t is ceil(t / p), the first after it
+    floor(t / p) + 1; a stamp a hair past a boundary (float rounding) counts as on it."""
+    from beam_comfort_ros.core.readiness import boundary_after, boundary_at_or_after
+
+    for k in range(-3, 50):
+        on = k * period
+        assert boundary_at_or_after(on, period) == k
+        assert boundary_at_or_after(on * (1 + 1e-13) + 1e-13, period) == k
+        assert boundary_after(on, period) == k + 1
+        assert boundary_at_or_after(on + 0.5 * period, period) == k + 1
+        assert boundary_after(on + 0.5 * period, period) == k + 1

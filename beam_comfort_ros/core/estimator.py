@@ -779,9 +779,14 @@ class TrackEstimator:
                     self.distance_counts["kept_in_time"] += 1
         self._kept.append(KeptSegment(channel, segment, float(speed_mps), in_distance))
 
+    def _window_start(self, stamp_s: float) -> float:
+        """Where the window ending at ``stamp_s`` begins (a segment starting 1e-9 s before
+        it is in), s."""
+        return stamp_s - self.estimation.window_s - 1e-9
+
     def evict(self, stamp_s: float) -> None:
         """Forget segments that start before ``stamp_s - window_s``."""
-        t0 = stamp_s - self.estimation.window_s - 1e-9
+        t0 = self._window_start(stamp_s)
         kept = [k for k in self._kept if k.segment.start_s >= t0]
         if len(kept) != len(self._kept) or len(self._fit_cache) > len(kept):
             self._fit_cache.retain(k.segment for k in kept)
@@ -794,7 +799,7 @@ class TrackEstimator:
         if (memo is not None and memo[0] is kept and memo[1] == len(kept)
                 and memo[2] == stamp_s and memo[3] == window_s):
             return list(memo[4])
-        t0 = stamp_s - window_s - 1e-9
+        t0 = self._window_start(stamp_s)
         win = [k for k in kept if k.segment.start_s >= t0 and k.segment.end_s <= stamp_s]
         self._window_memo = (kept, len(kept), stamp_s, window_s, win)
         return list(win)

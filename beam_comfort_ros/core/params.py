@@ -429,6 +429,13 @@ class EstimationParams(_Group):
         return _SEGMENTS_PER_BOX
 
     @property
+    def segments_in_window(self) -> int:
+        """Welch segments a full window holds, both journal boxes together."""
+        per_box = max(1, int(math.floor((self.window_s - self.segment_s) / self.hop_s + 1e-9))
+                      + 1)
+        return 2 * per_box
+
+    @property
     def min_data_s(self) -> float:
         """The data (of both boxes) that holds :attr:`segments_per_box` segments, s."""
         return self.segment_s + (self.segments_per_box - 1) * self.hop_s

@@ -862,7 +862,7 @@ class ComfortPipeline:
         # no segment kept reaches that far: the next one to come ends at the earliest among
         # those pending, or after a journal box's last stamp (a segment still in progress)
         ends = [seg.end_s for c in CHANNELS for seg in self._pending[c]] + list(settling)
-        return max(next_k, math.ceil(min(ends) / period_s - 1e-9))
+        return max(next_k, readiness.boundary_at_or_after(min(ends), period_s))
 
     def _trim_speed(self) -> None:
         if self._speed_t.size < 2 or self._settled_stamp is None:

@@ -70,6 +70,12 @@ def boundary_after(t_s: float, period_s: float) -> int:
     return int(math.floor(t_s / period_s + _EPS)) + 1
 
 
+def boundary_at_or_after(t_s: float, period_s: float) -> int:
+    """Index ``k`` of the first boundary ``k * period_s`` at or after ``t_s`` (a stamp within
+    1e-9 period past a boundary counts as on it)."""
+    return int(math.ceil(t_s / period_s - _EPS))
+
+
 def due_boundaries(next_k: int, period_s: float, reaches: Sequence[Reach], *,
                    end_of_input: bool = False
                    ) -> Iterator[tuple[int, float, tuple[str, ...]]]:

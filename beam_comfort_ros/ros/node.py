@@ -28,7 +28,6 @@ worker while samples arrive, that would overflow the input queues.
 
 from __future__ import annotations
 
-import math
 import operator
 import signal
 import struct
@@ -587,18 +586,10 @@ def _speed_snapshot(status: PipelineStatus, settings: Settings,
     )
 
 
-def segments_in_full_window(settings: Settings) -> int:
-    """How many Welch segments a full averaging window holds (both journal boxes)."""
-    est = settings.estimation
-    hop = est.hop_s
-    per_channel = max(1, int(math.floor((est.window_s - est.segment_s) / hop + 1e-9)) + 1)
-    return 2 * per_channel
-
-
 def _fit_snapshot(status: PipelineStatus, settings: Settings,
                   out: ComfortOutput | None = None) -> diag.FitSnapshot:
     est = status.estimate
-    full = segments_in_full_window(settings)
+    full = settings.estimation.segments_in_window
     reason = str(status.reason or "")
     if est is None:
         return diag.FitSnapshot(None, None, int(status.segments_in_window), full, None,
