@@ -446,8 +446,11 @@ class ComfortPipeline:
         self._car_body.push_body_segments(index, segs)
 
     def push_speed(self, stamps_s: ArrayLike, speed_mps: ArrayLike) -> None:
-        """Add speed samples (m/s). NaN, negative, duplicate and out-of-order samples are
-        dropped and counted."""
+        """Add speed samples (m/s). Samples that are NaN, infinite, negative or above
+        :data:`~.params.MAX_SPEED_MPS` (``nan``, ``inf``, ``negative``, ``high_speed``), with a
+        stamp that is not finite (``bad_stamp``), duplicate or out of order, or far from the
+        stream's time line (``time_jump``, :mod:`.time_line`) are dropped and counted
+        (:attr:`drops`)."""
         t = np.asarray(stamps_s, dtype=np.float64).ravel()
         v = np.asarray(speed_mps, dtype=np.float64).ravel()
         if t.shape != v.shape:

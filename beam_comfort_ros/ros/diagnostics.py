@@ -84,7 +84,8 @@ class ChannelActivity:
     Parameters
     ----------
     channel : str
-        ``"front"``, ``"rear"`` or ``"speed"``.
+        The input's stream name (``"front"``, ``"rear"``, ``"speed"``, ``"fix"``,
+        ``"car_body/imu_<i>"``).
     topic : str
         The resolved topic name.
     received : int

@@ -385,7 +385,7 @@ class ComfortNode(Node):
 
     @property
     def input_subscriptions(self) -> dict[str, Any]:
-        """The input subscriptions by channel (``"front"``, ``"rear"``, ``"speed"``)."""
+        """The input subscriptions by channel (those of :meth:`received_counts`)."""
         return dict(self._input_subs)
 
     @property
@@ -394,8 +394,9 @@ class ComfortNode(Node):
         return dict(self._topics)
 
     def received_counts(self) -> dict[str, int]:
-        """Messages received per channel (``"front"``, ``"rear"``, ``"speed"``) since start,
-        whether the worker has processed them yet or not."""
+        """Messages received per input channel (``"front"``, ``"rear"``, ``"speed"``, ``"fix"``
+        and the configured car-body channels ``"car_body/imu_<i>"``) since start, whether
+        the worker has processed them yet or not."""
         return {channel: buf.count() for channel, buf in self._buffers.items()}
 
     # -- worker ----------------------------------------------------------------------------
