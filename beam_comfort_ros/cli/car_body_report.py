@@ -21,14 +21,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from ..core import topics
 from ..core.identification import IDENTIFIED, Identification
 
 if TYPE_CHECKING:  # pragma: no cover
     import numpy as np
     from numpy.typing import NDArray
 
-VALIDATION_BAG_TOPIC = "/comfort/validation"
-IDENTIFIED_BAG_TOPIC = "/car/identified"
+VALIDATION_BAG_TOPIC = topics.bag_topic(topics.VALIDATION)
+IDENTIFIED_BAG_TOPIC = topics.bag_topic(topics.IDENTIFIED)
 
 
 def _list(values: Any) -> list[float | None]:

@@ -25,6 +25,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
+from ..core import topics
 from ..core.params import Settings
 from ..core.track_spectrum import ORE_MID_A_V_M_RAD
 
@@ -182,9 +183,11 @@ class _Outputs:
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("beam_comfort_demo", context=self.ctx,
                                       start_parameter_services=False)
-        self.node.create_subscription(JointState, "/comfort/profile", self._on_profile,
+        self.node.create_subscription(JointState, topics.bag_topic(topics.PROFILE),
+                                      self._on_profile,
                                       output_qos(depth=100))
-        self.node.create_subscription(JointState, "/track/estimate", self._on_estimate,
+        self.node.create_subscription(JointState, topics.bag_topic(topics.ESTIMATE),
+                                      self._on_estimate,
                                       output_qos(depth=100))
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
@@ -216,8 +219,8 @@ def _input_counts(bag: Path) -> str:
     from ..bag.storage import open_bag
     from .replay import DEFAULT_FRONT_TOPIC, DEFAULT_REAR_TOPIC, DEFAULT_SPEED_TOPIC
 
-    topics = open_bag(bag).topics
-    counts = {name: topics[t].message_count if t in topics else 0 for name, t in (
+    recorded = open_bag(bag).topics
+    counts = {name: recorded[t].message_count if t in recorded else 0 for name, t in (
         ("front", DEFAULT_FRONT_TOPIC), ("rear", DEFAULT_REAR_TOPIC),
         ("speed", DEFAULT_SPEED_TOPIC))}
     return ", ".join(f"{name} {n}" for name, n in counts.items())

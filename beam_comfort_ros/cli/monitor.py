@@ -21,14 +21,16 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
+from ..core import topics
 from .main import doc_summary
 
 CLEAR = "\x1b[H\x1b[2J"
 #: Endings of the node's diagnostic status names ("<node name>: inputs", ...).
 CONCERNS = (": inputs", ": speed", ": fit", ": comfort", ": car body")
 #: the topics the monitor reads, in the root namespace
-DEFAULT_TOPICS = {"profile": "/comfort/profile", "estimate": "/track/estimate",
-                  "diagnostics": "/diagnostics"}
+DEFAULT_TOPICS = {"profile": topics.bag_topic(topics.PROFILE),
+                  "estimate": topics.bag_topic(topics.ESTIMATE),
+                  "diagnostics": topics.DIAGNOSTICS}
 #: how often the monitor looks at the graph for the publishers of its topics, s
 GRAPH_PERIOD_S = 1.0
 
@@ -277,16 +279,16 @@ class Monitor:
             self._dirty = True
 
         qos = output_qos()
-        topics = {"profile": _topic(ns, "comfort/profile"),
-                  "estimate": _topic(ns, "track/estimate"), "diagnostics": "/diagnostics"}
-        self.state.topics = topics
+        names = {"profile": _topic(ns, topics.PROFILE),
+                 "estimate": _topic(ns, topics.ESTIMATE), "diagnostics": topics.DIAGNOSTICS}
+        self.state.topics = names
         node.create_subscription(JointState, _topic(ns, car_body_msgs.VALIDATION_TOPIC),
                                  on_validation, qos)
         node.create_subscription(JointState, _topic(ns, car_body_msgs.IDENTIFIED_TOPIC),
                                  on_identified, qos)
-        node.create_subscription(JointState, topics["profile"], on_profile, qos)
-        node.create_subscription(JointState, topics["estimate"], on_estimate, qos)
-        node.create_subscription(DiagnosticArray, topics["diagnostics"], on_diagnostics, qos)
+        node.create_subscription(JointState, names["profile"], on_profile, qos)
+        node.create_subscription(JointState, names["estimate"], on_estimate, qos)
+        node.create_subscription(DiagnosticArray, names["diagnostics"], on_diagnostics, qos)
         next_graph = time.monotonic() + GRAPH_PERIOD_S  # discovery needs a moment first
         timeout = self.args.timeout
         if timeout is None and self.args.once:
@@ -300,7 +302,7 @@ class Monitor:
             executor.spin_once(timeout_sec=0.1)
             now = time.monotonic()
             if now >= next_graph:
-                counts = {k: node.count_publishers(t) for k, t in topics.items()}
+                counts = {k: node.count_publishers(t) for k, t in names.items()}
                 if counts != self.state.publishers:
                     self.state.publishers = counts
                     self._dirty = True
@@ -310,10 +312,10 @@ class Monitor:
                 self.out.flush()
                 break
             if timeout is not None and not self.state.complete and now - start > timeout:
-                missing = [n for n, v in (("comfort/profile", self.state.profile),
-                                          ("track/estimate", self.state.estimate),
-                                          ("/diagnostics", self.state.statuses)) if not v]
-                silent = [t for k, t in topics.items() if self.state.publishers.get(k) == 0]
+                missing = [n for n, v in ((topics.PROFILE, self.state.profile),
+                                          (topics.ESTIMATE, self.state.estimate),
+                                          (topics.DIAGNOSTICS, self.state.statuses)) if not v]
+                silent = [t for k, t in names.items() if self.state.publishers.get(k) == 0]
                 print(f"beam-comfort monitor: nothing complete after {timeout:g} s "
                       f"(missing: {', '.join(missing)}"
                       + (f"; no publisher on {', '.join(silent)}" if silent else "") + ")",

@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..core import streams as registry
+from ..core import topics
 from ..core.errors import BagError, ParameterError
 from ..core.jsonsafe import json_safe_dict
 from . import car_body_report, replay_figures
@@ -58,8 +59,8 @@ if TYPE_CHECKING:  # pragma: no cover
 DEFAULT_FRONT_TOPIC = registry.stream("front").bag_topic
 DEFAULT_REAR_TOPIC = registry.stream("rear").bag_topic
 DEFAULT_SPEED_TOPIC = registry.stream("speed").bag_topic
-PROFILE_TOPIC = "/comfort/profile"
-ESTIMATE_TOPIC = "/track/estimate"
+PROFILE_TOPIC = topics.bag_topic(topics.PROFILE)
+ESTIMATE_TOPIC = topics.bag_topic(topics.ESTIMATE)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, TypeVar
 
 from .errors import ParameterError
 from .params import PARAMETERS, Settings
+from .topics import bag_topic
 
 if TYPE_CHECKING:  # pragma: no cover
     import numpy as np
@@ -147,7 +148,7 @@ class StreamSpec:
     @property
     def bag_topic(self) -> str:
         """The topic as recorded by ``ros2 bag record`` (absolute)."""
-        return "/" + self.topic.lstrip("/")
+        return bag_topic(self.topic)
 
 
 def _speed_role(settings: Settings) -> Role:

@@ -24,12 +24,13 @@ from typing import Any
 
 import numpy as np
 
+from ..core import topics
 from ..core.car_body import CarBodyOutput
 from ..core.identification import IDENTIFIED, Identification
 from .conversions import PROFILE_FRAME_ID, JointStateFields, position_name, split_seconds
 
-VALIDATION_TOPIC = "comfort/validation"
-IDENTIFIED_TOPIC = "car/identified"
+VALIDATION_TOPIC = topics.VALIDATION
+IDENTIFIED_TOPIC = topics.IDENTIFIED
 #: names of ``car/identified``, in order
 IDENTIFIED_NAMES: tuple[str, ...] = (*IDENTIFIED, *(f"{n}_low" for n in IDENTIFIED),
                                      *(f"{n}_high" for n in IDENTIFIED))

@@ -47,6 +47,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState, NavSatFix
 
 from ..core import streams as registry
+from ..core import topics
 from ..core.errors import BeamComfortError, ParameterError
 from ..core.jsonsafe import finite_or_none
 from ..core.params import Settings
@@ -60,9 +61,9 @@ from .params import ParameterBinding, declare_all, node_arguments
 from .qos import output_qos, sensor_qos
 
 NODE_NAME = "beam_comfort"
-TOPIC_PROFILE = "comfort/profile"
-TOPIC_ESTIMATE = "track/estimate"
-TOPIC_DIAGNOSTICS = "/diagnostics"
+TOPIC_PROFILE = topics.PROFILE
+TOPIC_ESTIMATE = topics.ESTIMATE
+TOPIC_DIAGNOSTICS = topics.DIAGNOSTICS
 
 #: Wall-clock seconds without a message after which an input counts as silent.
 INPUT_TIMEOUT_S = 2.0
