@@ -20,8 +20,6 @@ if TYPE_CHECKING:  # pragma: no cover
     import numpy as np
     from numpy.typing import NDArray
 
-FIX_TOPIC = "/fix"
-
 
 @dataclass(frozen=True)
 class AlongLineSeries:

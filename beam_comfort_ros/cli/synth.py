@@ -14,12 +14,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-FRONT_TOPIC = "/journal_box/front/imu"
-REAR_TOPIC = "/journal_box/rear/imu"
-SPEED_TOPIC = "/speed"
-FIX_TOPIC = "/fix"
-FRAMES = {FRONT_TOPIC: "journal_box_front", REAR_TOPIC: "journal_box_rear",
-          SPEED_TOPIC: "base_link", FIX_TOPIC: "gnss"}
+#: the frame ids of the messages synth writes, by stream (the topics are the registry's)
+FRAMES = {"front": "journal_box_front", "rear": "journal_box_rear", "speed": "base_link",
+          "fix": "gnss"}
 
 
 def _dropout(text: str) -> tuple[float, float]:
@@ -58,8 +55,10 @@ DEFAULT_RATE_HZ = 500.0
 
 
 def body_topic(index: int) -> str:
-    """Topic of the car-body accelerometer ``index``."""
-    return f"/car_body/imu_{index}"
+    """Topic of the car-body accelerometer ``index`` (as recorded)."""
+    from ..core import streams as registry
+
+    return registry.stream(registry.car_body_name(index)).bag_topic
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -135,7 +134,7 @@ def add_track_options(p: argparse.ArgumentParser) -> None:
                    "an optional header line and # comments) or a published form by name: "
                    "ore-low, ore-mid, ore-high, fra-4, fra-5, fra-6, china-hsr")
     p.add_argument("--fix", action="store_true",
-                   help=f"also write {FIX_TOPIC} (sensor_msgs/NavSatFix) along a made-up "
+                   help="also write /fix (sensor_msgs/NavSatFix) along a made-up "
                    "great circle (latitude/longitude integrate the speed)")
     p.add_argument("--fix-rate-hz", type=float, default=1.0, metavar="F",
                    help="fix rate, Hz (default 1)")
@@ -175,33 +174,36 @@ def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
 
     from ..bag.cdr import encode_imu_batch, encode_twist_stamped_batch
     from ..bag.writer import BagWriter
+    from ..core import streams as registry
+
+    front, rear, speed, fix_topic = (registry.stream(n).bag_topic
+                                     for n in ("front", "rear", "speed", "fix"))
 
     imu_ns = np.asarray(rec.imu_stamps_ns, dtype=np.int64)
     spd_ns = np.asarray(rec.speed_stamps_ns, dtype=np.int64)
     streams = [
-        (FRONT_TOPIC, imu_ns, encode_imu_batch(imu_ns, FRAMES[FRONT_TOPIC], rec.front_mps2)),
-        (REAR_TOPIC, imu_ns, encode_imu_batch(imu_ns, FRAMES[REAR_TOPIC], rec.rear_mps2)),
-        (SPEED_TOPIC, spd_ns, encode_twist_stamped_batch(spd_ns, FRAMES[SPEED_TOPIC],
-                                                         rec.speed_mps)),
+        (front, imu_ns, encode_imu_batch(imu_ns, FRAMES["front"], rec.front_mps2)),
+        (rear, imu_ns, encode_imu_batch(imu_ns, FRAMES["rear"], rec.rear_mps2)),
+        (speed, spd_ns, encode_twist_stamped_batch(spd_ns, FRAMES["speed"], rec.speed_mps)),
     ]
-    topics = [(FRONT_TOPIC, "sensor_msgs/msg/Imu"), (REAR_TOPIC, "sensor_msgs/msg/Imu"),
-              (SPEED_TOPIC, "geometry_msgs/msg/TwistStamped")]
+    topics = [(front, registry.IMU_TYPE), (rear, registry.IMU_TYPE),
+              (speed, registry.TWIST_STAMPED_TYPE)]
     if body is not None:
         body_ns = np.asarray(body.stamps_ns, dtype=np.int64)
         for i in range(len(body.positions_m)):
             streams.append((body_topic(i), body_ns,
                             encode_imu_batch(body_ns, f"car_body_{i}", body.accel_mps2[i])))
-            topics.append((body_topic(i), "sensor_msgs/msg/Imu"))
+            topics.append((body_topic(i), registry.IMU_TYPE))
     if fix is not None:
         from ..bag.navsat import NAVSATFIX_TYPE, encode_navsatfix
 
         fix_ns = np.asarray(fix.stamps_ns, dtype=np.int64)
-        streams.append((FIX_TOPIC, fix_ns, [
-            encode_navsatfix(int(t), FRAMES[FIX_TOPIC], la, lo, al)
+        streams.append((fix_topic, fix_ns, [
+            encode_navsatfix(int(t), FRAMES["fix"], la, lo, al)
             for t, la, lo, al in zip(fix_ns.tolist(), fix.latitude_deg.tolist(),
                                      fix.longitude_deg.tolist(), fix.altitude_m.tolist(),
                                      strict=True)]))
-        topics.append((FIX_TOPIC, NAVSATFIX_TYPE))
+        topics.append((fix_topic, NAVSATFIX_TYPE))
     # one time-ordered sequence over the topics (stable: front, rear, speed, body, fix at a tie)
     times = np.concatenate([s[1] for s in streams])
     which = np.concatenate([np.full(s[1].size, i) for i, s in enumerate(streams)])
