@@ -41,7 +41,15 @@ from ..core.errors import BagError
 from . import schemas
 from .arrays import first_seen, value_counts
 from .schemas import QosProfile
-from .storage import ReaderTotals, ResolvedBag, files_span, resolve_bag
+from .storage import (
+    ReaderTotals,
+    ResolvedBag,
+    files_span,
+    metadata_topics,
+    resolve_bag,
+    topic_info,
+    two_types_problem,
+)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -256,12 +264,7 @@ class BagReader(ReaderTotals[_FileState]):
                                  f"{n} messages record by record")
 
     def _build_topics(self) -> None:
-        meta_topics: dict[str, dict[str, Any]] = {}
-        if self.metadata:
-            for entry in self.metadata.get("topics_with_message_count") or []:
-                tm = entry.get("topic_metadata", {}) if isinstance(entry, dict) else {}
-                if "name" in tm:
-                    meta_topics[str(tm["name"])] = tm
+        meta_topics = metadata_topics(self.metadata)
         topics: dict[str, dict[str, Any]] = {}
         for state in self._files:
             for cid, ch in state.channels.items():
@@ -271,29 +274,17 @@ class BagReader(ReaderTotals[_FileState]):
                 entry = topics.setdefault(ch.topic, {"msgtype": msgtype, "count": 0,
                                                      "metadata": ch.metadata})
                 if entry["msgtype"] != msgtype:
-                    self.problems.append(f"topic {ch.topic}: recorded with two types, "
-                                         f"{entry['msgtype']} and {msgtype}")
+                    self.problems.append(two_types_problem(ch.topic, entry["msgtype"], msgtype))
                 entry["count"] += state.counts.get(cid, 0)
         self.topics: dict[str, TopicInfo] = {}
         for name, entry in topics.items():
             md = entry["metadata"]
             meta = meta_topics.get(name, {})
             qos_raw: Any = md.get("offered_qos_profiles", meta.get("offered_qos_profiles", ""))
-            try:
-                qos = tuple(schemas.parse_qos_profiles(qos_raw))
-            except BagError as exc:
-                self.problems.append(f"topic {name}: {exc}")
-                qos = ()
-            qos_text = qos_raw if isinstance(qos_raw, str) else schemas.qos_profiles_yaml(
-                list(qos))
             hash_string = md.get("topic_type_hash") or str(meta.get("type_description_hash")
                                                            or "")
-            if not entry["msgtype"]:
-                self.problems.append(f"topic {name}: no schema, message type unknown")
-            self.topics[name] = TopicInfo(name=name, msgtype=entry["msgtype"],
-                                          message_count=entry["count"],
-                                          offered_qos_profiles=qos, type_hash=hash_string,
-                                          offered_qos_text=qos_text)
+            self.topics[name] = topic_info(name, entry["msgtype"], entry["count"], qos_raw,
+                                           hash_string, self.problems)
         self.start_time_ns, self.end_time_ns = files_span(self._files)
 
     # -- record walking -----------------------------------------------------------------

@@ -45,7 +45,10 @@ from .storage import (
     ReaderTotals,
     ResolvedBag,
     files_span,
+    metadata_topics,
     resolve_bag,
+    topic_info,
+    two_types_problem,
 )
 
 #: rows fetched from SQLite at a time; one :class:`MessageBatch` per topic and such a block
@@ -206,41 +209,26 @@ class Sqlite3Reader(ReaderTotals[_DbFile]):
         return None
 
     def _build_topics(self) -> None:
-        meta_topics: dict[str, dict[str, Any]] = {}
-        for entry in (self.metadata or {}).get("topics_with_message_count") or []:
-            tm = entry.get("topic_metadata", {}) if isinstance(entry, dict) else {}
-            if isinstance(tm, dict) and "name" in tm:
-                meta_topics[str(tm["name"])] = tm
+        meta_topics = metadata_topics(self.metadata)
         merged: dict[str, dict[str, Any]] = {}
         for state in self._files:
             for tid, topic in state.topics.items():
                 entry = merged.setdefault(topic.name, {"topic": topic, "count": 0})
                 if entry["topic"].msgtype != topic.msgtype:
-                    self.problems.append(f"topic {topic.name}: recorded with two types, "
-                                         f"{entry['topic'].msgtype} and {topic.msgtype}")
+                    self.problems.append(two_types_problem(topic.name, entry["topic"].msgtype,
+                                                           topic.msgtype))
                 entry["count"] += state.counts.get(tid, 0)
         self.topics: dict[str, TopicInfo] = {}
         for name, entry in merged.items():
             first: _Topic = entry["topic"]
             meta = meta_topics.get(name, {})
             qos_raw: Any = first.qos_text or meta.get("offered_qos_profiles", "")
-            try:
-                qos = tuple(schemas.parse_qos_profiles(qos_raw))
-            except BagError as exc:
-                self.problems.append(f"topic {name}: {exc}")
-                qos = ()
-            qos_text = qos_raw if isinstance(qos_raw, str) else schemas.qos_profiles_yaml(
-                list(qos))
             if first.serialization_format not in ("cdr", ""):
                 self.problems.append(f"topic {name}: serialization format "
                                      f"{first.serialization_format!r}, not cdr")
-            if not first.msgtype:
-                self.problems.append(f"topic {name}: no type, message type unknown")
             type_hash = first.type_hash or str(meta.get("type_description_hash") or "")
-            self.topics[name] = TopicInfo(name=name, msgtype=first.msgtype,
-                                          message_count=entry["count"],
-                                          offered_qos_profiles=qos, type_hash=type_hash,
-                                          offered_qos_text=qos_text)
+            self.topics[name] = topic_info(name, first.msgtype, entry["count"], qos_raw,
+                                           type_hash, self.problems)
         self.start_time_ns, self.end_time_ns = files_span(self._files)
 
     # -- properties ---------------------------------------------------------------------

@@ -84,6 +84,41 @@ def files_span(files: Iterable[_Span]) -> tuple[int | None, int | None]:
     return (min(starts) if starts else None), (max(ends) if ends else None)
 
 
+def metadata_topics(metadata: dict[str, Any] | None) -> dict[str, dict[str, Any]]:
+    """The ``topic_metadata`` entries of a bag's ``rosbag2_bagfile_information`` by topic
+    name (empty without metadata; malformed entries are left out)."""
+    out: dict[str, dict[str, Any]] = {}
+    for entry in (metadata or {}).get("topics_with_message_count") or []:
+        tm = entry.get("topic_metadata", {}) if isinstance(entry, dict) else {}
+        if isinstance(tm, dict) and "name" in tm:
+            out[str(tm["name"])] = tm
+    return out
+
+
+def topic_info(name: str, msgtype: str, count: int, qos_raw: Any, type_hash: str,
+               problems: list[str]) -> TopicInfo:
+    """A topic as every reader reports it: its QoS profiles parsed (a QoS that cannot be
+    parsed, or an unknown type, is added to ``problems``; the topic is kept)."""
+    from . import schemas
+    from .reader import TopicInfo
+
+    try:
+        qos = tuple(schemas.parse_qos_profiles(qos_raw))
+    except BagError as exc:
+        problems.append(f"topic {name}: {exc}")
+        qos = ()
+    qos_text = qos_raw if isinstance(qos_raw, str) else schemas.qos_profiles_yaml(list(qos))
+    if not msgtype:
+        problems.append(f"topic {name}: no type recorded, message type unknown")
+    return TopicInfo(name=name, msgtype=msgtype, message_count=count,
+                     offered_qos_profiles=qos, type_hash=type_hash, offered_qos_text=qos_text)
+
+
+def two_types_problem(name: str, first: str, other: str) -> str:
+    """The problem of a topic recorded with two message types."""
+    return f"topic {name}: recorded with two types, {first} and {other}"
+
+
 def span_duration_ns(start_ns: int | None, end_ns: int | None) -> int:
     """``end_ns - start_ns``, 0 when either is unknown."""
     if start_ns is None or end_ns is None:
