@@ -102,3 +102,23 @@ def test_cap_is_well_above_what_rosbag2_writes(clean) -> None:
     assert MAX_CHUNK_BYTES >= 256 * 1024 * 1024
     reader = BagReader(bag)
     assert reader.problems == [] and reader.message_count == 2 * 20000 + 200
+
+
+def test_file_compressed_bomb_is_bounded(clean, gib_of_zeros, tmp_path: Path) -> None:
+    """A recording compressed whole (rosbag2's FILE mode, ``x.mcap.zstd``) followed by a
+    frame of 1 GiB of zeros: decompression stops at 1000 x the file's size (or 256 MiB), the
+    note says so, and the recording replays as the clean one, in bounded memory and time."""
+    import zstandard
+
+    bag, clean_figures, clean_summary = clean
+    hostile = tmp_path / "hostile.mcap.zstd"
+    hostile.write_bytes(zstandard.ZstdCompressor().compress(bag.read_bytes()) + gib_of_zeros)
+    figures, got = _replay(hostile, tmp_path / "out")
+    size = hostile.stat().st_size
+    assert any(f"{hostile}: decompresses to more than 1000 times its {size} compressed "
+               "bytes" in n for n in got["notes"]), got["notes"]
+    assert got["inputs"] == clean_summary["inputs"]
+    assert got["timeline"] == clean_summary["timeline"]
+    assert figures["rss_mb"] < MAX_RSS_MB, (figures, clean_figures)
+    assert figures["wall_s"] < max(10 * clean_figures["wall_s"], 10.0), (figures,
+                                                                          clean_figures)
