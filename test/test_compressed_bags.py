@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import gc
 import json
+import os
 import shutil
 import sqlite3
+import time
 from pathlib import Path
 
 import pytest
@@ -16,7 +18,7 @@ import zstandard
 from sqlite3_bags import convert_to_sqlite3
 
 from beam_comfort_ros.bag import compression as compression_module
-from beam_comfort_ros.bag.compression import CompressedBag, decompress_file
+from beam_comfort_ros.bag.compression import CompressedBag, Decompressed, decompress_file
 from beam_comfort_ros.bag.reader import BagReader
 from beam_comfort_ros.bag.storage import is_bag, open_bag, resolve_bag
 from beam_comfort_ros.bag.writer import BagWriter
@@ -269,22 +271,174 @@ def test_file_bombs_are_bounded(bags, tmp_path: Path) -> None:
 def test_decompression_stops_at_the_free_space(bags, tmp_path: Path) -> None:
     src = next(bags["mcap-file"].glob("*.zstd"))
     plain = next(bags["mcap"].glob("*.mcap")).read_bytes()
-    free = compression_module._SPARE_BYTES + 1000
+    spare = compression_module._SPARE_BYTES
+    free = spare + 1000
+    room = f"more than the 1000 bytes that may be used in {tmp_path} ({free} free, {spare} " \
+        "kept free)"
     # rosbag2's frame says its size: refused from the header
-    problem = decompress_file(src, tmp_path / "a.mcap", free_bytes=free)
-    assert problem == (f"{src}: its zstd frame declares {len(plain)} bytes, more than the "
-                       f"{free} bytes free in {tmp_path}; not read")
+    done = decompress_file(src, tmp_path / "a.mcap", free_bytes=free)
+    assert done == Decompressed(None, f"{src}: its zstd frame declares {len(plain)} bytes, "
+                                      f"{room}; not read")
     assert not (tmp_path / "a.mcap").exists()
     # a frame that does not say it: stopped at the limit
     stream = zstandard.ZstdCompressor().compressobj()
     unsized = tmp_path / "unsized.mcap.zstd"
     unsized.write_bytes(stream.compress(plain) + stream.flush())
-    problem = decompress_file(unsized, tmp_path / "b.mcap", free_bytes=free)
-    assert problem == (f"{unsized}: decompresses to more than the {free} bytes free in "
-                       f"{tmp_path}; only its first 1000 bytes are read")
+    done = decompress_file(unsized, tmp_path / "b.mcap", free_bytes=free)
+    assert done == Decompressed(tmp_path / "b.mcap", f"{unsized}: decompresses to {room}; "
+                                "only its first 1000 bytes are read")
     assert (tmp_path / "b.mcap").read_bytes() == plain[:1000]
-    assert decompress_file(unsized, tmp_path / "whole.mcap") is None
+    # less free than is kept free: nothing, and no negative limit
+    done = decompress_file(unsized, tmp_path / "c.mcap", free_bytes=spare // 2)
+    assert done.path is None and "only its first 0 bytes are read" in str(done.problem)
+    assert decompress_file(unsized, tmp_path / "whole.mcap") == \
+        Decompressed(tmp_path / "whole.mcap")
     assert (tmp_path / "whole.mcap").read_bytes() == plain
+    # a file that is not compressed is read where it is, not copied
+    plain_file = next(bags["mcap"].glob("*.mcap"))
+    assert decompress_file(plain_file, tmp_path / "d.mcap") == Decompressed(plain_file)
+    assert not (tmp_path / "d.mcap").exists()
+
+
+def test_everything_before_a_damaged_frame_is_kept(bags, tmp_path: Path) -> None:
+    """Bytes after the last frame, a bit flipped inside a frame, a wrong content size: what
+    zstd decoded before the damage is written, to the byte."""
+    plain = next(bags["sqlite3"].glob("*.db3")).read_bytes()
+    frame = zstandard.ZstdCompressor().compress(plain)
+    # garbage after a whole frame: all of it
+    src = tmp_path / "tail.db3.zstd"
+    src.write_bytes(frame + b"garbage!")
+    done = decompress_file(src, tmp_path / "tail.db3")
+    assert (tmp_path / "tail.db3").read_bytes() == plain
+    assert done.problem is not None and "a damaged zstd frame after " \
+        f"{len(plain)} decompressed bytes" in done.problem
+    # a block in the middle made invalid (reserved type): everything zstd gives before it
+    blocks = []
+    pos = 6 + (4 if frame[4] >> 6 == 2 else 8 if frame[4] >> 6 == 3 else 2)
+    while True:
+        header = int.from_bytes(frame[pos:pos + 3], "little")
+        blocks.append(pos)
+        pos += 3 + (1 if (header >> 1) & 3 == 1 else header >> 3)
+        if header & 1:
+            break
+    assert len(blocks) > 10
+    broken = bytearray(frame)
+    broken[blocks[len(blocks) // 2]] |= 0b110  # block type 3: reserved
+    src = tmp_path / "broken.db3.zstd"
+    src.write_bytes(bytes(broken))
+    obj = zstandard.ZstdDecompressor().decompressobj()
+    expected = b""
+    for i in range(0, len(broken), 256):
+        try:
+            expected += obj.decompress(bytes(broken[i:i + 256]))
+        except zstandard.ZstdError:
+            break
+    done = decompress_file(src, tmp_path / "broken.db3")
+    got = (tmp_path / "broken.db3").read_bytes()
+    assert got == expected and plain.startswith(got) and len(got) >= len(plain) // 3
+    assert done.problem is not None and f"after {len(got)} decompressed bytes" in done.problem
+    # a sqlite3 bag with garbage after its frame replays as its plain twin
+    bag = tmp_path / "bag"
+    shutil.copytree(bags["sqlite3-file"], bag)
+    packed = next(bag.glob("*.zstd"))
+    packed.write_bytes(packed.read_bytes() + b"garbage!")
+    reader = open_bag(bag)
+    assert reader.message_count == 12300
+    assert len(list(reader.messages())) == 12300
+
+
+def test_same_names_from_two_folders_and_a_recording_killed_while_compressing(
+        bags, tmp_path: Path) -> None:
+    """Two listed files of the same name do not overwrite each other's copy; a folder (no
+    metadata.yaml) holding both ``x_1.mcap`` and a cut ``x_1.mcap.zstd`` (rosbag2 killed
+    while compressing it) reads the whole ``x_1.mcap`` once."""
+    plain = [(m.topic, m.log_time_ns, m.data) for m in open_bag(bags["mcap"]).messages()]
+    half = len(plain) // 2
+    reader = BagReader(bags["mcap"])
+    parts = [tmp_path / "a" / "rec_0.mcap", tmp_path / "b" / "rec_0.mcap"]
+    for part, (lo, hi) in zip(parts, ((0, half), (half, len(plain))), strict=True):
+        part.parent.mkdir()
+        with BagWriter(part, bare_mcap=True) as w:
+            for name, info in reader.topics.items():
+                w.add_topic(name, info.msgtype)
+            for topic, stamp, data in plain[lo:hi]:
+                w.write(topic, data, stamp)
+        part.with_name(part.name + ".zstd").write_bytes(_zstd(part.read_bytes()))
+    bag = tmp_path / "bag"
+    shutil.copytree(bags["mcap-file"], bag)
+    _set_compression(bag, "FILE", files=["../a/rec_0.mcap.zstd", "../b/rec_0.mcap.zstd"])
+    assert [(m.topic, m.log_time_ns, m.data) for m in open_bag(bag).messages()] == plain
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    shutil.copy(parts[0].with_name("rec_0.mcap.zstd"), killed / "rec_0.mcap.zstd")
+    shutil.copy(parts[1], killed / "rec_1.mcap")
+    cut = parts[1].with_name("rec_0.mcap.zstd").read_bytes()
+    (killed / "rec_1.mcap.zstd").write_bytes(cut[:len(cut) // 2])
+    reader = open_bag(killed)
+    assert [(m.topic, m.log_time_ns, m.data) for m in reader.messages()] == plain
+    assert reader.problems == [f"{killed}: no metadata.yaml; reading rec_0.mcap.zstd, "
+                               "rec_1.mcap (rec_1.mcap.zstd left out: the same file, "
+                               "compressed)"]
+
+
+def test_inner_errors_and_live_notes_name_the_bag_file(bags, tmp_path: Path) -> None:
+    """A decompressed file that its storage cannot open: the error names the bag's file and
+    says what the decompression met; a problem added while reading names it too."""
+    src = tmp_path / "bad.db3.zstd"
+    src.write_bytes(_zstd(b"SQLite format 3\x00" + bytes(200)))
+    with pytest.raises(BagError) as err:
+        open_bag(src)
+    assert str(err.value).startswith(f"{src} (decompressed): ")
+    assert "beam-comfort-unzstd" not in str(err.value)
+    reader = open_bag(bags["mcap-file"])
+    reader.problems.append(f"{reader.inner.files[0]}: something met while reading")
+    assert reader.problems[-1] == \
+        f"{bags['mcap-file'] / 'mcap_0.mcap.zstd'} (decompressed): something met while reading"
+
+
+def test_stale_temporary_folders_of_dead_processes_are_removed(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    stale = tmp_path / f"beam-comfort-unzstd-{int(dead.stdout)}-abc"
+    alive = tmp_path / f"beam-comfort-unzstd-{os.getpid()}-def"
+    other = tmp_path / "beam-comfort-unzstd-notapid-x"
+    for folder in (stale, alive, other):
+        folder.mkdir()
+        (folder / "x.mcap").write_bytes(b"x")
+    assert compression_module.remove_stale_folders(tmp_path) == [stale]
+    assert not stale.exists() and alive.exists() and other.exists()
+
+
+def test_skippable_first_empty_and_padded_files(bags, tmp_path: Path) -> None:
+    plain = next(bags["mcap"].glob("*.mcap")).read_bytes()
+    skip = (0x184D2A50).to_bytes(4, "little") + (3 << 20).to_bytes(4, "little") + \
+        bytes(3 << 20)
+    src = tmp_path / "skip.mcap.zstd"
+    src.write_bytes(skip + _zstd(plain))
+    done = decompress_file(src, tmp_path / "skip.mcap")
+    assert done == Decompressed(tmp_path / "skip.mcap")
+    assert (tmp_path / "skip.mcap").read_bytes() == plain
+    with open(src, "rb") as fh:
+        assert compression_module.walk_frames(fh, src.stat().st_size).skippable_bytes == \
+            len(skip)
+    # the padding does not count towards the 1000 x limit
+    bomb = tmp_path / "padded.mcap.zstd"
+    stream = zstandard.ZstdCompressor().compressobj()
+    zeros = b"".join(stream.compress(bytes(1 << 24)) for _ in range(32)) + stream.flush()
+    bomb.write_bytes(_zstd(plain) + skip + zeros)
+    done = decompress_file(bomb, tmp_path / "padded.mcap")
+    frames = bomb.stat().st_size - len(skip)
+    assert done.problem is not None and f"more than 1000 times its {frames} compressed bytes" \
+        in done.problem
+    assert (tmp_path / "padded.mcap").stat().st_size == max(1000 * frames, 256 << 20)
+    empty = tmp_path / "empty.mcap.zstd"
+    empty.write_bytes(_zstd(b""))
+    with pytest.raises(BagError, match="no file could be decompressed: .*empty.mcap.zstd: "
+                                       "decompresses to nothing"):
+        open_bag(empty)
 
 
 def test_frame_walk_finds_every_cut_and_the_declared_size(tmp_path: Path) -> None:
@@ -299,7 +453,8 @@ def test_frame_walk_finds_every_cut_and_the_declared_size(tmp_path: Path) -> Non
         path = tmp_path / "one.zstd"
         path.write_bytes(frame)
         with open(path, "rb") as fh:
-            assert walk_frames(fh, len(frame)) == (zstandard.frame_content_size(frame), None)
+            walk = walk_frames(fh, len(frame))
+        assert (walk.first_declared, walk.damage) == (zstandard.frame_content_size(frame), None)
     parts = [cctx.compress(b"first frame " * 50),
              (0x184D2A53).to_bytes(4, "little") + (5).to_bytes(4, "little") + b"skip!",
              zstandard.ZstdCompressor(write_checksum=True).compress(b"x" * 100_000)]
@@ -309,14 +464,15 @@ def test_frame_walk_finds_every_cut_and_the_declared_size(tmp_path: Path) -> Non
     for cut in range(1, len(data) + 1):
         path.write_bytes(data[:cut])
         with open(path, "rb") as fh:
-            first, problem = walk_frames(fh, cut)
+            walked = walk_frames(fh, cut)
+        first, problem = walked.first_declared, walked.damage
         assert (problem is None) == (cut in ends), (cut, problem)
         if cut >= 7:  # magic, descriptor, a 2-byte size: the header is whole
             assert first == 600
     garbage = tmp_path / "garbage.zstd"
     garbage.write_bytes(parts[0] + b"not zstd at all")
     with open(garbage, "rb") as fh:
-        assert walk_frames(fh, garbage.stat().st_size)[1] == (
+        assert walk_frames(fh, garbage.stat().st_size).damage == (
             f"byte {len(parts[0])} is not the start of a zstd frame (after 1 whole frames)")
 
 
@@ -330,3 +486,34 @@ def test_campaign_finds_lone_zstd_files(bags, tmp_path: Path) -> None:
     assert sorted(p.relative_to(tmp_path).as_posix() for p in found) == [
         "train/old_run", "train/run_0.mcap.zstd"]
     assert sorted(bag_labels(found).values()) == ["old_run", "run_0"]
+
+
+def test_sigterm_during_decompression_removes_the_temporary_folder(bags, tmp_path: Path
+                                                                   ) -> None:
+    """``kill PID`` of a replay while it decompresses: exit 143, its folder is gone."""
+    import signal
+    import subprocess
+    import sys
+
+    slow = tmp_path / "slow.mcap.zstd"
+    stream = zstandard.ZstdCompressor().compressobj()
+    zeros = b"".join(stream.compress(bytes(1 << 24)) for _ in range(15)) + stream.flush()
+    slow.write_bytes(next(bags["mcap-file"].glob("*.zstd")).read_bytes() + zeros)
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    proc = subprocess.Popen([sys.executable, "-m", "beam_comfort_ros.cli.main", "replay",
+                             str(slow), "--out", str(tmp_path / "o"), "--no-plots"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        pattern = f"beam-comfort-unzstd-{proc.pid}-*"
+        for _ in range(3000):
+            if list(tmp_path.glob(pattern)) or proc.poll() is not None:
+                break
+            time.sleep(0.002)
+        assert list(tmp_path.glob(pattern)), "the replay ended before it decompressed"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err.decode()
+    assert not list(tmp_path.glob("beam-comfort-unzstd-*"))

@@ -41,7 +41,7 @@ import weakref
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO, SupportsIndex
 
 import numpy as np
 
@@ -107,16 +107,37 @@ _FCS_BYTES = (0, 2, 4, 8)
 _DICT_BYTES = (0, 1, 2, 4)
 
 
-def walk_frames(fh: BinaryIO, size: int) -> tuple[int | None, str | None]:
+@dataclass(frozen=True)
+class FrameWalk:
+    """What the headers of a zstd file say (:func:`walk_frames`)."""
+
+    #: content size the first frame declares (None: it declares none)
+    first_declared: int | None
+    #: bytes of skippable frames (padding: no content)
+    skippable_bytes: int
+    #: where the file stops being whole frames, in words (None: it is whole frames)
+    damage: str | None
+
+
+def is_zstd_head(head: bytes) -> bool:
+    """Whether a file starting with ``head`` (4 bytes or more) starts with a zstd frame or a
+    skippable frame."""
+    return head[:4] == ZSTD_MAGIC or (
+        len(head) >= 4 and int.from_bytes(head[:4], "little") in _SKIPPABLE)
+
+
+def walk_frames(fh: BinaryIO, size: int) -> FrameWalk:
     """Walk the frame and block headers of the zstd file ``fh`` (``size`` bytes) without
-    decompressing: the content size its first frame declares (None if it declares none),
-    and where the file stops being whole frames (None if it is).
+    decompressing (see :class:`FrameWalk`).
 
     Format: RFC 8878, sections 3.1.1 (frames, blocks) and 3.1.2 (skippable frames).
     """
     first: int | None = None
-    pos = 0
-    frames = 0
+    pos = skipped = frames = 0
+
+    def walk(damage: str | None) -> FrameWalk:
+        return FrameWalk(first, skipped, damage)
+
     while pos < size:
         fh.seek(pos)
         head = fh.read(18)
@@ -126,11 +147,13 @@ def walk_frames(fh: BinaryIO, size: int) -> tuple[int | None, str | None]:
         if magic in _SKIPPABLE:
             if len(head) < 8:
                 break
-            pos += 8 + int.from_bytes(head[4:8], "little")
+            length = 8 + int.from_bytes(head[4:8], "little")
+            pos += length
+            skipped += length
             continue
         if head[:4] != ZSTD_MAGIC:
-            return first, (f"byte {pos} is not the start of a zstd frame (after {frames} "
-                           "whole frames)")
+            return walk(f"byte {pos} is not the start of a zstd frame (after {frames} whole "
+                        "frames)")
         if len(head) < 5:
             break
         fhd = head[4]
@@ -147,89 +170,149 @@ def walk_frames(fh: BinaryIO, size: int) -> tuple[int | None, str | None]:
             fh.seek(pos)
             block = fh.read(3)
             if len(block) < 3:
-                return first, _cut(pos, size, frames)
+                return walk(_cut(size, frames))
             header = int.from_bytes(block, "little")
             kind, length = (header >> 1) & 3, header >> 3
             if kind == 3:
-                return first, f"byte {pos} holds a reserved zstd block type (a damaged frame)"
+                return walk(f"byte {pos} holds a reserved zstd block type (a damaged frame)")
             pos += 3 + (1 if kind == 1 else length)
             if header & 1:
                 break
         pos += 4 if (fhd >> 2) & 1 else 0
         if pos > size:
-            return first, _cut(pos, size, frames)
+            return walk(_cut(size, frames))
         frames += 1
-    return first, (None if pos == size else _cut(pos, size, frames))
+    return walk(None if pos == size else _cut(size, frames))
 
 
-def _cut(pos: int, size: int, frames: int) -> str:
+def _cut(size: int, frames: int) -> str:
     return f"the file ends at byte {size} inside zstd frame {frames + 1} (cut short)"
 
 
-def decompress_file(src: Path, dst: Path, *, free_bytes: int | None = None) -> str | None:
-    """Decompress the zstd file ``src`` into ``dst`` (a plain copy if ``src`` is not zstd).
+@dataclass(frozen=True)
+class Decompressed:
+    """What :func:`decompress_file` made of a file."""
 
-    Stops at the limits of the module docstring. Returns None when the whole file was
-    decompressed, else the problem in words (naming ``src``, what was decompressed and why
-    it stopped); ``dst`` then holds what came before.
+    #: the file to read: the decompressed copy, the source itself when it is not compressed,
+    #: or None when nothing could be decompressed
+    path: Path | None
+    #: what stopped the decompression before the end, in words (None: nothing did)
+    problem: str | None = None
+
+
+def decompress_file(src: Path, dst: Path, *, free_bytes: int | None = None) -> Decompressed:
+    """Decompress the zstd file ``src`` into ``dst``; a file that is not zstd is read where
+    it is (``path`` = ``src``, nothing copied).
+
+    Stops at the limits of the module docstring; ``free_bytes`` is the free space of
+    ``dst``'s folder (measured when not given). What was decompressed before a limit, a
+    damaged frame or the end of a cut file is kept, and the problem says where it stopped.
 
     Raises
     ------
     BagError
         ``src`` cannot be read or ``dst`` cannot be written.
     """
-    import zstandard
-
     from .reader import MAX_CHUNK_BYTES
 
-    if free_bytes is None:
-        free_bytes = shutil.disk_usage(dst.parent).free
-    room = free_bytes - _SPARE_BYTES
     try:
         size = src.stat().st_size
         with open(src, "rb") as fh:
-            is_zstd = fh.read(len(ZSTD_MAGIC)) == ZSTD_MAGIC
-            declared, damage = walk_frames(fh, size) if is_zstd else (None, None)
+            if not is_zstd_head(fh.read(4)):
+                return Decompressed(src)
+            walk = walk_frames(fh, size)
     except OSError as exc:
         raise BagError(f"{src}: cannot read: {exc}") from None
-    if not is_zstd:
-        if size > room:
-            raise BagError(f"{src}: {size} bytes do not fit in the {free_bytes} bytes free "
-                           f"in {dst.parent}")
-        try:
-            shutil.copyfile(src, dst)
-        except OSError as exc:
-            raise BagError(f"{dst}: cannot write: {exc}") from None
-        return None
-    cap = max(MAX_RATIO * size, MAX_CHUNK_BYTES)
-    limit = min(cap, room)
-    why_limit = (f"more than {MAX_RATIO} times its {size} compressed bytes" if limit == cap
-                 else f"more than the {free_bytes} bytes free in {dst.parent}")
-    if declared is not None and declared > limit:
-        return f"{src}: its zstd frame declares {declared} bytes, {why_limit}; not read"
-    written = 0
+    if free_bytes is None:
+        free_bytes = shutil.disk_usage(dst.parent).free
+    room = free_bytes - _SPARE_BYTES
+    cap = max(MAX_RATIO * (size - walk.skippable_bytes), MAX_CHUNK_BYTES)
+    limit = max(0, min(cap, room))
+    why_limit = (f"more than {MAX_RATIO} times its {size - walk.skippable_bytes} compressed "
+                 "bytes" if limit == cap else
+                 f"more than the {limit} bytes that may be used in {dst.parent} "
+                 f"({free_bytes} free, {_SPARE_BYTES} kept free)")
+    if walk.first_declared is not None and walk.first_declared > limit:
+        return Decompressed(None, f"{src}: its zstd frame declares {walk.first_declared} "
+                                  f"bytes, {why_limit}; not read")
     try:
-        with open(src, "rb") as fh, open(dst, "wb") as out, \
-                zstandard.ZstdDecompressor().stream_reader(fh, read_across_frames=True
-                                                           ) as stream:
+        written, stop = _stream(src, dst, limit)
+        if stop is not None:  # a damaged frame: again, in small steps, to keep all before
+            written, stop = _salvage(src, dst, limit)
+    except OSError as exc:
+        raise BagError(f"{dst}: cannot write: {exc}") from None
+    if stop == "limit":
+        problem: str | None = (f"{src}: decompresses to {why_limit}; only its first {limit} "
+                               "bytes are read")
+    elif stop is not None:
+        problem = (f"{src}: a damaged zstd frame after {written} decompressed bytes "
+                   f"(zstd: {stop}); what came before is read")
+    elif walk.damage is not None:
+        problem = f"{src}: {walk.damage}; the {written} bytes decompressed before are read"
+    else:
+        problem = None
+    if written == 0:
+        return Decompressed(None, problem or f"{src}: decompresses to nothing")
+    return Decompressed(dst, problem)
+
+
+def _stream(src: Path, dst: Path, limit: int) -> tuple[int, str | None]:
+    """Decompress ``src`` into ``dst`` in blocks: (bytes written, None / ``"limit"`` / the
+    zstd error). On an error, the block being decompressed is lost (see :func:`_salvage`)."""
+    import zstandard
+
+    written = 0
+    with open(src, "rb") as fh, open(dst, "wb") as out, \
+            zstandard.ZstdDecompressor().stream_reader(fh, read_across_frames=True) as stream:
+        try:
             while True:
                 block = stream.read(min(_BLOCK_BYTES, limit + 1 - written))
                 if not block:
-                    break
-                written += len(block)
-                if written > limit:
-                    out.write(block[:len(block) - (written - limit)])
-                    return (f"{src}: decompresses to {why_limit}; only its first {limit} "
-                            "bytes are read")
+                    return written, None
+                if written + len(block) > limit:
+                    out.write(block[:limit - written])
+                    return limit, "limit"
                 out.write(block)
-    except zstandard.ZstdError as exc:
-        return (f"{src}: the compressed stream is damaged after {written} decompressed "
-                f"bytes (zstd: {exc}); what came before is read")
-    except OSError as exc:
-        raise BagError(f"{dst}: cannot write: {exc}") from None
-    if damage is not None:
-        return f"{src}: {damage}; the {written} bytes decompressed before are read"
-    return None
+                written += len(block)
+        except zstandard.ZstdError as exc:
+            return written, str(exc)
+
+
+def _salvage(src: Path, dst: Path, limit: int) -> tuple[int, str | None]:
+    """As :func:`_stream`, feeding the decompressor :data:`_SALVAGE_BYTES` at a time, so
+    that everything before a damaged frame is written (at most about 8 MiB come out of one
+    feed, whatever the input)."""
+    import zstandard
+
+    dctx = zstandard.ZstdDecompressor()
+    obj = dctx.decompressobj()
+    written = 0
+    pending = b""
+    with open(src, "rb") as fh, open(dst, "wb") as out:
+        while True:
+            if not pending:
+                pending = fh.read(_SALVAGE_BYTES)
+                if not pending:
+                    return written, None
+            piece, pending = pending, b""
+            try:
+                data = obj.decompress(piece)
+            except zstandard.ZstdError as exc:
+                return written, str(exc)
+            if written + len(data) > limit:
+                out.write(data[:limit - written])
+                return limit, "limit"
+            out.write(data)
+            written += len(data)
+            if obj.eof:  # the next frame, from the bytes after this one
+                pending = obj.unused_data
+                obj = dctx.decompressobj()
+
+
+#: compressed bytes fed at a time by :func:`_salvage`
+_SALVAGE_BYTES = 256
+#: a temporary folder's name: this prefix, the process id, a random part
+_FOLDER_PREFIX = "beam-comfort-unzstd-"
 
 
 def _remove(folder: str, owner: int) -> None:
@@ -237,17 +320,66 @@ def _remove(folder: str, owner: int) -> None:
         shutil.rmtree(folder, ignore_errors=True)
 
 
+def remove_stale_folders(root: str | Path | None = None) -> list[Path]:
+    """Remove the temporary folders of processes that no longer run (a replay killed with
+    SIGKILL, a Dask worker ended by its nanny); returns those removed. ``root``: the
+    temporary folder (default :func:`tempfile.gettempdir`)."""
+    removed: list[Path] = []
+    base = Path(root if root is not None else tempfile.gettempdir())
+    try:
+        candidates = list(base.glob(f"{_FOLDER_PREFIX}*-*"))
+    except OSError:
+        return removed
+    for folder in candidates:
+        pid_text = folder.name[len(_FOLDER_PREFIX):].split("-", 1)[0]
+        if not pid_text.isdigit() or not folder.is_dir():
+            continue
+        try:
+            os.kill(int(pid_text), 0)
+        except ProcessLookupError:
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+        except (PermissionError, OverflowError):
+            continue  # another user's process, or not a pid
+    return removed
+
+
+class _Problems(list[str]):
+    """A reader's problems, with the temporary copies named by the files they come from as
+    each problem is added (so that a note printed while reading names the user's file)."""
+
+    def __init__(self, items: Iterable[str], copies: dict[str, str]) -> None:
+        self._copies = dict(copies)
+        super().__init__(self._named(p) for p in items)
+
+    def _named(self, problem: str) -> str:
+        for copy, src in self._copies.items():
+            problem = problem.replace(copy, f"{src} (decompressed)")
+        return problem
+
+    def append(self, problem: str) -> None:
+        super().append(self._named(problem))
+
+    def extend(self, problems: Iterable[str]) -> None:
+        super().extend(self._named(p) for p in problems)
+
+    def insert(self, index: SupportsIndex, problem: str) -> None:
+        super().insert(index, self._named(problem))
+
+
 class CompressedBag:
     """A compressed bag, read through the reader of its storage (a
     :class:`~.storage.StorageReader` itself). ``files`` are the bag's own (compressed) files;
-    ``problems`` are the inner reader's list, to which this adds its own, and in which the
-    temporary copies are named by the files they come from."""
+    ``problems`` are the inner reader's, to which this adds its own, in which the temporary
+    copies are named by the files they come from."""
 
     def __init__(self, inner: StorageReader, compression: Compression,
                  files: Sequence[Path], folder: str | None = None,
                  copies: dict[str, str] | None = None) -> None:
         self.inner = inner
         self.compression = compression
+        if copies:
+            inner.problems = _Problems(inner.problems, copies)
         self.path = inner.path
         self.problems = inner.problems
         self.metadata = inner.metadata
@@ -255,11 +387,9 @@ class CompressedBag:
         self.start_time_ns = inner.start_time_ns
         self.end_time_ns = inner.end_time_ns
         self._files = list(files)
-        self._copies = {} if copies is None else dict(copies)
         self._unpacker = _Unpacker(self.problems) if compression.mode == "message" else None
         if folder is not None:
             weakref.finalize(self, _remove, folder, os.getpid())
-        self._tidy()
 
     @property
     def message_count(self) -> int:
@@ -273,41 +403,35 @@ class CompressedBag:
     def files(self) -> list[Path]:
         return list(self._files)
 
-    def _tidy(self) -> None:
-        """Name the bag's files in the problems, not their temporary copies (in place)."""
-        for i, problem in enumerate(self.problems):
-            for copy, src in self._copies.items():
-                problem = problem.replace(copy, f"{src} (decompressed)")
-            self.problems[i] = problem
-
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
         unpacker = self._unpacker
+        if unpacker is None:
+            yield from self.inner.messages(topics)
+            return
         try:
-            if unpacker is None:
-                yield from self.inner.messages(topics)
-                return
             for msg in self.inner.messages(topics):
                 data = unpacker.unpack(msg.topic, msg.data)
                 if data is not None:
                     yield replace(msg, data=data)
         finally:
-            if unpacker is not None:
-                unpacker.report()
-            self._tidy()
+            unpacker.report()
 
     def message_batches(self, topics: Iterable[str] | None = None
                         ) -> Iterator[MessageBatch]:
         unpacker = self._unpacker
+        if unpacker is None:
+            yield from self.inner.message_batches(topics)
+            return
         try:
-            if unpacker is None:
-                yield from self.inner.message_batches(topics)
-                return
             for batch in self.inner.message_batches(topics):
-                yield unpacker.unpack_batch(batch)
+                yield from unpacker.unpack_batch(batch)
         finally:
-            if unpacker is not None:
-                unpacker.report()
-            self._tidy()
+            unpacker.report()
+
+
+#: decompressed payload bytes of one batch of a ``MESSAGE`` bag; a batch that holds more is
+#: handed on in several (memory stays about this, whatever the messages)
+BATCH_BYTES = 64 * 1024 * 1024
 
 
 class _Unpacker:
@@ -345,19 +469,37 @@ class _Unpacker:
         entry = self._dropped.setdefault(topic, [0, reason])
         entry[0] += 1
 
-    def unpack_batch(self, batch: MessageBatch) -> MessageBatch:
+    def unpack_batch(self, batch: MessageBatch) -> Iterator[MessageBatch]:
+        """The batch with its payloads decompressed, in one or more batches of at most
+        :data:`BATCH_BYTES` (or one message) each."""
         from .reader import MessageBatch
 
-        outs = [self.unpack(batch.topic, d) for d in batch.datas]
-        keep = np.fromiter((o is not None for o in outs), dtype=bool, count=len(outs))
-        kept = [o for o in outs if o is not None]
-        lengths = np.fromiter((len(o) for o in kept), dtype=np.int64, count=len(kept))
-        offsets = np.zeros_like(lengths)
-        if lengths.size > 1:
-            np.cumsum(lengths[:-1], out=offsets[1:])
-        return MessageBatch(batch.topic, batch.msgtype, batch.log_times_ns[keep],
-                            batch.publish_times_ns[keep], b"".join(kept), offsets, lengths,
-                            batch.block)
+        kept: list[bytes] = []
+        index: list[int] = []
+        size = 0
+
+        def flush() -> MessageBatch:
+            lengths = np.fromiter((len(o) for o in kept), dtype=np.int64, count=len(kept))
+            offsets = np.zeros_like(lengths)
+            if lengths.size > 1:
+                np.cumsum(lengths[:-1], out=offsets[1:])
+            at = np.asarray(index, dtype=np.int64)
+            return MessageBatch(batch.topic, batch.msgtype, batch.log_times_ns[at],
+                                batch.publish_times_ns[at], b"".join(kept), offsets, lengths,
+                                batch.block)
+
+        for i, data in enumerate(batch.datas):
+            out = self.unpack(batch.topic, data)
+            if out is None:
+                continue
+            if kept and size + len(out) > BATCH_BYTES:
+                yield flush()
+                kept, index, size = [], [], 0
+            kept.append(out)
+            index.append(i)
+            size += len(out)
+        if kept or len(batch) == 0:
+            yield flush()
 
     def report(self) -> None:
         """Add one problem per topic with dropped messages (once per pass over the bag)."""
@@ -380,24 +522,31 @@ def open_compressed(path: Path, resolved: ResolvedBag,
         raise ValueError(f"{path}: not a compressed bag")
     if compression.mode == "message":
         return CompressedBag(open_plain(path, resolved), compression, resolved.files)
-    folder = tempfile.mkdtemp(prefix="beam-comfort-unzstd-")
+    remove_stale_folders()
+    folder = tempfile.mkdtemp(prefix=f"{_FOLDER_PREFIX}{os.getpid()}-")
+    copies: dict[str, str] = {}
+    problems = list(resolved.problems)
     try:
         plain: list[Path] = []
-        copies: dict[str, str] = {}
-        problems = list(resolved.problems)
-        for src in resolved.files:
-            dst = Path(folder) / plain_name(src)
-            problem = decompress_file(src, dst)
-            if problem is not None:
-                problems.append(problem)
-            if dst.is_file() and dst.stat().st_size > 0:
-                plain.append(dst)
-                copies[str(dst)] = str(src)
+        for i, src in enumerate(resolved.files):
+            # numbered: two files of the same name (in two folders) do not meet
+            done = decompress_file(src, Path(folder) / f"{i}_{plain_name(src)}")
+            if done.problem is not None:
+                problems.append(done.problem)
+            if done.path is not None:
+                plain.append(done.path)
+                if done.path != src:
+                    copies[str(done.path)] = str(src)
         if not plain:
             raise BagError(f"{path}: no file could be decompressed: {'; '.join(problems)}")
         storage = resolved.storage if resolved.metadata is not None else file_storage(plain[0])
-        inner = open_plain(path, replace(resolved, storage=storage, files=tuple(plain),
-                                         problems=tuple(problems)))
+        try:
+            inner = open_plain(path, replace(resolved, storage=storage, files=tuple(plain),
+                                             problems=tuple(problems)))
+        except BagError as exc:
+            text = _Problems([str(exc)], copies)[0]
+            told = [p for p in problems if p not in resolved.problems]
+            raise BagError(text + (f" ({'; '.join(told)})" if told else "")) from None
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise

@@ -247,8 +247,16 @@ def resolve_bag(path: str | Path) -> ResolvedBag:
     for storage, suffix in STORAGE_SUFFIXES.items():
         found = sorted(p for p in path.iterdir() if p.is_file() and (
             p.suffix == suffix or p.name.endswith(suffix + ZSTD_SUFFIX)))
+        # x.mcap beside x.mcap.zstd: rosbag2 stopped while compressing x.mcap (the
+        # compressed copy may be cut); the whole file is read, once
+        twins = [p for p in found if p.name.endswith(ZSTD_SUFFIX)
+                 and p.with_name(plain_name(p)) in found]
+        found = [p for p in found if p not in twins]
         if found:
             note = f"{path}: no metadata.yaml; reading " + ", ".join(p.name for p in found)
+            if twins:
+                note += " (" + ", ".join(p.name for p in twins) + \
+                    " left out: the same file, compressed)"
             compression = None
             if any(p.name.endswith(ZSTD_SUFFIX) for p in found):
                 from .compression import Compression

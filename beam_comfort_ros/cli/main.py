@@ -6,7 +6,8 @@ code). Modules import heavy dependencies (rclpy, matplotlib) inside ``func`` onl
 ``beam-comfort --help`` and the ROS-free commands start fast.
 
 Exit codes: 0 success; 1 the job ran but met bad data it could not use (a one-line error names
-the file and the problem); 2 usage or parameter error; 130 interrupted.
+the file and the problem); 2 usage or parameter error; 130 interrupted (Ctrl-C); 143 ended
+by SIGTERM (after the same clean-up as an interrupt).
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ import argparse
 import importlib
 import os
 import re
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from ..core.errors import BeamComfortError, ParameterError
@@ -24,6 +27,17 @@ SUBCOMMANDS = ("study", "figures", "synth", "replay", "play", "record", "monitor
                "demo", "campaign", "param")
 
 EXIT_OK, EXIT_DATA, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: exit code after SIGTERM (128 + 15)
+EXIT_TERMINATED = 143
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that a command cleans up as after Ctrl-C
+    (temporary folders, child processes, a Dask cluster)."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated()
 
 #: variables that set the thread count of numpy's BLAS (OpenBLAS reads them in this order)
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
@@ -129,8 +143,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return node.run_node(argv[1:])
     args = parse_command_line(argv)
+    previous = (signal.signal(signal.SIGTERM, _on_sigterm)
+                if threading.current_thread() is threading.main_thread() else None)
     try:
         return int(args.func(args) or 0)
+    except Terminated:
+        return EXIT_TERMINATED
     except ParameterError as exc:
         print(f"beam-comfort {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -139,6 +157,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_DATA
     except KeyboardInterrupt:
         return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

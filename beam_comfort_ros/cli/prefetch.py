@@ -107,6 +107,7 @@ def send_error(conn: Any, exc: BaseException) -> None:
 def _child(produce: Callable[[], Iterable[Any]], finish: Callable[[], Any],
            conn: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the parent's handler is the parent's
     try:
         bundle: list[Any] = []
         for item in produce():

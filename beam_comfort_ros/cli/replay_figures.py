@@ -213,6 +213,7 @@ class FigureServer:
 
 def _serve(conn: Any, parents: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # an interrupt is the replay's to handle
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # the replay's handler is the replay's
     parents.close()
     try:
         from . import along_line_files, report  # noqa: F401 - imported before the request
