@@ -142,7 +142,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from . import node
 
         return node.run_node(argv[1:])
-    args = parse_command_line(argv)
+    try:
+        args = parse_command_line(argv)  # imports the subcommands' modules: Ctrl-C may come
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
     previous = (signal.signal(signal.SIGTERM, _on_sigterm)
                 if threading.current_thread() is threading.main_thread() else None)
     try:
