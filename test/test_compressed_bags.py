@@ -397,19 +397,23 @@ def test_inner_errors_and_live_notes_name_the_bag_file(bags, tmp_path: Path) -> 
 
 
 def test_stale_temporary_folders_of_dead_processes_are_removed(tmp_path: Path) -> None:
+    """Those of this host's dead processes only (a temporary folder may be shared)."""
+    import socket
     import subprocess
     import sys
 
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True, check=True)
-    stale = tmp_path / f"beam-comfort-unzstd-{int(dead.stdout)}-abc"
-    alive = tmp_path / f"beam-comfort-unzstd-{os.getpid()}-def"
-    other = tmp_path / "beam-comfort-unzstd-notapid-x"
-    for folder in (stale, alive, other):
+    host = socket.gethostname()
+    stale = tmp_path / f"beam-comfort-unzstd-{int(dead.stdout)}@{host}-abc"
+    alive = tmp_path / f"beam-comfort-unzstd-{os.getpid()}@{host}-def"
+    other = tmp_path / f"beam-comfort-unzstd-notapid@{host}-x"
+    elsewhere = tmp_path / f"beam-comfort-unzstd-{int(dead.stdout)}@not-{host}-ghi"
+    for folder in (stale, alive, other, elsewhere):
         folder.mkdir()
         (folder / "x.mcap").write_bytes(b"x")
     assert compression_module.remove_stale_folders(tmp_path) == [stale]
-    assert not stale.exists() and alive.exists() and other.exists()
+    assert not stale.exists() and alive.exists() and other.exists() and elsewhere.exists()
 
 
 def test_skippable_first_empty_and_padded_files(bags, tmp_path: Path) -> None:
@@ -504,7 +508,7 @@ def test_sigterm_during_decompression_removes_the_temporary_folder(bags, tmp_pat
                              str(slow), "--out", str(tmp_path / "o"), "--no-plots"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        pattern = f"beam-comfort-unzstd-{proc.pid}-*"
+        pattern = f"beam-comfort-unzstd-{proc.pid}@*"
         for _ in range(3000):
             if list(tmp_path.glob(pattern)) or proc.poll() is not None:
                 break

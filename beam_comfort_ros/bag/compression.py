@@ -311,8 +311,15 @@ def _salvage(src: Path, dst: Path, limit: int) -> tuple[int, str | None]:
 
 #: compressed bytes fed at a time by :func:`_salvage`
 _SALVAGE_BYTES = 256
-#: a temporary folder's name: this prefix, the process id, a random part
+#: a temporary folder's name: this prefix, ``<pid>@<host>-`` and a random part
 _FOLDER_PREFIX = "beam-comfort-unzstd-"
+
+
+def _owner_tag() -> str:
+    """``<pid>@<host>`` of this process, for its temporary folders' names."""
+    import socket
+
+    return f"{os.getpid()}@{socket.gethostname()}"
 
 
 def _remove(folder: str, owner: int) -> None:
@@ -321,18 +328,20 @@ def _remove(folder: str, owner: int) -> None:
 
 
 def remove_stale_folders(root: str | Path | None = None) -> list[Path]:
-    """Remove the temporary folders of processes that no longer run (a replay killed with
-    SIGKILL, a Dask worker ended by its nanny); returns those removed. ``root``: the
+    """Remove the temporary folders of processes of this host that no longer run (a replay
+    killed with SIGKILL, a Dask worker ended by its nanny); returns those removed. Folders
+    of other hosts (a temporary folder shared over the network) are left. ``root``: the
     temporary folder (default :func:`tempfile.gettempdir`)."""
     removed: list[Path] = []
     base = Path(root if root is not None else tempfile.gettempdir())
+    host = _owner_tag().split("@", 1)[1]
     try:
-        candidates = list(base.glob(f"{_FOLDER_PREFIX}*-*"))
+        candidates = list(base.glob(f"{_FOLDER_PREFIX}*@*-*"))
     except OSError:
         return removed
     for folder in candidates:
-        pid_text = folder.name[len(_FOLDER_PREFIX):].split("-", 1)[0]
-        if not pid_text.isdigit() or not folder.is_dir():
+        pid_text, _, rest = folder.name[len(_FOLDER_PREFIX):].partition("@")
+        if rest.rsplit("-", 1)[0] != host or not pid_text.isdigit() or not folder.is_dir():
             continue
         try:
             os.kill(int(pid_text), 0)
@@ -523,7 +532,7 @@ def open_compressed(path: Path, resolved: ResolvedBag,
     if compression.mode == "message":
         return CompressedBag(open_plain(path, resolved), compression, resolved.files)
     remove_stale_folders()
-    folder = tempfile.mkdtemp(prefix=f"{_FOLDER_PREFIX}{os.getpid()}-")
+    folder = tempfile.mkdtemp(prefix=f"{_FOLDER_PREFIX}{_owner_tag()}-")
     copies: dict[str, str] = {}
     problems = list(resolved.problems)
     try:
