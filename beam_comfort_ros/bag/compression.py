@@ -7,24 +7,28 @@ rosbag2 names a bag's compression in ``metadata.yaml`` (``compression_format``,
 ``FILE``
     every storage file is compressed whole once it is closed (``<name>_0.db3.zstd``,
     ``<name>_0.mcap.zstd``). A file is decompressed into a temporary folder of its own
-    (removed when the reader is collected or the process ends), then read like any other.
-    A listed file that is not compressed (the last file of a recording that was stopped
-    before it could compress it) is read as it is.
+    (``beam-comfort-unzstd-<pid>@<host>-*``; removed when the reader is collected or the
+    process ends; one a dead process left is removed by :func:`remove_stale_folders`), then
+    read like any other. A listed file that is not compressed (the last file of a recording
+    that was stopped before it could compress it) is read where it is.
 ``MESSAGE``
     each message's serialized data is a zstd frame of its own; the storage files are plain.
-    The payloads are decompressed as they are read.
+    The payloads are decompressed as they are read, in batches of at most
+    :data:`BATCH_BYTES`.
 
 A single file ending in ``.zstd`` (``x.mcap.zstd``, ``x.db3.zstd``) is read as a ``FILE`` bag
-of one file.
+of one file. Problems met on a temporary copy name the bag's file (``x_0.mcap.zstd
+(decompressed)``).
 
 Bounds, for bags nobody here wrote (a zstd "bomb" costs a few bytes per gigabyte): a file
-is not decompressed past :data:`MAX_RATIO` times its compressed size (but at least
-:data:`~.reader.MAX_CHUNK_BYTES`), nor past the free space of the temporary folder; the
-part decompressed before such a limit, or before a damaged or truncated stream ends, is
-still read, and a problem says where it stopped. A message is not decompressed past
-:data:`~.storage.MAX_MESSAGE_BYTES` nor past :data:`MAX_RATIO` times its compressed size
-(but at least :data:`MESSAGE_FLOOR_BYTES`); such a message, or one whose frame is damaged,
-is dropped and counted per topic in the reader's problems.
+is not decompressed past :data:`MAX_RATIO` times its compressed size (skippable frames not
+counted; but at least :data:`~.reader.MAX_CHUNK_BYTES`), nor past the free space of the
+temporary folder; the part decompressed before such a limit, a damaged frame or the end of
+a cut file is still read (all of it: see :func:`decompress_file`), and a problem says where
+it stopped. A message is not decompressed past :data:`~.storage.MAX_MESSAGE_BYTES` nor past
+:data:`MAX_RATIO` times its compressed size (but at least :data:`MESSAGE_FLOOR_BYTES`); such
+a message, or one whose frame is damaged, is dropped and counted per topic in the reader's
+problems.
 
 References
 ----------
