@@ -42,7 +42,8 @@ import os
 import shutil
 import tempfile
 import weakref
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
+from contextlib import closing
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, BinaryIO, SupportsIndex
@@ -53,9 +54,11 @@ from ..core.errors import BagError
 from .storage import (
     MAX_MESSAGE_BYTES,
     ZSTD_MAGIC,
+    ZSTD_SKIPPABLE,
     ResolvedBag,
     StorageReader,
     file_storage,
+    is_zstd_head,
     plain_name,
 )
 
@@ -106,7 +109,6 @@ def compression_of(info: dict[str, Any], where: Path) -> Compression | None:
     return Compression(mode, fmt)
 
 
-_SKIPPABLE = range(0x184D2A50, 0x184D2A60)
 _FCS_BYTES = (0, 2, 4, 8)
 _DICT_BYTES = (0, 1, 2, 4)
 
@@ -121,13 +123,6 @@ class FrameWalk:
     skippable_bytes: int
     #: where the file stops being whole frames, in words (None: it is whole frames)
     damage: str | None
-
-
-def is_zstd_head(head: bytes) -> bool:
-    """Whether a file starting with ``head`` (4 bytes or more) starts with a zstd frame or a
-    skippable frame."""
-    return head[:4] == ZSTD_MAGIC or (
-        len(head) >= 4 and int.from_bytes(head[:4], "little") in _SKIPPABLE)
 
 
 def walk_frames(fh: BinaryIO, size: int) -> FrameWalk:
@@ -148,7 +143,7 @@ def walk_frames(fh: BinaryIO, size: int) -> FrameWalk:
         if len(head) < 4:
             break
         magic = int.from_bytes(head[:4], "little")
-        if magic in _SKIPPABLE:
+        if magic in ZSTD_SKIPPABLE:
             if len(head) < 8:
                 break
             length = 8 + int.from_bytes(head[4:8], "little")
@@ -260,26 +255,40 @@ def decompress_file(src: Path, dst: Path, *, free_bytes: int | None = None) -> D
     return Decompressed(dst, problem)
 
 
-def _stream(src: Path, dst: Path, limit: int) -> tuple[int, str | None]:
-    """Decompress ``src`` into ``dst`` in blocks: (bytes written, None / ``"limit"`` / the
-    zstd error). On an error, the block being decompressed is lost (see :func:`_salvage`)."""
+def _write_up_to(pieces: Generator[bytes, None, None], dst: Path, limit: int
+                 ) -> tuple[int, str | None]:
+    """Write the decompressed ``pieces`` to ``dst``, at most ``limit`` bytes: (bytes written,
+    None / ``"limit"`` / the zstd error that ended the pieces). ``pieces`` is closed (and
+    its file with it) on the way out."""
     import zstandard
 
     written = 0
-    with open(src, "rb") as fh, open(dst, "wb") as out, \
-            zstandard.ZstdDecompressor().stream_reader(fh, read_across_frames=True) as stream:
+    with closing(pieces), open(dst, "wb") as out:
         try:
-            while True:
-                block = stream.read(min(_BLOCK_BYTES, limit + 1 - written))
-                if not block:
-                    return written, None
-                if written + len(block) > limit:
-                    out.write(block[:limit - written])
+            for data in pieces:
+                if written + len(data) > limit:
+                    out.write(data[:limit - written])
                     return limit, "limit"
-                out.write(block)
-                written += len(block)
+                out.write(data)
+                written += len(data)
         except zstandard.ZstdError as exc:
             return written, str(exc)
+    return written, None
+
+
+def _stream(src: Path, dst: Path, limit: int) -> tuple[int, str | None]:
+    """Decompress ``src`` into ``dst`` in blocks of :data:`_BLOCK_BYTES` (as
+    :func:`_write_up_to`). On an error, the block being decompressed is lost (see
+    :func:`_salvage`)."""
+    import zstandard
+
+    def blocks() -> Generator[bytes, None, None]:
+        with open(src, "rb") as fh, zstandard.ZstdDecompressor().stream_reader(
+                fh, read_across_frames=True) as stream:
+            while block := stream.read(_BLOCK_BYTES):
+                yield block
+
+    return _write_up_to(blocks(), dst, limit)
 
 
 def _salvage(src: Path, dst: Path, limit: int) -> tuple[int, str | None]:
@@ -288,29 +297,19 @@ def _salvage(src: Path, dst: Path, limit: int) -> tuple[int, str | None]:
     feed, whatever the input)."""
     import zstandard
 
-    dctx = zstandard.ZstdDecompressor()
-    obj = dctx.decompressobj()
-    written = 0
-    pending = b""
-    with open(src, "rb") as fh, open(dst, "wb") as out:
-        while True:
-            if not pending:
-                pending = fh.read(_SALVAGE_BYTES)
-                if not pending:
-                    return written, None
-            piece, pending = pending, b""
-            try:
-                data = obj.decompress(piece)
-            except zstandard.ZstdError as exc:
-                return written, str(exc)
-            if written + len(data) > limit:
-                out.write(data[:limit - written])
-                return limit, "limit"
-            out.write(data)
-            written += len(data)
-            if obj.eof:  # the next frame, from the bytes after this one
-                pending = obj.unused_data
-                obj = dctx.decompressobj()
+    def pieces() -> Generator[bytes, None, None]:
+        dctx = zstandard.ZstdDecompressor()
+        obj = dctx.decompressobj()
+        pending = b""
+        with open(src, "rb") as fh:
+            while pending or (pending := fh.read(_SALVAGE_BYTES)):
+                piece, pending = pending, b""
+                yield obj.decompress(piece)
+                if obj.eof:  # the next frame, from the bytes after this one
+                    pending = obj.unused_data
+                    obj = dctx.decompressobj()
+
+    return _write_up_to(pieces(), dst, limit)
 
 
 #: compressed bytes fed at a time by :func:`_salvage`

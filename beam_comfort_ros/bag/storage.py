@@ -35,6 +35,8 @@ STORAGE_SUFFIXES = {"mcap": ".mcap", "sqlite3": ".db3"}
 MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 #: the first bytes of a zstd frame (a file that rosbag2 compressed in ``FILE`` mode)
 ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
+#: the magic numbers of zstd's skippable frames (RFC 8878, 3.1.2), little-endian
+ZSTD_SKIPPABLE = range(0x184D2A50, 0x184D2A60)
 #: the suffix rosbag2 gives such a file
 ZSTD_SUFFIX = ".zstd"
 
@@ -191,8 +193,15 @@ def file_storage(path: Path) -> str:
     return "sqlite3" if _head(path) == SQLITE_MAGIC else "mcap"
 
 
+def is_zstd_head(head: bytes) -> bool:
+    """Whether a file starting with ``head`` (4 bytes or more) starts with a zstd frame or a
+    skippable frame."""
+    return head[:4] == ZSTD_MAGIC or (
+        len(head) >= 4 and int.from_bytes(head[:4], "little") in ZSTD_SKIPPABLE)
+
+
 def _is_zstd_file(path: Path) -> bool:
-    return path.name.endswith(ZSTD_SUFFIX) or _head(path).startswith(ZSTD_MAGIC)
+    return path.name.endswith(ZSTD_SUFFIX) or is_zstd_head(_head(path))
 
 
 def resolve_bag(path: str | Path) -> ResolvedBag:
