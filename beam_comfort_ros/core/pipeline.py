@@ -64,7 +64,7 @@ Settings changes (:meth:`ComfortPipeline.apply_settings`)
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Protocol
 
@@ -930,19 +930,28 @@ class ComfortPipeline:
         has each segment at its own speed; a segment without a pair whose phase follows its
         delay (:data:`PAIR_MIN_PHASE_CONSISTENCY`: a standstill, a speed below the method's
         2 l / T, noise) has none, and is not used."""
-        known = self._pair_speeds
-        pairs: dict[tuple[WelchSegment, WelchSegment], float] = {}
+        pairs = self._pair_delay_speeds(
+            pair_segments([k.segment for k in win if k.channel == "front"],
+                          [k.segment for k in win if k.channel == "rear"]),
+            self._pair_speeds, band)
         out: dict[WelchSegment, float] = {}
-        for pair in pair_segments([k.segment for k in win if k.channel == "front"],
-                                  [k.segment for k in win if k.channel == "rear"]):
-            v = known.get(pair)
-            if v is None:
-                v = self._pair_delay_speed(pair, band)
-            pairs[pair] = v
+        for pair, v in pairs.items():
             if math.isfinite(v):
                 out[pair[0]] = out[pair[1]] = v
         self._pair_speeds = pairs
         self._segment_delay_speeds = out
+        return out
+
+    def _pair_delay_speeds(self, pairs: Iterable[tuple[WelchSegment, WelchSegment]],
+                           known: Mapping[tuple[WelchSegment, WelchSegment], float],
+                           band: tuple[float, float]
+                           ) -> dict[tuple[WelchSegment, WelchSegment], float]:
+        """:meth:`_pair_delay_speed` of each pair, those in ``known`` (the last boundary's)
+        taken from there."""
+        out = {}
+        for pair in pairs:
+            v = known.get(pair)
+            out[pair] = self._pair_delay_speed(pair, band) if v is None else v
         return out
 
     def _pair_delay_speed(self, pair: tuple[WelchSegment, WelchSegment],
@@ -965,12 +974,7 @@ class ComfortPipeline:
         front = sorted(used, key=lambda seg: seg.end_s)[-n:]
         rear = sorted((seg for c, seg, _ in items if c == "rear"),
                       key=lambda seg: seg.end_s)[-(n + 2):]
-        known, pairs = self._check_speeds, {}
-        for pair in pair_segments(front, rear):
-            v = known.get(pair)
-            if v is None:
-                v = self._pair_delay_speed(pair, band)
-            pairs[pair] = v
+        pairs = self._pair_delay_speeds(pair_segments(front, rear), self._check_speeds, band)
         self._check_speeds = pairs
         newest = sorted(pairs, key=lambda p: p[0].end_s)
         return speed_check_note([used[f] for f, _ in newest], [pairs[p] for p in newest],
