@@ -438,8 +438,15 @@ def run_inputs(bag: str | Path, settings: Any,
                topics: Mapping[str, str] | None = None) -> dict[str, Any]:
     """What a run depends on: its bag's files (:func:`bag_files`), its flat settings and its
     input topics (:func:`topic_inputs`; replay's defaults when None)."""
-    return {"bag_files": bag_files(bag), "settings": plain(settings.to_flat()),
-            "topics": dict(topic_inputs() if topics is None else topics)}
+    return inputs_record(bag_files(bag), plain(settings.to_flat()),
+                         topic_inputs() if topics is None else topics)
+
+
+def inputs_record(files: list[list[Any]], flat_settings: dict[str, Any],
+                  topics: Mapping[str, str]) -> dict[str, Any]:
+    """A run's inputs as ``run.json`` records them (:func:`run_inputs`): its bag's files,
+    its flat settings (already JSON-plain) and its input topics."""
+    return {"bag_files": files, "settings": flat_settings, "topics": dict(topics)}
 
 
 def empty_run_dir(out: Path) -> None:
@@ -921,7 +928,7 @@ def _expected_inputs(bags: Sequence[Path], variant_list: Sequence[Variant],
             files = None
         for v in variant_list:
             out[str(bag), v.name] = None if files is None else \
-                {"bag_files": files, "settings": settings[v.name], "topics": dict(topics)}
+                inputs_record(files, settings[v.name], topics)
     return out
 
 
