@@ -661,3 +661,80 @@ def test_local_cluster_starts_beside_a_module_named_like_the_stdlib(tmp_path: Pa
     rows = read_table(out / "campaign.csv")
     assert [r["status"] for r in rows] == ["ok"]
     _check_equal_to_single_replays(rows, tmp_path)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_ends_the_campaign_cleanly_and_the_same_command_resumes(
+        tmp_path: Path, sig: signal.Signals) -> None:
+    """Ctrl-C in a terminal (SIGINT to the whole foreground process group, the local cluster's
+    workers included) or SIGTERM to the campaign: exit 130/143 with one line saying how many
+    runs finished and how to resume, no worker's traceback, no process of the group left; the
+    same command then runs only the rest, and the table has every run once."""
+    root = tmp_path / "bags"
+    root.mkdir()
+    for i in range(4):
+        write_bag(synthesize(seconds=20.0, rate_hz=200.0, seed=30 + i), root / f"r{i}.mcap",
+                  bare_mcap=True)
+    out = tmp_path / "campaign"
+    cmd = [str(Path(sys.executable).with_name("beam-comfort")), "campaign", str(root),
+           "--out", str(out), "--grid", GRID, *_set_args(), "--workers", "2", "--no-plots"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    lines: list[str] = []
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            if line.startswith("run 1/8 "):
+                if sig == signal.SIGINT:
+                    os.killpg(proc.pid, signal.SIGINT)  # what the terminal's Ctrl-C does
+                else:
+                    proc.send_signal(signal.SIGTERM)
+                break
+        _, rest = proc.communicate(timeout=120)
+        lines.extend(rest.splitlines(keepends=True))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    text = "".join(lines)
+    assert proc.returncode == (130 if sig == signal.SIGINT else 143), text
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+    how = "interrupted" if sig == signal.SIGINT else "ended by SIGTERM"
+    assert f"campaign: {how} after " in text and "the same command again runs the rest" \
+        in text, text
+    deadline = time.monotonic() + 20
+    while (left := [p for p in psutil.process_iter(["pid"]) if _in_group(p, proc.pid)]):
+        assert time.monotonic() < deadline, [p.cmdline() for p in left]
+        time.sleep(0.2)
+    assert not (out / "campaign.csv").exists()
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
+    assert again.returncode == 0, again.stderr
+    done = int(again.stderr.split(" already done")[0].rsplit(" ", 1)[1])
+    assert 1 <= done < 8, again.stderr
+    assert len([ln for ln in again.stderr.splitlines() if ln.startswith("run ")]) == 8 - done
+    rows = read_table(out / "campaign.csv")
+    assert len(rows) == 8 and len(rows_by_run(rows)) == 8
+    assert all(r["status"] == "ok" for r in rows), rows
+
+
+def _in_group(proc: psutil.Process, pgid: int) -> bool:
+    """Whether ``proc`` is a live process of the process group ``pgid``."""
+    try:
+        return os.getpgid(proc.pid) == pgid and proc.status() != psutil.STATUS_ZOMBIE
+    except (ProcessLookupError, psutil.Error):
+        return False
+
+
+def test_the_workers_sigint_rule_acts_in_the_fork_server_only() -> None:
+    """The module the fork server imports first makes a ``python -c`` process ignore SIGINT
+    (its workers inherit it); imported by any other process it leaves Ctrl-C alone."""
+    from beam_comfort_ros.cli.campaign import WORKER_PRELOAD
+    from beam_comfort_ros.cli.campaign_worker_init import ignore_sigint_in_fork_server
+
+    assert WORKER_PRELOAD[0] == "beam_comfort_ros.cli.campaign_worker_init"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert not ignore_sigint_in_fork_server(["/usr/bin/pytest", "-c"])
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    code = ("import signal, sys; import beam_comfort_ros.cli.campaign_worker_init; "
+            "sys.exit(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)")
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 1

@@ -547,8 +547,10 @@ def previous_run(spec: RunSpec, inputs: Mapping[str, Any] | None
 
 
 # -- the cluster ----------------------------------------------------------------------------
-#: modules the local cluster's worker processes have imported before their first run
-WORKER_PRELOAD = ("distributed", "numpy", "yaml", "zstandard", "mcap.reader", "mcap.writer",
+#: modules the local cluster's worker processes have imported before their first run (the first
+#: makes them ignore Ctrl-C, which the campaign process handles)
+WORKER_PRELOAD = ("beam_comfort_ros.cli.campaign_worker_init", "distributed", "numpy", "yaml",
+                  "zstandard", "mcap.reader", "mcap.writer",
                   "beam_comfort_ros.cli.replay", "beam_comfort_ros.core.pipeline",
                   "beam_comfort_ros.core.model", "beam_comfort_ros.bag.reader",
                   "beam_comfort_ros.bag.writer", "beam_comfort_ros.bag.cdr",
@@ -653,6 +655,7 @@ class RunProgress:
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.done = 0
         self.failed = 0
+        self._closed = False
         self._start = time.monotonic()
 
     def _eta(self) -> str:
@@ -680,9 +683,11 @@ class RunProgress:
         self.stream.flush()
 
     def close(self) -> None:
-        if self.tty:
+        """End the bar's line (once)."""
+        if self.tty and not self._closed:
             self.stream.write("\n")
             self.stream.flush()
+        self._closed = True
 
 
 # -- outputs --------------------------------------------------------------------------------
@@ -896,6 +901,16 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
                   f"{time.perf_counter() - t_cluster:.1f} s)", file=stream, flush=True)
             rows.update(_run_all(cluster.client, todo, params_path, list(assignments),
                                  progress))
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (main.Terminated)
+            progress.close()
+            from .main import Terminated
+
+            how = "ended by SIGTERM" if isinstance(exc, Terminated) else "interrupted"
+            print(f"campaign: {how} after {progress.done} of {len(todo)} runs; the finished "
+                  f"ones are kept under {out / 'runs'}: the same command again runs the rest "
+                  f"(tables and plot are written when every run is done)", file=stream,
+                  flush=True)
+            raise
         finally:
             progress.close()
             cluster.close()
