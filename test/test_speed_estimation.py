@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from beam_comfort_ros.core.errors import ParameterError
-from beam_comfort_ros.core.speed_estimation import estimate_delay
+from beam_comfort_ros.core.params import MAX_SPEED_MPS
+from beam_comfort_ros.core.speed_estimation import (
+    PAIR_MIN_PHASE_CONSISTENCY,
+    DelayEstimate,
+    chance_consistency,
+    estimate_delay,
+    trusted_speed,
+)
 from beam_comfort_ros.core.synth import synthesize
 from beam_comfort_ros.core.welch import StreamingWelch
 
@@ -102,3 +112,91 @@ def test_a_speed_topic_off_by_a_factor_is_noted_on_the_estimate(scale, noted):
     assert all(bool(o.estimate.speed_note) is noted for o in late)
     if noted:
         assert f"{1 / scale:.3g} x the speed used" in late[-1].estimate.speed_note
+
+
+def test_chance_consistency_closed_form_and_unrelated_pairs():
+    """``sqrt(ln(N / 0.01) / N)``; unrelated white channels pass it in about 1 % of pairs (at
+    most a few of 400), over the bins of 4 s, 1 s and 0.25 s segments."""
+    assert chance_consistency(117) == pytest.approx(math.sqrt(math.log(11700) / 117))
+    assert chance_consistency(117) < PAIR_MIN_PHASE_CONSISTENCY < chance_consistency(29)
+    assert chance_consistency(7) > 0.95 and chance_consistency(0) == math.inf
+    rng = np.random.default_rng(5)
+    for segment_s in (4.0, 1.0, 0.25):
+        t = 1.7e9 + np.arange(int(400 * segment_s * 200)) / 200.0
+        front = _segs(t, rng.normal(size=t.size), segment_s)[::2]  # not overlapping
+        rear = _segs(t, rng.normal(size=t.size), segment_s)[::2]
+        passed = sum(np.isfinite(trusted_speed(estimate_delay([f], [r], 13.0),
+                                               PAIR_MIN_PHASE_CONSISTENCY))
+                     for f, r in zip(front, rear, strict=True))
+        assert passed <= 0.03 * len(front), (segment_s, passed, len(front))
+
+
+def test_trusted_speed_rules():
+    good = DelayEstimate(0.156, 83.3, 0.9, 1e-4, 0.05, 1, 0.9, max_delay_s=2.0, bins=117)
+    assert trusted_speed(good, PAIR_MIN_PHASE_CONSISTENCY) == 83.3
+    assert trusted_speed(None) != trusted_speed(None)  # NaN
+    for bad in (replace(good, speed_mps=MAX_SPEED_MPS * 1.01),  # a few samples of delay
+                replace(good, speed_mps=math.inf, delay_s=0.0),
+                replace(good, delay_s=2.0),  # refined out of the lags searched
+                replace(good, phase_consistency=0.3),
+                replace(good, bins=7, phase_consistency=0.93)):  # any delay fits 7 bins
+        assert math.isnan(trusted_speed(bad, PAIR_MIN_PHASE_CONSISTENCY)), bad
+    # a window's estimate: no phase test
+    assert trusted_speed(replace(good, phase_consistency=0.1)) == 83.3
+
+
+def test_short_segments_give_no_delay_speed_rather_than_a_wrong_one():
+    """At 300 km/h with 13 m between the boxes the delay is 0.156 s: 0.25 s segments cannot
+    measure it (their lags reach 0.125 s) and their 7 bins fit any delay; replay with
+    speed.source = delay has no output and says why, instead of speeds of thousands of m/s.
+    With 2 s segments the speeds stay within 3 %."""
+    from beam_comfort_ros.core.params import Settings
+    from beam_comfort_ros.core.pipeline import ComfortPipeline
+
+    rec = synthesize(seconds=40.0, rate_hz=500.0, speed_mps=83.333, seed=11)
+    for segment_s, want in ((0.25, False), (2.0, True)):
+        settings = Settings().replace({"estimation.segment_s": segment_s,
+                                       "estimation.window_s": 20.0,
+                                       "speed.source": "delay"})
+        pipe = ComfortPipeline(settings)
+        pipe.push("front", rec.imu_stamps_s, rec.front_mps2)
+        pipe.push("rear", rec.imu_stamps_s, rec.rear_mps2)
+        outs = pipe.pop_outputs(end_of_input=True)
+        if want:
+            speeds = np.array([o.estimate.speed_mps for o in outs])
+            assert speeds.size > 10 and np.all(np.abs(speeds / 83.333 - 1) < 0.03), speeds
+        else:
+            assert not outs
+            assert "no delay that can be used" in str(pipe.status().reason)
+
+
+@pytest.mark.parametrize("source", ["delay", "topic"])
+def test_a_new_car_length_takes_every_pair_speed_from_the_next_output(source):
+    """``car.length_m`` 13 -> 10 m mid-run (a parameter set live): every delay speed after it
+    is 10 / delay, none is kept from before (delay source: the speed used is 64.1 m/s at once,
+    no transient; topic source: the speed check's ratio is that of 10 m at once)."""
+    from beam_comfort_ros.core.params import Settings
+    from beam_comfort_ros.core.pipeline import ComfortPipeline
+
+    rec = synthesize(seconds=60.0, rate_hz=200.0, speed_mps=83.333, seed=12)
+    settings = Settings().replace({"estimation.window_s": 20.0, "speed.source": source})
+    pipe = ComfortPipeline(settings)
+    t, n = rec.imu_stamps_s, rec.imu_stamps_s.size // 2
+    ts, vs = rec.speed_stamps_s, rec.speed_mps
+    ns = int(np.searchsorted(ts, t[n]))
+    pipe.push("front", t[:n], rec.front_mps2[:n])
+    pipe.push("rear", t[:n], rec.rear_mps2[:n])
+    pipe.push_speed(ts[:ns], vs[:ns])
+    before = pipe.pop_outputs()
+    pipe.apply_settings(settings.replace({"car.length_m": 10.0}))
+    pipe.push("front", t[n:], rec.front_mps2[n:])
+    pipe.push("rear", t[n:], rec.rear_mps2[n:])
+    pipe.push_speed(ts[ns:], vs[ns:])
+    after = pipe.pop_outputs(end_of_input=True)
+    assert before and len(after) > 10
+    if source == "delay":
+        speeds = np.array([o.estimate.speed_mps for o in after])
+        assert np.all(np.abs(speeds / (83.333 * 10 / 13) - 1) < 0.03), speeds
+    else:
+        notes = [o.estimate.speed_note for o in after]
+        assert all("is 0.769 x the speed used" in note for note in notes), notes

@@ -79,12 +79,14 @@ from .errors import DataError, ParameterError
 from .estimator import CHANNELS, KeptSegment, NoEstimate, TrackEstimate, TrackEstimator
 from .params import MAX_SPEED_MPS, EstimationParams, Settings, TrackParams
 from .speed_estimation import (
+    PAIR_MIN_PHASE_CONSISTENCY,
     SPEED_CHECK_PAIRS,
     DelayCache,
     DelayEstimate,
     estimate_delay,
     pair_segments,
     speed_check_note,
+    trusted_speed,
 )
 from .streams import Role, StreamSpec, car_body_index, car_body_name, merge_counts, stream, streams
 from .time_line import (
@@ -118,11 +120,6 @@ SPEED_STALE_S = 2.0
 #: a boundary t_k uses the speed samples stamped at or before t_k - this, s (>= the period of
 #: the speed source, so that a boundary never waits for the speed topic)
 SPEED_LOOKBACK_S = 0.25
-#: speed.source = delay: a front/rear pair's own delay speed is its segments' speed when the
-#: pair's cross-spectrum phase follows the delay's line (phase consistency at least this;
-#: unrelated channels reach about 0.26 at the best lag, a pair at 40 m/s and above 0.86, at
-#: 10 m/s 0.3-0.5); a segment without such a pair has no speed (not used)
-PAIR_MIN_PHASE_CONSISTENCY = 0.35
 #: speed.source = delay: the pairs the speed at the stamp is extrapolated from
 DELAY_TREND_PAIRS = 2
 
@@ -690,7 +687,7 @@ class ComfortPipeline:
             age = None
             last = None
         elif src == "delay":
-            value = self._delay.speed_mps if self._delay is not None else None
+            value = self._window_delay_speed()
             last = self._settled_stamp
             age = None if (ref is None or last is None) else ref - last
         else:
@@ -700,7 +697,7 @@ class ComfortPipeline:
             age = None if (ref is None or last is None) else ref - last
         d = self._delay
         speed = SpeedStatus(source=src, value_mps=value, age_s=age, last_stamp_s=last,
-                            delay_speed_mps=None if d is None else d.speed_mps,
+                            delay_speed_mps=self._window_delay_speed(),
                             delay_coherence=None if d is None else d.coherence,
                             drops=drops["speed"])
         win = 0 if self._settled_stamp is None else len(
@@ -738,6 +735,10 @@ class ComfortPipeline:
         elif self._car_body is not None:
             self._car_body.apply_settings(settings)
         self._estimator.configure(settings.estimation, settings.track, settings.car.length_m)
+        if (old.car.length_m != settings.car.length_m
+                or old.estimation.band_hz != settings.estimation.band_hz):
+            # each pair's delay speed is l / delay over the band: none is kept from before
+            self._pair_speeds, self._check_speeds, self._segment_delay_speeds = {}, {}, {}
         if old.publish_period_s != settings.publish_period_s and self._settled_stamp is not None:
             self._next_k = readiness.boundary_after(self._settled_stamp,
                                                     settings.publish_period_s)
@@ -900,9 +901,14 @@ class ComfortPipeline:
                     if seg.start_s < b and seg.end_s > a]
             if near:
                 return float(np.mean(near))
-            d = self._delay
-            return math.nan if d is None else float(d.speed_mps)
+            return trusted_speed(self._delay)
         return self._span_speed(a, b, self._settled_stamp)
+
+    def _window_delay_speed(self) -> float | None:
+        """The window's delay speed where it can be used (:func:`.trusted_speed`), else
+        None."""
+        v = trusted_speed(self._delay)
+        return v if math.isfinite(v) else None
 
     def _delay_speed_at(self, t_k: float, latest: float) -> float:
         """``speed.source = delay``: the speed at the stamp ``t_k``, the line through the
@@ -959,9 +965,7 @@ class ComfortPipeline:
         """The delay speed of one front/rear pair, m/s; NaN unless its phase follows the
         delay (:data:`PAIR_MIN_PHASE_CONSISTENCY`)."""
         one = estimate_delay([pair[0]], [pair[1]], self._settings.car.length_m, band)
-        if one is None or not math.isfinite(one.speed_mps):
-            return math.nan
-        return one.speed_mps if one.phase_consistency >= PAIR_MIN_PHASE_CONSISTENCY else math.nan
+        return trusted_speed(one, PAIR_MIN_PHASE_CONSISTENCY)
 
     def _speed_check(self, items: Sequence[tuple[str, WelchSegment, float]],
                      band: tuple[float, float]) -> str:
@@ -1033,7 +1037,7 @@ class ComfortPipeline:
                                      [k.segment for k in win if k.channel == "rear"],
                                      settings.car.length_m, band, cache=self._delay_cache)
         d = self._delay
-        d_speed = d.speed_mps if d is not None else math.nan
+        d_speed = trusted_speed(d)
         d_coh = d.coherence if d is not None else math.nan
         override: dict[WelchSegment, float] | None = None
         src = settings.speed.source
@@ -1050,7 +1054,7 @@ class ComfortPipeline:
                            f"before {t_k:.3f} s")
                 return
         elif src == "delay":
-            if d is None or not math.isfinite(d.speed_mps):
+            if d is None:
                 self._fail("no front/rear segment pairs for the delay speed")
                 return
             by_segment = self._delay_speeds(win, band)
@@ -1060,10 +1064,13 @@ class ComfortPipeline:
                 # as standing (rather than running on at the last speed through a stop)
                 self._along.add_speed([t_k], [0.0])
                 limit = 2.0 * settings.car.length_m / settings.estimation.segment_s
-                self._fail("delay speed: the most recent front/rear pair's phase does not "
-                           f"follow a delay (phase consistency < {PAIR_MIN_PHASE_CONSISTENCY:g}"
-                           f": a standstill, a speed below 2 l / T = {limit:.3g} m/s, or "
-                           "noise)")
+                self._fail("delay speed: the most recent front/rear pair has no delay that "
+                           "can be used (its phase does not follow a delay better than "
+                           "unrelated channels would by chance over the band's bins, phase "
+                           f"consistency < {PAIR_MIN_PHASE_CONSISTENCY:g} or more with short "
+                           "segments, or its delay speed is outside 2 l / T = "
+                           f"{limit:.3g} m/s to {MAX_SPEED_MPS:g} m/s): a standstill, a speed "
+                           "the segments cannot measure, or noise")
                 return
             override = by_segment
             v_delay = self._delay_speed_at(t_k, self._pair_speeds[newest])

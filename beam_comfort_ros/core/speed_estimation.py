@@ -16,6 +16,13 @@ The coherence averaged over the band is the confidence figure; ``delay_std_s`` i
 deviation of the slope from the per-bin phase variance ``(1 - gamma^2) / (2 n gamma^2)``
 (``n`` the number of segment pairs). Speeds below ``2 l / T`` cannot be measured (the delay
 would exceed half a segment).
+
+:func:`trusted_speed` is the one rule for when a delay speed may be used: the refined delay
+still inside the lags searched, the speed at most :data:`~.params.MAX_SPEED_MPS` (a delay of a
+few samples is what vibration common to both boxes, or a delay beyond the lags searched, gives:
+at ``T`` shorter than ``2 l / v`` the true delay is not among them), and, for one front/rear
+pair, a phase that follows the delay better than unrelated channels would by chance
+(:data:`PAIR_MIN_PHASE_CONSISTENCY`, :func:`chance_consistency`).
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ParameterError
+from .params import MAX_SPEED_MPS
 from .welch import WelchSegment, band_mask
 from .window_rows import RowStack
 
@@ -67,6 +75,64 @@ class DelayEstimate:
     speed_std_mps: float
     pairs: int
     phase_consistency: float = math.nan
+    #: the largest delay measured (half a segment: the lags searched), s
+    max_delay_s: float = math.inf
+    #: in-band frequency bins the delay is fitted on
+    bins: int = 0
+
+
+#: a front/rear pair's own delay speed is its segments' speed when the pair's cross-spectrum
+#: phase follows the delay's line (phase consistency at least this, and at least
+#: :func:`chance_consistency`; with 4 s segments unrelated channels reach about 0.26 at the
+#: best lag, a pair at 40 m/s and above 0.86, at 10 m/s 0.3-0.5)
+PAIR_MIN_PHASE_CONSISTENCY = 0.35
+#: the share of unrelated front/rear pairs that :func:`chance_consistency` lets through
+CHANCE_FALSE_ALARM = 0.01
+
+
+def chance_consistency(bins: int) -> float:
+    """The phase consistency that a pair of unrelated channels exceeds at the best of the lags
+    searched with probability :data:`CHANCE_FALSE_ALARM`, over ``bins`` in-band bins.
+
+    For random phases ``|mean exp(i phi)|`` over ``N`` bins is Rayleigh-distributed with
+    ``P(> c) = exp(-N c^2)``; the lags searched (half a segment each way) hold about ``N``
+    independent ones, so ``P(max > c) ~ N exp(-N c^2)`` and ``c = sqrt(ln(N / p) / N)``:
+    0.28 with 4 s segments over 1-30 Hz (117 bins), 0.52 with 1 s segments (29 bins), 0.97
+    with 0.25 s segments (7 bins), where any delay then fits the few bins' phases.
+    """
+    if bins < 1:
+        return math.inf
+    return math.sqrt(math.log(bins / CHANCE_FALSE_ALARM) / bins)
+
+
+def trusted_speed(d: DelayEstimate | None, min_phase_consistency: float = 0.0) -> float:
+    """The speed of the delay estimate ``d`` where it can be used, else NaN, m/s.
+
+    Parameters
+    ----------
+    d : DelayEstimate or None
+        A delay estimate (:func:`estimate_delay`).
+    min_phase_consistency : float
+        The least ``phase_consistency`` taken (:data:`PAIR_MIN_PHASE_CONSISTENCY` for one
+        front/rear pair; 0 for a window's estimate, whose pairs are averaged: no phase
+        test).
+
+    Returns
+    -------
+    float
+        ``d.speed_mps`` when it is finite and at most :data:`~.params.MAX_SPEED_MPS`, the
+        delay lies inside the lags searched (``|delay_s| < max_delay_s``, half a segment) and,
+        with ``min_phase_consistency > 0``, the phase consistency is at least that and at
+        least :func:`chance_consistency` of its bins; NaN otherwise.
+    """
+    if d is None or not (math.isfinite(d.speed_mps) and d.speed_mps <= MAX_SPEED_MPS):
+        return math.nan
+    if not abs(d.delay_s) < d.max_delay_s:
+        return math.nan
+    if min_phase_consistency > 0 and not d.phase_consistency >= max(
+            min_phase_consistency, chance_consistency(d.bins)):
+        return math.nan
+    return float(d.speed_mps)
 
 
 def pair_segments(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
@@ -289,12 +355,14 @@ def estimate_delay(front: Sequence[WelchSegment], rear: Sequence[WelchSegment],
     size = np.abs(turned)
     consistency = float(np.abs(np.mean(np.divide(turned, size, out=np.zeros_like(turned),
                                                  where=size > 0))))
+    half = 0.5 * nperseg / fs
     if tau == 0:
-        return DelayEstimate(tau, math.inf, float(np.mean(cb)), std, math.inf, n, consistency)
+        return DelayEstimate(tau, math.inf, float(np.mean(cb)), std, math.inf, n, consistency,
+                             half, bt.bins)
     speed = car_length_m / abs(tau)
     return DelayEstimate(delay_s=tau, speed_mps=speed, coherence=float(coh_band.mean()),
                          delay_std_s=std, speed_std_mps=speed * std / abs(tau), pairs=n,
-                         phase_consistency=consistency)
+                         phase_consistency=consistency, max_delay_s=half, bins=bt.bins)
 
 
 #: the speed used (the speed topic's, or ``speed.fixed_mps``) and the front/rear delay speed
