@@ -265,6 +265,10 @@ def test_writer_refuses_to_clobber(tmp_path: Path) -> None:
     (tmp_path / "other" / "notes.txt").write_text("x")
     with pytest.raises(BagError, match="not a bag directory"):
         BagWriter(tmp_path / "other", overwrite=True)
+    # an empty directory is taken as a new one, without overwrite
+    (tmp_path / "empty").mkdir()
+    _write_example(tmp_path / "empty", n=5)
+    assert BagReader(tmp_path / "empty").topics[FRONT].message_count == 5
     with BagWriter(tmp_path / "t.mcap", bare_mcap=True) as bag:
         bag.add_topic(FRONT, "sensor_msgs/msg/Imu")
         with pytest.raises(BagError, match="not declared"):

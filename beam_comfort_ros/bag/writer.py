@@ -40,6 +40,14 @@ def _library() -> str:
         return "beam_comfort_ros; mcap-python"
 
 
+def _is_empty_dir(path: Path) -> bool:
+    """Whether ``path`` is a directory with nothing in it (the writer takes one as new)."""
+    try:
+        return path.is_dir() and not any(path.iterdir())
+    except OSError:
+        return False
+
+
 class _UnbufferedStream:
     """File wrapper that hands every write to the OS at once (for crash tolerance)."""
 
@@ -101,7 +109,8 @@ class BagWriter:
     Parameters
     ----------
     path : str or Path
-        The bag directory to create (``bare_mcap=False``) or the ``.mcap`` file.
+        The bag directory to create, or an empty one (``bare_mcap=False``), or the ``.mcap``
+        file.
     bare_mcap : bool
         Write a single MCAP file instead of a bag directory.
     compression : {"zstd", "lz4", "none"}
@@ -138,7 +147,7 @@ class BagWriter:
         else:
             name = self.path.name or "bag"
             self.mcap_path = self.path / f"{name}_0.mcap"
-            if self.path.exists():
+            if self.path.exists() and not _is_empty_dir(self.path):
                 if not overwrite:
                     raise BagError(f"{self.path}: already exists (choose another name)")
                 if not self.path.is_dir():
