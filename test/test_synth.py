@@ -139,9 +139,11 @@ def test_cli_speed_profile_and_existing_output(tmp_path, capsys):
     _, msgs = _read(out)
     speed, _ = msgs["/speed"]
     np.testing.assert_allclose(speed.linear_mps[:, 0], 40 + 10 * np.arange(40) / 10.0)
-    # writing over an existing bag is refused with a one-line error, not a traceback
-    assert main(["synth", str(out), "--seconds", "1"]) == 1
-    assert "error" in capsys.readouterr().err
+    # writing over an existing bag is refused with a one-line usage error, not a traceback
+    capsys.readouterr()
+    assert main(["synth", str(out), "--seconds", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "error" in err and "--overwrite" in err, err
 
 
 @pytest.mark.parametrize(("options", "words"), [
@@ -189,3 +191,146 @@ def test_cli_start_stamp_at_the_edges_of_the_range(tmp_path):
         _, msgs = _read(out)
         front, _ = msgs["/journal_box/front/imu"]
         assert front.stamps_ns[0] == int(stamp) * 10**9
+
+
+@pytest.mark.parametrize(("options", "words"), [
+    # the /fix options without --fix, each given with its default value too
+    (["--fix-rate-hz", "1"], "--fix-rate-hz=1.0: sets the /fix topic, which only --fix writes"),
+    (["--fix-rate-hz", "5"], "--fix-rate-hz=5.0: sets the /fix topic"),
+    (["--fix-origin", "52,10"], "--fix-origin='52,10': sets the /fix topic"),
+    (["--fix-origin", "48.1,11.5"], "--fix-origin='48.1,11.5': sets the /fix topic"),
+    (["--fix-bearing-deg", "60"], "--fix-bearing-deg=60.0: sets the /fix topic"),
+    # --a-v with a spectrum that has its own level, also at the ORE-mid default
+    (["--a-v", "6e-7", "--spectrum", "ore-high"],
+     "--a-v=6e-07: sets the level of --spectrum ore only; --spectrum ore-high has its own"),
+    (["--a-v", "1e-6", "--spectrum", "ore-mid"], "--spectrum ore-mid has its own"),
+    (["--a-v", "1e-6", "--spectrum", "fra-5"], "--spectrum fra-5 has its own"),
+    (["--a-v", "1e-6", "--spectrum", "china-hsr"], "--spectrum china-hsr has its own"),
+    # a dropout that removes no sample: after the end, at the end, before the start
+    (["--dropout", "100:5", "--seconds", "90"],
+     "--dropout='100:5': lies outside the 90 s recording"),
+    (["--seconds", "4", "--dropout", "1:0.5", "--dropout", "4:1"],
+     "--dropout='4:1': lies outside the 4 s recording"),
+    (["--dropout=-10:5"], "--dropout='-10:5': lies outside"),
+])
+def test_cli_refuses_options_it_would_ignore(tmp_path, capsys, options, words):
+    out = tmp_path / "run"
+    assert main(["synth", str(out), *options]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("beam-comfort synth: error: "), err
+    assert words in err, err
+    assert not out.exists()
+
+
+def test_cli_refuses_a_v_with_a_power_law_spectrum(tmp_path, capsys):
+    csv = tmp_path / "pl.csv"
+    csv.write_text("omega_rad_m,exponent,psd_m2_rad_m\n0.05,2.0,2e-4\n0.25,3.3\n")
+    out = tmp_path / "run"
+    assert main(["synth", str(out), "--seconds", "2", "--rate-hz", "100", "--a-v", "6e-7",
+                 "--spectrum", "power-law", str(csv)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert f"--a-v=6e-07: sets the level of --spectrum ore only; --spectrum power-law {csv} " \
+        "has its own" in err, err
+    assert not out.exists()
+
+
+def test_cli_takes_the_options_where_they_are_used(tmp_path, capsys):
+    """The options refused elsewhere work where the recording uses them, at their default
+    values too."""
+    from beam_comfort_ros.bag.navsat import decode_navsatfix
+    from beam_comfort_ros.bag.reader import BagReader
+
+    base = ["--seconds", "4", "--rate-hz", "100"]
+    out = tmp_path / "fix"
+    assert main(["synth", str(out), *base, "--fix", "--fix-rate-hz", "1", "--fix-origin",
+                 "52,10", "--fix-bearing-deg", "60"]) == 0
+    fixes = [decode_navsatfix(m.data) for m in BagReader(out).messages(["/fix"])]
+    assert len(fixes) == 4 and fixes[0].latitude_deg == pytest.approx(52.0)
+    assert main(["synth", str(tmp_path / "fix2"), *base, "--fix", "--fix-rate-hz", "2"]) == 0
+    assert BagReader(tmp_path / "fix2").topics["/fix"].message_count == 8
+    # --a-v with the default spectrum, given or not
+    assert main(["synth", str(tmp_path / "ore"), *base, "--a-v", "1e-6"]) == 0
+    assert main(["synth", str(tmp_path / "ore2"), *base, "--a-v", "1e-6", "--spectrum",
+                 "ore"]) == 0
+    assert "A_v = 1e-06 m rad" in capsys.readouterr().err
+    assert main(["synth", str(tmp_path / "named"), *base, "--spectrum", "ore-high"]) == 0
+    # a dropout partly beyond the end removes the samples up to the end
+    assert main(["synth", str(tmp_path / "drop"), *base, "--dropout", "3.5:5"]) == 0
+    _, msgs = _read(tmp_path / "drop")
+    assert len(msgs["/journal_box/front/imu"][1]) == 350
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_cli_help_still_shows_the_defaults(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["synth", "--help"])
+    assert exc.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    for words in ("fix rate, Hz (default 1); needs --fix", "(default 52,10); needs --fix",
+                  "(default 60); needs --fix", "(default 6e-7, ORE mid)"):
+        assert words in text, words
+
+
+def test_cli_existing_out_is_a_usage_error_that_says_how_to_proceed(tmp_path, capsys):
+    base = ["--seconds", "2", "--rate-hz", "100"]
+    # an empty directory is taken, as a new one
+    out = tmp_path / "empty"
+    out.mkdir()
+    assert main(["synth", str(out), *base]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["empty_0.mcap", "metadata.yaml"]
+    capsys.readouterr()
+    # a bag in it: --overwrite replaces it
+    assert main(["synth", str(out), *base]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert f"OUT='{out}': holds a bag (empty_0.mcap, metadata.yaml); choose another path " \
+        "or pass --overwrite to replace it" in err, err
+    assert main(["synth", str(out), *base, "--seed", "3", "--overwrite"]) == 0
+    assert "seed 3" in capsys.readouterr().err
+    # other files: not a bag, --overwrite does not help
+    (out / "notes.txt").write_text("x")
+    for extra in ([], ["--overwrite"]):
+        assert main(["synth", str(out), *base, *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert f"OUT='{out}': directory is in use and holds files that are not a bag's " \
+            "(notes.txt)" in err and "remove them" in err, err
+    assert (out / "notes.txt").exists() and (out / "metadata.yaml").exists()
+    # a file where the bag directory should be
+    assert main(["synth", str(out / "notes.txt"), *base]) == 2
+    assert "is a file, not a bag directory" in capsys.readouterr().err
+    # --bare-mcap: an existing file only with --overwrite, never a directory
+    mcap = tmp_path / "run.mcap"
+    assert main(["synth", str(mcap), *base, "--bare-mcap"]) == 0
+    capsys.readouterr()
+    assert main(["synth", str(mcap), *base, "--bare-mcap"]) == 2
+    assert f"OUT='{mcap}': already exists; choose another path or pass --overwrite" \
+        in capsys.readouterr().err
+    assert main(["synth", str(mcap), *base, "--bare-mcap", "--overwrite"]) == 0
+    assert main(["synth", str(out), *base, "--bare-mcap", "--overwrite"]) == 2
+    assert "is a directory; --bare-mcap writes one .mcap file" in capsys.readouterr().err
+
+
+def test_cli_warns_of_speeds_the_estimator_drops(tmp_path, capsys):
+    from beam_comfort_ros.core.params import MAX_SPEED_MPS
+
+    assert MAX_SPEED_MPS == 200.0
+    base = ["--seconds", "2", "--rate-hz", "200"]
+    assert main(["synth", str(tmp_path / "fast"), *base, "--speed-mps", "250"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and err[1].startswith("beam-comfort synth: wrote "), err
+    assert err[0].startswith("beam-comfort synth: warning: --speed-mps 250 m/s is above "
+                             "200 m/s (720 km/h), the highest speed the estimator takes"), err
+    assert (tmp_path / "fast" / "metadata.yaml").exists()  # written all the same
+    csv = tmp_path / "ramp.csv"
+    csv.write_text("time_s,speed_mps\n0,150\n2,250\n")
+    assert main(["synth", str(tmp_path / "ramp"), *base, "--speed-profile", str(csv)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2, err
+    assert err[0].startswith(f"beam-comfort synth: warning: --speed-profile {csv}: /speed "
+                             f"reaches 245 m/s at 1.9 s, above 200 m/s"), err
+    assert "(high_speed; 9 of 20 speed samples)" in err[0], err
+    # at the limit, below it, and by default: no warning
+    csv.write_text("time_s,speed_mps\n0,150\n2,200\n")
+    for i, speed in enumerate((["--speed-mps", "200"], ["--speed-profile", str(csv)], [])):
+        assert main(["synth", str(tmp_path / f"ok{i}"), *base, *speed]) == 0
+        assert "warning" not in capsys.readouterr().err

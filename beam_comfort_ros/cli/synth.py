@@ -52,6 +52,10 @@ MAX_SAMPLES = 5_000_000
 #: defaults of the options whose product bounds the size of the recording
 DEFAULT_SECONDS = 90.0
 DEFAULT_RATE_HZ = 500.0
+#: defaults of the ``/fix`` options (taken only with ``--fix``)
+DEFAULT_FIX_RATE_HZ = 1.0
+DEFAULT_FIX_ORIGIN_DEG = (52.0, 10.0)
+DEFAULT_FIX_BEARING_DEG = 60.0
 
 
 def body_topic(index: int) -> str:
@@ -67,10 +71,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Synthesise front/rear journal-box accelerations over a random ORE B176 "
         "track realisation (rear = front delayed by l/v) and the train speed, and write "
         "them as a rosbag2 (MCAP) bag.")
-    p.add_argument("out", metavar="OUT", help="bag directory to create (or .mcap file with "
-                   "--bare-mcap)")
+    p.add_argument("out", metavar="OUT", help="bag directory to create, new or empty (or "
+                   ".mcap file with --bare-mcap); an existing bag only with --overwrite")
     p.add_argument("--a-v", type=float, default=None, metavar="X",
-                   help="ORE track level A_v, m rad (default 6e-7, ORE mid)")
+                   help="ORE track level A_v, m rad, of --spectrum ore (default 6e-7, ORE "
+                   "mid); refused with another --spectrum")
     speed = p.add_mutually_exclusive_group()
     speed.add_argument("--speed-mps", type=float, default=None, metavar="V",
                        help="constant speed, m/s (default 83.333 = 300 km/h)")
@@ -92,7 +97,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="amplitude of the periodic irregularity, m (default 0)")
     p.add_argument("--dropout", type=_dropout, action="append", default=[],
                    metavar="START:DURATION", help="remove the IMU samples of this time span "
-                   "(s from the start); repeatable")
+                   "(s from the start; it must overlap the --seconds of the recording); "
+                   "repeatable")
     p.add_argument("--start-stamp", type=float, default=None, metavar="S",
                    help="stamp of the first sample, s since the epoch (default 1.7e9)")
     add_track_options(p)
@@ -106,7 +112,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "structure.*); repeatable; needs --body-positions")
     p.add_argument("--bare-mcap", action="store_true",
                    help="write a single .mcap file instead of a bag directory")
-    p.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace OUT if it holds a bag (a directory of metadata.yaml and .mcap "
+                   "files, or the .mcap file with --bare-mcap)")
     p.set_defaults(func=run)
 
 
@@ -136,12 +144,15 @@ def add_track_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fix", action="store_true",
                    help="also write /fix (sensor_msgs/NavSatFix) along a made-up "
                    "great circle (latitude/longitude integrate the speed)")
-    p.add_argument("--fix-rate-hz", type=float, default=1.0, metavar="F",
-                   help="fix rate, Hz (default 1)")
-    p.add_argument("--fix-origin", type=_lat_lon, default=(52.0, 10.0), metavar="LAT,LON",
-                   help="first fix, degrees (default 52,10)")
-    p.add_argument("--fix-bearing-deg", type=float, default=60.0, metavar="DEG",
-                   help="direction of the line, degrees clockwise from north (default 60)")
+    # default None: an option given without --fix is refused, even at its default value
+    p.add_argument("--fix-rate-hz", type=float, default=None, metavar="F",
+                   help=f"fix rate, Hz (default {DEFAULT_FIX_RATE_HZ:g}); needs --fix")
+    p.add_argument("--fix-origin", type=_lat_lon, default=None, metavar="LAT,LON",
+                   help="first fix, degrees (default "
+                   f"{DEFAULT_FIX_ORIGIN_DEG[0]:g},{DEFAULT_FIX_ORIGIN_DEG[1]:g}); needs --fix")
+    p.add_argument("--fix-bearing-deg", type=float, default=None, metavar="DEG",
+                   help="direction of the line, degrees clockwise from north (default "
+                   f"{DEFAULT_FIX_BEARING_DEG:g}); needs --fix")
 
 
 def spectrum_from_args(words: list[str]) -> Any:
@@ -222,14 +233,26 @@ def write_bag(rec: Any, out: Path, *, bare_mcap: bool = False,
     return out
 
 
+def fix_options(args: argparse.Namespace) -> tuple[float, tuple[float, float], float]:
+    """``(rate_hz, (lat_deg, lon_deg), bearing_deg)`` of ``/fix``: the options given, the
+    defaults for the others."""
+    return (DEFAULT_FIX_RATE_HZ if args.fix_rate_hz is None else args.fix_rate_hz,
+            DEFAULT_FIX_ORIGIN_DEG if args.fix_origin is None else args.fix_origin,
+            DEFAULT_FIX_BEARING_DEG if args.fix_bearing_deg is None else args.fix_bearing_deg)
+
+
 def check_options(args: argparse.Namespace) -> None:
-    """Check the options that would otherwise fail deep in the synthesis, by option name.
+    """Check the options that would otherwise fail deep in the synthesis, or be ignored, by
+    option name.
 
     ``--seconds`` and ``--rate-hz`` must be finite and positive and give at most
     :data:`MAX_SAMPLES` samples per channel (``--fix-rate-hz`` at most as many fixes);
     ``--seed`` must be >= 0; ``--start-stamp`` must keep every stamp of the recording
     within [0, :data:`~beam_comfort_ros.core.stamps.SEC_MAX`] s (builtin_interfaces/Time
-    holds int32 seconds).
+    holds int32 seconds). Options the recording would not use are refused: ``--fix-rate-hz``,
+    ``--fix-origin`` and ``--fix-bearing-deg`` without ``--fix``, ``--a-v`` with a
+    ``--spectrum`` other than ``ore`` (the others have their own level), and a ``--dropout``
+    that starts at or after the end of the recording or ends at or before its start.
 
     Parameters
     ----------
@@ -257,8 +280,16 @@ def check_options(args: argparse.Namespace) -> None:
                              f"{args.seconds:g} s at {args.rate_hz:g} Hz is {samples:.3g} "
                              f"samples per channel, more than the {MAX_SAMPLES:.0e} synth "
                              f"writes (lower --seconds or --rate-hz)")
-    if args.fix:
-        rate = args.fix_rate_hz
+    if not args.fix:
+        for option, value in (("--fix-rate-hz", args.fix_rate_hz),
+                              ("--fix-origin", args.fix_origin),
+                              ("--fix-bearing-deg", args.fix_bearing_deg)):
+            if value is not None:
+                shown = f"{value[0]:g},{value[1]:g}" if isinstance(value, tuple) else value
+                raise ParameterError(option, shown, "sets the /fix topic, which only --fix "
+                                     "writes (add --fix, or drop the option)")
+    else:
+        rate = fix_options(args)[0]
         if not (math.isfinite(rate) and rate > 0):
             raise ParameterError("--fix-rate-hz", rate, "must be a finite number > 0 Hz")
         if args.seconds * rate > MAX_SAMPLES:
@@ -268,6 +299,16 @@ def check_options(args: argparse.Namespace) -> None:
                                  f"{MAX_SAMPLES:.0e} synth writes")
     if args.seed < 0:
         raise ParameterError("--seed", args.seed, "must be an integer >= 0")
+    if args.a_v is not None and args.spectrum != ["ore"]:
+        raise ParameterError("--a-v", args.a_v, f"sets the level of --spectrum ore only; "
+                             f"--spectrum {' '.join(args.spectrum)} has its own (drop --a-v, "
+                             f"or use --spectrum ore)")
+    for start, duration in args.dropout:
+        if start >= args.seconds or start + duration <= 0:
+            raise ParameterError("--dropout", f"{start:g}:{duration:g}",
+                                 f"lies outside the {args.seconds:g} s recording "
+                                 f"([0, {args.seconds:g}) s from its start), so it would "
+                                 f"remove no sample")
     if args.start_stamp is not None:
         from ..core.stamps import SEC_MAX
 
@@ -280,6 +321,103 @@ def check_options(args: argparse.Namespace) -> None:
                                  f"(int32 seconds)")
 
 
+def check_out(out: Path, *, bare_mcap: bool = False, overwrite: bool = False) -> None:
+    """Check that synth may write ``OUT`` before it synthesises anything.
+
+    A bag directory must be new or empty, or hold a bag (``metadata.yaml`` and ``.mcap``
+    files only) that ``--overwrite`` replaces; with ``--bare-mcap`` the file must be new,
+    or replaced with ``--overwrite``.
+
+    Parameters
+    ----------
+    out : Path
+        ``OUT`` as given.
+    bare_mcap, overwrite : bool
+        ``--bare-mcap`` and ``--overwrite``.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``OUT``, what is in the way and how to proceed.
+    """
+    from ..core.errors import ParameterError
+
+    if not (out.exists() or out.is_symlink()):
+        return
+    if bare_mcap:
+        if out.is_dir():
+            raise ParameterError("OUT", str(out), "is a directory; --bare-mcap writes one .mcap "
+                                 "file (name a file, or drop --bare-mcap)")
+        if not overwrite:
+            raise ParameterError("OUT", str(out), "already exists; choose another path or "
+                                 "pass --overwrite to replace it")
+        return
+    if not out.is_dir():
+        raise ParameterError("OUT", str(out), "is a file, not a bag directory; choose another "
+                             "path or remove it")
+    try:
+        entries = sorted(e.name for e in out.iterdir())
+    except OSError as exc:
+        raise ParameterError("OUT", str(out), f"cannot be listed ({exc.strerror}); choose "
+                             "another path") from None
+    if not entries:
+        return  # an empty directory is taken as a new one
+    others = [e for e in entries if e != "metadata.yaml" and not e.endswith(".mcap")]
+    if others:
+        raise ParameterError("OUT", str(out), f"directory is in use and holds files that are "
+                             f"not a bag's ({_listed(others)}), so --overwrite cannot replace it "
+                             f"either; choose another path or remove them")
+    if not overwrite:
+        raise ParameterError("OUT", str(out), f"holds a bag ({_listed(entries)}); choose "
+                             "another path or pass --overwrite to replace it")
+
+
+def _listed(names: list[str]) -> str:
+    """The first four of ``names``, comma-separated (``...`` after them when more)."""
+    return ", ".join(names[:4]) + (", ..." if len(names) > 4 else "")
+
+
+def speed_warning(rec: Any, args: argparse.Namespace) -> str | None:
+    """The warning line when the recorded speed exceeds what the estimator takes, else None.
+
+    Segments faster than :data:`~beam_comfort_ros.core.params.MAX_SPEED_MPS` are dropped
+    (``"high_speed"``) when the recording is replayed: with ``--speed-mps`` above it the
+    recording gives no estimate at all. A warning, not an error: such a recording tests
+    that drop.
+
+    Parameters
+    ----------
+    rec : SynthRecording
+        The synthesised recording (its ``/speed`` samples are checked).
+    args : argparse.Namespace
+        The parsed options of ``beam-comfort synth``.
+
+    Returns
+    -------
+    str or None
+        ``beam-comfort synth: warning: ...`` naming the option, the speed and the limit.
+    """
+    import numpy as np
+
+    from ..core.params import MAX_SPEED_MPS
+
+    speeds = np.asarray(rec.speed_mps, dtype=float)
+    if not speeds.size or not float(np.max(speeds)) > MAX_SPEED_MPS:
+        return None
+    limit = (f"above {MAX_SPEED_MPS:g} m/s ({MAX_SPEED_MPS * 3.6:g} km/h), the highest speed "
+             f"the estimator takes")
+    if args.speed_profile is None:
+        return (f"beam-comfort synth: warning: --speed-mps {float(speeds[0]):g} m/s is {limit}: "
+                f"replay drops every segment (high_speed) and gives no estimate for this "
+                f"recording")
+    peak = int(np.argmax(speeds))
+    when = float(rec.speed_stamps_s[peak] - rec.speed_stamps_s[0])
+    above = int(np.count_nonzero(speeds > MAX_SPEED_MPS))
+    return (f"beam-comfort synth: warning: --speed-profile {args.speed_profile}: /speed "
+            f"reaches {float(speeds[peak]):g} m/s at {when:g} s, {limit}: replay drops the "
+            f"segments faster than that (high_speed; {above} of {speeds.size} speed samples)")
+
+
 def run(args: argparse.Namespace) -> int:
     import sys
     import time
@@ -288,6 +426,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.monotonic()
     check_options(args)
+    check_out(Path(args.out), bare_mcap=args.bare_mcap, overwrite=args.overwrite)
     profile = load_speed_profile(args.speed_profile) if args.speed_profile else None
     spectrum = spectrum_from_args(args.spectrum)
     kwargs: dict[str, Any] = dict(
@@ -312,8 +451,13 @@ def run(args: argparse.Namespace) -> int:
         rec = synthesize(**kwargs)
     else:
         rec, body = _with_body(args, kwargs)
-    fix = (synth_fix(rec, rate_hz=args.fix_rate_hz, origin_deg=args.fix_origin,
-                     bearing_deg=args.fix_bearing_deg) if args.fix else None)
+    warning = speed_warning(rec, args)
+    if warning is not None:
+        print(warning, file=sys.stderr)
+    fix = None
+    if args.fix:
+        rate, origin, bearing = fix_options(args)
+        fix = synth_fix(rec, rate_hz=rate, origin_deg=origin, bearing_deg=bearing)
     out = write_bag(rec, Path(args.out), bare_mcap=args.bare_mcap, overwrite=args.overwrite,
                     fix=fix, body=body)
     n = rec.imu_stamps_s.size
