@@ -517,3 +517,45 @@ def test_after_a_jump_back_the_old_time_lines_output_is_not_current():
     assert p.pop_outputs() == []
     status = p.status()
     assert status.last_output_stamp_s is None and status.estimate is None
+
+
+@pytest.mark.parametrize("stream", ["front", "speed"])
+def test_a_short_stretch_of_one_stream_stamped_behind_does_not_stop_the_estimate(stream):
+    """One stream's stamps read 5 s behind for 0.1 s at 30 s (a glitch; or old messages sent
+    again), then right again. The stretch starts a time line (a jump back confirmed by its
+    next stamp), but once the stream is back where the others are they carry on with it:
+    the outputs resume within a window (they used to stop for good, every later sample of
+    the other streams dropped as ``time_jump``)."""
+    rec = synthesize(seconds=80.0, rate_hz=200.0, seed=21)
+    p = ComfortPipeline(Settings().replace(FAST))
+    t = rec.imu_stamps_s
+    ts = rec.speed_stamps_s
+    t0 = float(t[0])
+    outs: list[ComfortOutput] = []
+    for a in np.arange(0.0, 80.0, 0.5):
+        i, j = np.searchsorted(t, [t0 + a, t0 + a + 0.5])
+        k, m = np.searchsorted(ts, [t0 + a, t0 + a + 0.5])
+        front_t, speed_t = t[i:j].copy(), ts[k:m].copy()
+        if a == 30.0:  # the first 0.1 s of this batch, 5 s behind
+            if stream == "front":
+                front_t[:20] -= 5.0
+            else:
+                speed_t[:1] -= 5.0
+                speed_t = np.concatenate((speed_t[:1], speed_t[:1] + 0.05, speed_t[1:]))
+                p.push_imu("front", front_t, rec.front_mps2[i:j])
+                p.push_imu("rear", t[i:j], rec.rear_mps2[i:j])
+                p.push_speed(speed_t, np.concatenate((rec.speed_mps[k:k + 1],
+                                                      rec.speed_mps[k:m])))
+                outs += p.pop_outputs()
+                continue
+        p.push_imu("front", front_t, rec.front_mps2[i:j])
+        p.push_imu("rear", t[i:j], rec.rear_mps2[i:j])
+        p.push_speed(speed_t, rec.speed_mps[k:m])
+        outs += p.pop_outputs()
+    outs += p.pop_outputs(end_of_input=True)
+    late = [o for o in outs if o.stamp_s > t0 + 30.0 + 20.0 + 5.0]
+    assert len(late) >= 20, [o.stamp_s - t0 for o in outs[-5:]]
+    drops = p.drops
+    others = [c for c in ("front", "rear", "speed") if c != stream]
+    for c in others:  # a segment or two at the jump, not every one after it
+        assert drops[c].get("time_jump", 0) <= 3, drops

@@ -398,7 +398,8 @@ class ComfortPipeline:
                 segs = [g for g in segs if g.end_s <= last]
                 self._pending[channel] = []
                 self._restart_stream(channel, stamps_s)
-        elif self._stream_epoch[channel] < self._epoch:
+        elif self._stream_epoch[channel] < self._epoch and not self._rejoins(channel,
+                                                                              stamps_s):
             # this stream has not jumped back yet: its data belong to the old time line
             for _ in segs:
                 self._count_seg(channel, "time_jump")
@@ -544,7 +545,7 @@ class ComfortPipeline:
     def _accept_speed(self, t: NDArray[np.float64], v: NDArray[np.float64]) -> None:
         """Speed samples the time-line rule has passed (:meth:`_push_speed_stamped`): kept, or
         counted as ``time_jump`` while the speed stream is still on an old time line."""
-        if self._stream_epoch["speed"] < self._epoch:
+        if self._stream_epoch["speed"] < self._epoch and not self._rejoins("speed", t):
             self._count_speed("time_jump", int(t.size))
             return
         self._push_speed_samples(t, v)
@@ -763,6 +764,33 @@ class ComfortPipeline:
         self._body_welch = {car_body_name(i): StreamingWelch(s.estimation.segment_s,
                                                              s.estimation.overlap)
                             for i in range(n)}
+
+    def _rejoins(self, stream: str, stamps_s: ArrayLike) -> bool:
+        """Whether ``stream``, still on an old time line, joins the current one with these
+        stamps (and joins it if so): when they are not :func:`~.time_line.far_ahead` of the
+        latest stamp of the streams on the current line. After a true jump back (a recording
+        played again) a stream that has not jumped yet runs far ahead of the new line, and
+        its data are dropped until it jumps too; after a short stretch of one stream stamped
+        far behind (a glitch, a burst of old messages sent again), that stream comes back to
+        where the others are, and the others carry on with it instead of being dropped for
+        good."""
+        t = np.asarray(stamps_s, dtype=np.float64).ravel()
+        t = t[np.isfinite(t)]
+        latest = [self._latest_stamp(name) for name, epoch in self._stream_epoch.items()
+                  if epoch == self._epoch and name in (*CHANNELS, "speed")]
+        current = max((x for x in latest if math.isfinite(x)), default=math.nan)
+        if t.size == 0 or not math.isfinite(current) or far_ahead(float(t[0]), current) \
+                or far_behind(float(t[0]), current):
+            return False
+        self._stream_epoch[stream] = self._epoch
+        return True
+
+    def _latest_stamp(self, stream: str) -> float:
+        """The latest accepted stamp of a journal box or of the speed (NaN: none)."""
+        if stream == "speed":
+            return self._speed_last_t if math.isfinite(self._speed_last_t) else math.nan
+        last = self._welch[stream].last_stamp_s
+        return math.nan if last is None else float(last)
 
     def _restart_stream(self, stream: str, stamps_s: ArrayLike) -> None:
         """A stream's stamps jumped back. The first stream to do so starts a new time line:
