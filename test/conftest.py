@@ -42,6 +42,8 @@ DOMAIN_IDS = {
     "test_executors": 56,
     # rclpy.init only (refused arguments): no participant is made
     "test_params_file": 59,
+    # nodes refused at start-up (a participant is made, nothing is published)
+    "test_node_start_overrides": 87,
 }
 
 # Property-based tests draw the same examples on every run ("repeatable", the default: a red

@@ -15,7 +15,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import operator
-from collections.abc import Iterable, Mapping, Sequence
+import re
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -686,8 +687,12 @@ def _type_name(value: object) -> str:
     return f"{kind} ({shown if len(shown) <= 40 else shown[:37] + '...'})"
 
 
-def _section_parameters(path: Path, key: object, section: Any) -> dict[str, Any]:
+def _section_parameters(path: Path | str, key: object, section: Any,
+                        option: str = "--params") -> dict[str, Any]:
     """The parameters of one ``ros__parameters`` section by dotted name, names checked.
+
+    ``path`` and ``option`` name where the section comes from in the errors
+    (``--params='car.yaml': ...``, ``--params-file='car.yaml': ...``, ``-p='name:=value': ...``).
 
     An empty section (every parameter commented out) and a group left without parameters
     (``car:`` alone) mean no overrides. A name the package does not know is refused, unless it
@@ -704,7 +709,7 @@ def _section_parameters(path: Path, key: object, section: Any) -> dict[str, Any]
     if section is None:
         return {}
     if not isinstance(section, Mapping):
-        raise ParameterError("--params", str(path),
+        raise ParameterError(option, str(path),
                              f"'{key}': ros__parameters must map parameter names to values, "
                              f"found {_type_name(section)}")
     wildcard = str(key).strip("/").split("/")[-1] in ("*", "**")
@@ -719,13 +724,13 @@ def _section_parameters(path: Path, key: object, section: Any) -> dict[str, Any]
             continue
         owner = next((p for p in PARAMETERS if name == p or name.startswith(p + ".")), None)
         if owner == name:
-            raise ParameterError("--params", str(path),
+            raise ParameterError(option, str(path),
                                  f"{name} takes a value, not a mapping")
         note = (f" ({owner} takes a value, not a mapping)" if owner else
                 f" ({name} is a group of parameters, not a parameter)" if name in _GROUPS
                 else "")
         unknown = UnknownParameterError(name, [*PARAMETERS, *ROS_NODE_PARAMETERS])
-        raise ParameterError("--params", str(path), f"{unknown}{note}")
+        raise ParameterError(option, str(path), f"{unknown}{note}")
     return out
 
 
@@ -817,37 +822,119 @@ def load_params_file(path: str | Path, node_name: str = "beam_comfort") -> dict[
         warns, as rclpy would take nothing from such a file; offline a run on the defaults
         would look like a run on the file).
     """
-    import yaml
-
-    path = Path(path)
-    try:
-        doc = load_yaml(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ParameterError("--params", str(path), f"cannot read params file: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ParameterError("--params", str(path),
-                             f"cannot read params file: not UTF-8 text (byte "
-                             f"0x{exc.object[exc.start]:02x} at offset {exc.start})") from None
-    except yaml.YAMLError as exc:
-        raise ParameterError("--params", str(path),
-                             f"cannot read params file: {_yaml_problem(exc)}") from None
-    if not isinstance(doc, Mapping):
-        raise ParameterError("--params", str(path), "not a ROS 2 params file (no mapping)")
-    out: dict[str, Any] = {}
-    matched = False
-    for key, body in doc.items():
-        if str(key).strip("/").split("/")[-1] not in (node_name, "*", "**"):
-            continue
-        matched = True
-        if not isinstance(body, Mapping) or "ros__parameters" not in body:
-            raise ParameterError("--params", str(path), f"'{key}' has no ros__parameters")
-        out.update(_section_parameters(path, key, body["ros__parameters"]))
+    doc = _params_doc(path, "--params")
+    out, matched = _applying_parameters(
+        path, doc, lambda key: key.strip("/").split("/")[-1] in (node_name, "*", "**"),
+        "--params")
     if not matched:
         found = ", ".join(f"'{k}'" for k in doc) or "none"
         raise ParameterError("--params", str(path),
                              f"holds parameters for other nodes ({found}), none for "
                              f"'{node_name}': write them under '{node_name}:' or '/**:'")
     return out
+
+
+def _params_doc(path: str | Path, option: str) -> Mapping[Any, Any]:
+    """The document of a params file; a file that cannot be read, is not UTF-8 text, is not
+    valid YAML or is not a mapping is refused naming ``option`` and the file."""
+    import yaml
+
+    path = Path(path)
+    try:
+        doc = load_yaml(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ParameterError(option, str(path), f"cannot read params file: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(option, str(path),
+                             f"cannot read params file: not UTF-8 text (byte "
+                             f"0x{exc.object[exc.start]:02x} at offset {exc.start})") from None
+    except yaml.YAMLError as exc:
+        raise ParameterError(option, str(path),
+                             f"cannot read params file: {_yaml_problem(exc)}") from None
+    if not isinstance(doc, Mapping):
+        raise ParameterError(option, str(path), "not a ROS 2 params file (no mapping)")
+    return doc
+
+
+def _applying_parameters(path: str | Path, doc: Mapping[Any, Any],
+                         applies: Callable[[str], bool],
+                         option: str) -> tuple[dict[str, Any], bool]:
+    """The parameters of the sections of ``doc`` whose top-level key ``applies``, names
+    checked (:func:`_section_parameters`), and whether any section applied."""
+    out: dict[str, Any] = {}
+    matched = False
+    for key, body in doc.items():
+        if not applies(str(key)):
+            continue
+        matched = True
+        if not isinstance(body, Mapping) or "ros__parameters" not in body:
+            raise ParameterError(option, str(path), f"'{key}' has no ros__parameters")
+        out.update(_section_parameters(path, key, body["ros__parameters"], option))
+    return out, matched
+
+
+def node_pattern(key: str) -> re.Pattern[str]:
+    """The node names a top-level key of a params file (or the node prefix of ``-p
+    NODE:NAME:=VALUE``) applies to, as rcl matches them: a name without a leading ``/`` gets
+    one, ``/*`` stands for one name and ``/**`` for any number of them (``/**`` alone: every
+    node)."""
+    key = key if key.startswith("/") else "/" + key
+    parts = re.split(r"(/\*\*|/\*)", key)
+    regex = "".join("(/[^/]+)*" if part == "/**" else "/[^/]+" if part == "/*"
+                    else re.escape(part) for part in parts)
+    return re.compile(regex)
+
+
+def check_node_params_file(path: str | Path, node_fqn: str,
+                           option: str = "--params-file") -> dict[str, Any]:
+    """Check the names a params file gives the running node ``node_fqn``, as
+    :func:`load_params_file` checks them offline, and return its parameters for the node.
+
+    Only the sections whose top-level key applies to the node's fully qualified name, as rcl
+    matches them (:func:`node_pattern`: ``/beam_comfort``, ``/**``, ``/ns/*``), are read; a file
+    with none is not refused here (the node warns about it). Errors name ``option`` and the
+    file.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`load_params_file`, except for a file without a section for the node.
+    """
+    doc = _params_doc(path, option)
+    out, _ = _applying_parameters(path, doc,
+                                  lambda key: bool(node_pattern(key).fullmatch(node_fqn)), option)
+    return out
+
+
+def check_node_assignment(text: str, node_fqn: str, option: str = "-p") -> str | None:
+    """Check the name of a ROS ``-p [NODE:]NAME:=VALUE`` argument for the node ``node_fqn``.
+
+    Without a node prefix the assignment applies to every node of the process (rcl files it
+    under ``/**``) and is checked like a wildcard section of a params file: names in the
+    package's groups (``car.*``, ...) must be parameters of the package. With a prefix that
+    names this node it is checked like the node's own section; with another node's prefix it
+    is not for this node.
+
+    Returns
+    -------
+    str or None
+        The parameter name, None when the assignment is not for this node (or not an
+        assignment: rcl refuses those itself).
+
+    Raises
+    ------
+    ParameterError
+        The name is not a parameter of the package (with the closest names), naming
+        ``option`` and the argument.
+    """
+    target, sep, value = text.partition(":=")
+    if not sep:
+        return None
+    prefix, colon, name = target.rpartition(":")
+    if colon and not node_pattern(prefix).fullmatch(node_fqn):
+        return None
+    _section_parameters(text, prefix if colon else "/**", {name: value}, option)
+    return name
 
 
 def _yaml_problem(exc: Exception) -> str:

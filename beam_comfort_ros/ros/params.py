@@ -15,12 +15,14 @@ Parameters the package does not own
 
 Start values (``--params-file``, ``-p``, ``parameter_overrides``) are read with rclpy's public
 API only (:func:`start_values`); a params file written for other nodes is reported in the
-node's log (:func:`foreign_params_files`) instead of being ignored without a word.
+node's log (:func:`foreign_params_files`) instead of being ignored without a word. rclpy keeps
+the overrides of parameters nobody declares without a word, so the names the ROS arguments
+give the node (``--params-file``, ``-p``) are checked against the package's parameters
+(:func:`check_overrides`), with the rule of the offline ``--params``.
 """
 
 from __future__ import annotations
 
-import re
 import sys
 import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -38,7 +40,15 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from ..core.errors import ParameterError
-from ..core.params import CROSS_RULES, PARAMETERS, ParameterSpec, Settings
+from ..core.params import (
+    CROSS_RULES,
+    PARAMETERS,
+    ParameterSpec,
+    Settings,
+    check_node_assignment,
+    check_node_params_file,
+    node_pattern,
+)
 
 _TYPES: dict[str, int] = {
     "float": ParameterType.PARAMETER_DOUBLE,
@@ -149,20 +159,30 @@ def declare_all(node: Node, defaults: Settings | None = None,
 
     ``args`` are the command-line arguments rclpy was given for the node (the global ones and
     the node's ``cli_args``); each ``--params-file`` among them that holds parameters for other
-    nodes only is reported as a warning in the node's log (:func:`foreign_params_files`).
+    nodes only is reported as a warning in the node's log (:func:`foreign_params_files`), and
+    the names they give the node are checked first (:func:`check_overrides`).
 
     Raises
     ------
     ParameterError
-        When the start values do not make valid settings (a bad value or a cross-parameter
-        check).
+        When the arguments give the node a name that is not a parameter of the package, or the
+        start values do not make valid settings (a bad value or a cross-parameter check; the
+        message names the arguments that gave the value).
     """
     defaults = defaults if defaults is not None else Settings()
+    given: dict[str, list[str]] = {}
     if args:
-        for warning in foreign_params_files(node.get_fully_qualified_name(),
-                                            params_files(args)):
+        fqn = node.get_fully_qualified_name()
+        for warning in foreign_params_files(fqn, params_files(args)):
             node.get_logger().warning(warning)
-    settings = defaults.replace(start_values(node))
+        given = check_overrides(fqn, args)
+    try:
+        settings = defaults.replace(start_values(node))
+    except ParameterError as exc:
+        if exc.name not in given:
+            raise
+        raise ParameterError(exc.name, exc.value,
+                             f"{exc.reason} (given by {', '.join(given[exc.name])})") from None
     node.declare_parameters(
         "",
         [(spec.name, _ros_value(spec, settings.get(spec.name)), descriptor_for(spec))
@@ -185,33 +205,78 @@ def node_arguments(global_args: Sequence[str] | None,
     return out + list(node_kwargs.get("cli_args") or [])
 
 
-def params_files(args: Sequence[str]) -> list[str]:
-    """The ``--params-file`` paths among the ROS arguments of a command line.
+#: ROS arguments that take a value (the next argument), by their short and long spellings
+_ROS_VALUE_FLAGS = frozenset({"-p", "--param", "--params-file", "-r", "--remap", "-e",
+                              "--enclave", "--log-level", "--log-config-file",
+                              "--log-file-name"})
+#: the ROS arguments that give a node start values
+_OVERRIDE_FLAGS = ("-p", "--param", "--params-file")
 
-    ROS arguments are those between ``--ros-args`` and the next ``--`` (or the end).
+
+def ros_overrides(args: Sequence[str]) -> list[tuple[str, str]]:
+    """``(flag, value)`` of each ``--params-file FILE``, ``-p NAME:=VALUE`` and ``--param
+    NAME:=VALUE`` among the ROS arguments of a command line, in order.
+
+    ROS arguments are those between ``--ros-args`` and the next ``--`` (or the end); the value
+    of a flag that takes one (``-r FROM:=TO``, ...) is skipped.
     """
-    files: list[str] = []
+    out: list[tuple[str, str]] = []
     in_ros = False
     items = list(args)
-    for i, item in enumerate(items):
+    i = 0
+    while i < len(items):
+        item = items[i]
         if item == "--ros-args":
             in_ros = True
         elif item == "--":
             in_ros = False
-        elif in_ros and item == "--params-file" and i + 1 < len(items):
-            files.append(items[i + 1])
-    return files
+        elif in_ros and item in _ROS_VALUE_FLAGS and i + 1 < len(items):
+            if item in _OVERRIDE_FLAGS:
+                out.append((item, items[i + 1]))
+            i += 1
+        i += 1
+    return out
 
 
-def _node_pattern(key: str) -> re.Pattern[str]:
-    """The node names a top-level key of a params file applies to, as rcl matches them: a
-    name without a leading ``/`` gets one, ``/*`` stands for one name and ``/**`` for any
-    number of them (``/**`` alone: every node)."""
-    key = key if key.startswith("/") else "/" + key
-    parts = re.split(r"(/\*\*|/\*)", key)
-    regex = "".join("(/[^/]+)*" if part == "/**" else "/[^/]+" if part == "/*"
-                    else re.escape(part) for part in parts)
-    return re.compile(regex)
+def params_files(args: Sequence[str]) -> list[str]:
+    """The ``--params-file`` paths among the ROS arguments of a command line."""
+    return [value for flag, value in ros_overrides(args) if flag == "--params-file"]
+
+
+def check_overrides(node_fqn: str, args: Sequence[str]) -> dict[str, list[str]]:
+    """Check the names of the start values ``args`` give the node ``node_fqn``.
+
+    Every ``--params-file`` section that applies to the node (its fully qualified name,
+    wildcards) and every ``-p``/``--param`` for it is checked with the rule of the offline
+    ``--params`` (:func:`~beam_comfort_ros.core.params.check_node_params_file`,
+    :func:`~beam_comfort_ros.core.params.check_node_assignment`): rclpy keeps an override of a
+    parameter nobody declares without a word, so a misspelt name would leave its parameter at
+    the default.
+
+    Returns
+    -------
+    dict
+        For each parameter of the package the arguments give, the arguments that give it
+        (``-p='car.length_m:=-5'``, ``--params-file='car.yaml'``), to name them when its
+        value is refused.
+
+    Raises
+    ------
+    ParameterError
+        A name that is not a parameter of the package (with the closest names), or a params
+        file that cannot be read, naming the argument.
+    """
+    given: dict[str, list[str]] = {}
+    for flag, value in ros_overrides(args):
+        if flag == "--params-file":
+            names = list(check_node_params_file(value, node_fqn, flag))
+        else:
+            name = check_node_assignment(value, node_fqn, flag)
+            names = [] if name is None else [name]
+        for name in names:
+            if name in PARAMETERS:
+                given.setdefault(name, []).append(f"{flag}={value!r}")
+    return given
 
 
 def foreign_params_files(node_name: str, files: Iterable[str | Path]) -> list[str]:
@@ -233,7 +298,7 @@ def foreign_params_files(node_name: str, files: Iterable[str | Path]) -> list[st
         if not isinstance(doc, dict) or not doc:
             continue
         keys = [str(key) for key in doc]
-        if any(_node_pattern(key).fullmatch(node_name) for key in keys):
+        if any(node_pattern(key).fullmatch(node_name) for key in keys):
             continue
         warnings.append(f"params file {path} holds parameters for {', '.join(keys)}, none for "
                         f"this node ({node_name}): its values are not used (write them under "
