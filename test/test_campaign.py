@@ -365,11 +365,19 @@ def test_bags_of_one_name_and_a_long_variant(tmp_path: Path, capsys) -> None:
 def test_bag_files_are_keyed_on_size_and_mtime(tmp_path: Path) -> None:
     bag = tmp_path / "b"
     bag.mkdir()
-    (bag / "metadata.yaml").write_text("m")
+    meta = ("rosbag2_bagfile_information:\n  storage_identifier: mcap\n"
+            "  relative_file_paths: [b_0.mcap]\n")
+    (bag / "metadata.yaml").write_text(meta)
     (bag / "b_0.mcap").write_bytes(b"12345")
     st = (bag / "b_0.mcap").stat()
-    assert bag_files(bag) == [["b_0.mcap", 5, st.st_mtime_ns],
-                              ["metadata.yaml", 1, (bag / "metadata.yaml").stat().st_mtime_ns]]
+    want = [["b_0.mcap", 5, st.st_mtime_ns],
+            ["metadata.yaml", len(meta), (bag / "metadata.yaml").stat().st_mtime_ns]]
+    assert bag_files(bag) == want
+    # what else is in the folder is not the bag's (notes, an output folder put there)
+    (bag / "notes.txt").write_text("x")
+    (bag / "out" / "runs").mkdir(parents=True)
+    (bag / "out" / "runs" / "run.json").write_text("{}")
+    assert bag_files(bag) == want
     before = bag_files(bag)
     (bag / "b_0.mcap").write_bytes(b"54321")  # the same size
     os.utime(bag / "b_0.mcap", ns=(st.st_atime_ns, st.st_mtime_ns + 1))
@@ -738,3 +746,123 @@ def test_the_workers_sigint_rule_acts_in_the_fork_server_only() -> None:
     code = ("import signal, sys; import beam_comfort_ros.cli.campaign_worker_init; "
             "sys.exit(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 1
+
+
+def test_bag_search_takes_each_recording_once_and_no_results(bags: Path, tmp_path: Path) -> None:
+    """Symbolic links are followed and resolved (a bag reached twice is one bag), the output
+    folders of earlier replays and campaigns are not searched (their comfort/ bags are results),
+    a file given inside a bag folder also given is that bag's, and a file that is not a bag
+    is refused before anything runs."""
+    root = tmp_path / "in"
+    root.mkdir()
+    rec = synthesize(seconds=20.0, rate_hz=200.0, seed=4)
+    write_bag(rec, root / "a")
+    write_bag(rec, root / "c.mcap", bare_mcap=True)
+    (root / "d.mcap").symlink_to(root / "c.mcap")  # the same file twice
+    elsewhere = tmp_path / "elsewhere"
+    write_bag(rec, elsewhere / "b")
+    (root / "linked").symlink_to(elsewhere)  # a linked folder is searched
+    (root / "loop").symlink_to(root)  # and a loop is walked once
+    result = root / "old_results" / "runs" / "a" / "base"
+    (result / "comfort").mkdir(parents=True)
+    write_bag(rec, result / "comfort" / "x")
+    (result / "summary.json").write_text("{}")
+    skipped: list[Path] = []
+    found = find_bags([str(root)], outputs_skipped=skipped)
+    assert found == [(root / "a").resolve(), (root / "c.mcap").resolve(),
+                     (elsewhere / "b").resolve()], found
+    assert skipped == [result.resolve()]
+    a_file = next((root / "a").glob("*.mcap"))
+    assert find_bags([str(root / "a"), str(a_file)]) == [(root / "a").resolve()]
+    assert find_bags([str(a_file)]) == [a_file.resolve()]  # alone, it is a bag
+    text = tmp_path / "notes.txt"
+    text.write_text("hello")
+    with pytest.raises(BagError, match="notes.txt: not a bag"):
+        find_bags([str(text), str(root / "a")])
+    renamed = tmp_path / "recording.bin"  # an MCAP under another name: read as replay reads it
+    renamed.write_bytes((root / "c.mcap").read_bytes())
+    assert find_bags([str(renamed)]) == [renamed.resolve()]
+    with pytest.raises(BagError, match="is the --out directory"):
+        find_bags([str(root)], exclude=root)
+
+
+def test_an_earlier_output_folder_among_the_inputs_is_left_out_and_said(
+        tmp_path: Path, capsys) -> None:
+    root = tmp_path / "in"
+    write_bag(synthesize(seconds=20.0, rate_hz=200.0, seed=6), root / "a")
+    first = root / "results"
+    assert main(["campaign", str(root), "--out", str(first), *_set_args(),
+                 "--workers", "1", "--no-plots"]) == 0
+    capsys.readouterr()
+    assert main(["campaign", str(root), "--out", str(tmp_path / "second"), *_set_args(),
+                 "--workers", "1", "--no-plots"]) == 0
+    err = capsys.readouterr().err
+    assert "campaign: 1 bags x 1 variants = 1 runs" in err
+    assert "1 folders of earlier results left out" in err and "results" in err
+    # an output folder inside the bag folder itself: the bag is its files, the resume holds
+    bag = root / "a"
+    out = bag / "out"
+    for _ in range(2):
+        assert main(["campaign", str(bag), "--out", str(out), *_set_args(), "--workers", "1",
+                     "--no-plots"]) == 0
+    assert "1 already done, 0 to run" in capsys.readouterr().err
+
+
+def test_a_bag_path_that_is_not_utf8_fails_alone(tmp_path: Path, capsys) -> None:
+    root = tmp_path / "in"
+    root.mkdir()
+    rec = synthesize(seconds=20.0, rate_hz=200.0, seed=7)
+    write_bag(rec, root / "good")
+    bad = os.fsdecode(os.fsencode(str(root)) + b"/bad\xffname.mcap")
+    write_bag(rec, Path(bad), bare_mcap=True)
+    out = tmp_path / "campaign"
+    (out).mkdir()
+    (out / "campaign.csv").write_text("an earlier table\n")
+    code = main(["campaign", str(root), "--out", str(out), *_set_args(), "--workers", "1",
+                 "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert "Traceback" not in err
+    rows = read_table(out / "campaign.csv")
+    assert [r["status"] for r in rows] == ["failed", "ok"], rows
+    assert rows[0]["bag"].endswith("bad\\xffname.mcap") and "not valid UTF-8" in rows[0]["error"]
+    assert len(pq.read_table(out / "campaign.parquet")) == 2
+
+
+def test_set_and_grid_of_one_name_and_repeated_sets_are_refused(bags: Path, tmp_path: Path,
+                                                                capsys) -> None:
+    out = str(tmp_path / "o")
+    assert main(["campaign", str(bags / "train_a"), "--out", out, "--grid", GRID,
+                 "--set", "car.length_m=30"]) == 2
+    assert "car.length_m is also given with --set" in capsys.readouterr().err
+    assert main(["campaign", str(bags / "train_a"), "--out", out, "--set",
+                 "structure.loss_factor=0.02", "--set", "structure.loss_factor=0.05"]) == 2
+    assert "structure.loss_factor is given twice" in capsys.readouterr().err
+    assert main(["replay", str(bags / "train_a" / "run1"), "--out", out, "--set",
+                 "car.length_m=20", "--set", "car.length_m=24"]) == 2
+    assert "car.length_m is given twice (car.length_m=20 before)" in capsys.readouterr().err
+    for bad in ("estimation.band_hz=[1,20", "estimation.band_hz=[1,20]],[2,3]"):
+        with pytest.raises(ParameterError, match="unbalanced brackets"):
+            variants([bad], Settings())
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    assert main(["campaign", str(bags / "train_a"), "--out", str(a_file)]) == 2
+    assert "is a file, not a directory" in capsys.readouterr().err
+
+
+def test_a_run_made_without_plots_is_redone_when_plots_are_wanted(tmp_path: Path,
+                                                                   capsys) -> None:
+    bag = tmp_path / "a.mcap"
+    write_bag(synthesize(seconds=20.0, rate_hz=200.0, seed=8), bag, bare_mcap=True)
+    out = tmp_path / "campaign"
+    args = ["campaign", str(bag), "--out", str(out), *_set_args(), "--workers", "1"]
+    assert main([*args, "--no-plots"]) == 0
+    run_dir = next((out / "runs").glob("*/*"))
+    assert not list(run_dir.glob("*.png"))
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "0 already done, 1 to run (1 of them because their inputs changed)" in \
+        capsys.readouterr().err
+    assert list(run_dir.glob("*.png"))
+    assert main([*args, "--no-plots"]) == 0  # a run with plots serves one without
+    assert "1 already done, 0 to run" in capsys.readouterr().err

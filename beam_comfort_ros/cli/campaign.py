@@ -74,6 +74,8 @@ FOLDER_HASH = 12
 #: characters never put in a variant's folder name: path separators, and those that Windows
 #: and SMB shares refuse
 UNSAFE_CHARS = frozenset('/\\:*?"<>|')
+#: more variants than this: campaign.png's labels stand upright, each on one line
+MANY_VARIANTS = 12
 #: schemes of a ``--scheduler`` address (``tls`` for a cluster configured with TLS)
 SCHEDULER_SCHEMES = ("tcp", "tls")
 
@@ -114,7 +116,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 # -- what to run ----------------------------------------------------------------------------
 def split_values(text: str) -> list[str]:
-    """``v1,v2,...`` split at the commas outside brackets (``[0,6.5],[0,13]`` is two)."""
+    """``v1,v2,...`` split at the commas outside brackets (``[0,6.5],[0,13]`` is two).
+
+    Raises
+    ------
+    ParameterError
+        For brackets that do not pair up (``[1,20``, ``1],[2``).
+    """
     out: list[str] = []
     current: list[str] = []
     depth = 0
@@ -129,6 +137,9 @@ def split_values(text: str) -> list[str]:
         else:
             current.append(ch)
     out.append("".join(current).strip())
+    if depth != 0 or any(v.count("[") + v.count("(") != v.count("]") + v.count(")")
+                         for v in out):
+        raise ParameterError("--grid", text, "unbalanced brackets")
     return out
 
 
@@ -235,9 +246,45 @@ def _is_bag(path: Path) -> bool:
     return is_bag(path)
 
 
-def find_bags(inputs: Sequence[str], exclude: Path | None = None) -> list[Path]:
-    """The bags of the INPUTs, each once, in the order given (folders: sorted walk; a bag
-    directory is not searched inside; ``exclude`` and what is under it are left out)."""
+#: files that make a folder the output of a replay or of a campaign's run, not a recording
+#: (its ``comfort/`` bag holds the outputs): a folder holding one is not searched for bags
+OUTPUT_MARKERS = ("summary.json", "run.json", "campaign.csv")
+
+
+def _looks_like_bag_file(path: Path) -> bool:
+    """A file given as an INPUT: a storage file by its name (``.mcap``, ``.db3``, either
+    with ``.zstd``) or by its first bytes (MCAP, SQLite or zstd), as replay reads it."""
+    from ..bag.reader import MCAP_MAGIC
+    from ..bag.storage import SQLITE_MAGIC, STORAGE_SUFFIXES, is_zstd_head, plain_name
+
+    if Path(plain_name(path)).suffix in STORAGE_SUFFIXES.values():
+        return True
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+    except OSError:
+        return True  # the run says why it cannot be read
+    return head.startswith((MCAP_MAGIC, SQLITE_MAGIC)) or is_zstd_head(head)
+
+
+def find_bags(inputs: Sequence[str], exclude: Path | None = None,
+              outputs_skipped: list[Path] | None = None) -> list[Path]:
+    """The bags of the INPUTs, each once, in the order given (a folder's: sorted by their path
+    in it; a bag directory is not searched inside; ``exclude`` and what is under it are left
+    out).
+
+    Paths are resolved (symbolic links followed, a folder reached twice walked once), so that
+    a bag reached by two paths is one bag. A folder holding a replay's or a campaign's
+    outputs (:data:`OUTPUT_MARKERS`) is not searched: its ``comfort/`` bags are results, not
+    recordings (appended to ``outputs_skipped`` when given). A file given that is inside a
+    bag directory also given is that bag's, and not a bag of its own.
+
+    Raises
+    ------
+    BagError
+        An INPUT that does not exist, is ``exclude`` itself, is a file that is not a bag, or
+        is a folder without bags.
+    """
     found: list[Path] = []
     excluded = exclude.resolve() if exclude is not None else None
 
@@ -248,26 +295,43 @@ def find_bags(inputs: Sequence[str], exclude: Path | None = None) -> list[Path]:
         path = Path(text)
         if not path.exists():
             raise BagError(f"{path}: no such file or directory")
-        if path.is_file() or (path / "metadata.yaml").is_file():
+        if excluded is not None and path.resolve() == excluded:
+            raise BagError(f"{path}: this is the --out directory, not a folder of recordings")
+        if path.is_file():
+            if not _looks_like_bag_file(path):
+                raise BagError(f"{path}: not a bag (expected a bag directory with "
+                               "metadata.yaml, or an .mcap or .db3 file, or their .zstd)")
             found.append(path.resolve())
             continue
-        before = len(found)
-        for root, dirs, files in os.walk(path):
+        if (path / "metadata.yaml").is_file():
+            found.append(path.resolve())
+            continue
+        seen: set[Path] = set()
+        here_found: list[tuple[str, Path]] = []  # (path as walked, resolved)
+        for root, dirs, files in os.walk(path, followlinks=True):
             here = Path(root).resolve()
-            if skip(here):
+            if skip(here) or here in seen:
                 dirs[:] = []
                 continue
+            seen.add(here)
             if (here / "metadata.yaml").is_file():
-                found.append(here)
+                here_found.append((root, here))
                 dirs[:] = []
                 continue
-            dirs.sort()
-            found.extend(here / f for f in sorted(files) if _is_bag(here / f))
-        if len(found) == before:
+            if any((here / m).is_file() for m in OUTPUT_MARKERS):
+                if outputs_skipped is not None:
+                    outputs_skipped.append(here)
+                dirs[:] = []
+                continue
+            here_found.extend((os.path.join(root, f), (here / f).resolve())
+                              for f in files if _is_bag(here / f))
+        # sorted by path as walked: a folder's files and subfolders by name, together
+        found.extend(p for _, p in sorted(here_found, key=lambda item: Path(item[0]).parts))
+        if not here_found:
             raise BagError(f"{path}: no bag found (no folder with metadata.yaml, no .mcap or "
                            ".db3 file, nor their .zstd)")
     unique: dict[Path, None] = dict.fromkeys(found)
-    return list(unique)
+    return [p for p in unique if not (p.is_file() and p.parent in unique)]
 
 
 def _sharing(labels: Mapping[Path, str]) -> list[Path]:
@@ -319,19 +383,25 @@ def bag_labels(bags: Sequence[Path]) -> dict[Path, str]:
 
 def bag_files(bag: str | Path) -> list[list[Any]]:
     """What a run of ``bag`` is keyed on: ``[name, size, mtime_ns]`` of each file the bag is
-    read from (every file of a bag directory, by path inside it, sorted; a bare file by its
-    name).
+    read from (a bag directory: its ``metadata.yaml`` if it has one and the storage files the
+    reader takes, :func:`~.bag.storage.resolve_bag`, by path inside it, sorted; a bare file
+    by its name). Other files in a bag directory (notes, an output folder put there) are not
+    part of the bag.
 
     Raises
     ------
     BagError
-        If a file of the bag cannot be examined.
+        If a file of the bag cannot be examined, or the bag cannot be resolved.
     """
+    from ..bag.storage import resolve_bag
+
     path = Path(bag)
     try:
         if path.is_dir():
-            files = sorted((f.relative_to(path).as_posix(), f) for f in path.rglob("*")
-                           if f.is_file())
+            members = list(resolve_bag(path).files)
+            if (path / "metadata.yaml").is_file():
+                members.append(path / "metadata.yaml")
+            files = sorted({f.relative_to(path).as_posix(): f for f in members}.items())
         else:
             files = [(path.name, path)]
         out: list[list[Any]] = []
@@ -505,7 +575,7 @@ def run_one(spec: RunSpec, params: str | None, assignments: Sequence[str]) -> di
         tmp = out / f".{RUN_FILE}.{os.getpid()}"
         tmp.write_text(json.dumps({"row": row, "inputs": inputs,
                                    "assignments": list(assignments), "params": params,
-                                   "variant": list(spec.assignments)},
+                                   "variant": list(spec.assignments), "plots": spec.plots},
                                   indent=1, allow_nan=False) + "\n")
         tmp.replace(out / RUN_FILE)
     except (OSError, ValueError) as exc:
@@ -530,7 +600,9 @@ def previous_run(spec: RunSpec, inputs: Mapping[str, Any] | None
     (:func:`run_inputs`), ``("changed", None)`` for one that is ok with the same bag but other
     inputs (or none recorded), ``("new", None)`` for anything else (no run, a failed or
     interrupted one, another bag's). Recorded inputs without ``topics`` (a run of a version
-    that had no topic options) are those of replay's default topics."""
+    that had no topic options) are those of replay's default topics. A run made with
+    ``--no-plots`` is redone ("changed") when plots are wanted; one with plots serves a call
+    without them."""
     try:
         doc = json.loads((Path(spec.out_dir) / RUN_FILE).read_text())
     except (OSError, ValueError):
@@ -542,6 +614,8 @@ def previous_run(spec: RunSpec, inputs: Mapping[str, Any] | None
     if isinstance(recorded, dict) and "topics" not in recorded:
         recorded = {**recorded, "topics": topic_inputs()}
     if inputs is None or recorded != plain(inputs):
+        return "changed", None
+    if spec.plots and doc.get("plots") is False:  # its PNGs are wanted now
         return "changed", None
     return "done", row
 
@@ -658,6 +732,10 @@ class RunProgress:
         self._closed = False
         self._start = time.monotonic()
 
+    def start(self) -> None:
+        """Count the elapsed time and the ETA from now (when the cluster is ready)."""
+        self._start = time.monotonic()
+
     def _eta(self) -> str:
         elapsed = time.monotonic() - self._start
         if self.done == 0:
@@ -707,12 +785,14 @@ def _cell(value: Any) -> str:
 
 def write_tables(out: Path, rows: Sequence[Mapping[str, Any]], grid_names: Sequence[str]
                  ) -> None:
-    """``campaign.csv`` and ``campaign.parquet``."""
+    """``campaign.csv`` and ``campaign.parquet``, each written whole to a temporary file
+    first."""
     import pyarrow as pa  # type: ignore[import-untyped]
     import pyarrow.parquet as pq  # type: ignore[import-untyped]
 
     columns = table_columns(grid_names)
-    with open(out / "campaign.csv", "w", newline="", encoding="utf-8") as fh:
+    tmp_csv = out / f".campaign.csv.{os.getpid()}"
+    with open(tmp_csv, "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
         writer.writerow(columns)
         for row in rows:
@@ -744,7 +824,11 @@ def write_tables(out: Path, rows: Sequence[Mapping[str, Any]], grid_names: Seque
         elif pa.types.is_float64(f.type):
             values = [None if v is None else float(v) for v in values]
         data[f.name] = values
-    pq.write_table(pa.Table.from_pydict(data, schema=schema), out / "campaign.parquet")
+    tmp_parquet = out / f".campaign.parquet.{os.getpid()}"
+    pq.write_table(pa.Table.from_pydict(data, schema=schema), tmp_parquet)
+    # both complete before either replaces the last call's (a failure leaves those whole)
+    tmp_csv.replace(out / "campaign.csv")
+    tmp_parquet.replace(out / "campaign.parquet")
 
 
 def _tick_text(value: str, width: int = 24) -> str:
@@ -774,7 +858,10 @@ def write_plot(out: Path, rows: Sequence[Mapping[str, Any]], variant_list: Seque
              if r.get("variant") == v and r.get("status") == "ok"
              and r.get("comfort_index_max") is not None] for v in names]
     runs = [sum(r.get("variant") == v for r in rows) for v in names]
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(names) + 2), 4.8))
+    many = len(names) > MANY_VARIANTS  # labels turned upright, on one line each
+    width = min(max(6.0, 0.4 * len(names) + 2), 24.0) if many else max(6.0,
+                                                                     1.1 * len(names) + 2)
+    fig, ax = plt.subplots(figsize=(width, 6.4 if many else 4.8))
     positions = np.arange(1, len(names) + 1)
     kept = [(p, d) for p, d in zip(positions, data, strict=True) if d]
     if kept:
@@ -787,7 +874,7 @@ def write_plot(out: Path, rows: Sequence[Mapping[str, Any]], variant_list: Seque
     for p, d, n in zip(positions, data, runs, strict=True):
         ax.text(float(p), 0.98, f"{len(d)}/{n} ok" if d else f"0/{n} ok:\nno result",
                 transform=ax.get_xaxis_transform(), ha="center", va="top", fontsize=7,
-                color="0.2" if d else "C3")
+                color="0.2" if d else "C3", rotation=90 if many else 0)
     values = [d for d in data if d]
     if values:
         lo = min(min(d) for d in values)
@@ -795,16 +882,18 @@ def write_plot(out: Path, rows: Sequence[Mapping[str, Any]], variant_list: Seque
         pad = max(0.05 * (hi - lo), 0.05 * max(abs(hi), 1e-3))
         ax.set_ylim(lo - pad, hi + 4 * pad)  # headroom for the counts
     ax.set_xticks(positions)
-    ax.set_xticklabels(["\n".join(_tick_text(a.split("=", 1)[1]) for a in v.assignments)
-                        or v.name for v in variant_list], fontsize=8)
+    sep = " / " if many else "\n"
+    ax.set_xticklabels([sep.join(_tick_text(a.split("=", 1)[1]) for a in v.assignments)
+                        or v.name for v in variant_list], fontsize=8,
+                       rotation=90 if many else 0)
     ax.set_xlim(0.4, len(names) + 0.6)
     ax.set_xlabel("\n".join(textwrap.wrap(" / ".join(grid_names), 90)) if grid_names
                   else "variant")
     ax.set_ylabel("max comfort index c_I along the car [m/s²]")
     n_bags = len({r.get("bag") for r in rows})
     ok = sum(len(d) for d in data)
-    ax.set_title(f"Comfort index per variant ({n_bags} recordings; {ok} of {len(rows)} runs "
-                 "with a result)", fontsize=10)
+    ax.set_title(f"Comfort index per variant ({n_bags} recording{'s' * (n_bags != 1)}; {ok} "
+                 f"of {len(rows)} run{'s' * (len(rows) != 1)} with a result)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "campaign.png", dpi=110)
     plt.close(fig)
@@ -860,8 +949,23 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
     topics = topic_inputs(front_topic, rear_topic, speed_topic)
     base = load_settings(params, list(assignments))
     grid_names, variant_list = variants(grid, base)
+    set_names = {a.partition("=")[0].strip() for a in assignments}
+    for item, name in zip(grid, grid_names, strict=True):
+        if name in set_names:
+            raise ParameterError("--grid", item, f"{name} is also given with --set; give it "
+                                 "in one of them")
     out = Path(out_dir).resolve()
-    bags = find_bags(inputs, exclude=out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError("--out", str(out_dir), "is a file, not a directory")
+    stream = stream if stream is not None else sys.stderr
+    outputs_skipped: list[Path] = []
+    found = find_bags(inputs, exclude=out, outputs_skipped=outputs_skipped)
+    if outputs_skipped:
+        print(f"campaign: {len(outputs_skipped)} folders of earlier results left out (they "
+              f"hold {' or '.join(OUTPUT_MARKERS)}), e.g. {outputs_skipped[0]}", file=stream,
+              flush=True)
+    bags = [b for b in found if _utf8_name(b)]
+    unnamable = {b: _unnamable_rows(b, variant_list) for b in found if not _utf8_name(b)}
     labels = bag_labels(bags)
     params_path = str(Path(params).resolve()) if params else None
     specs = [RunSpec(str(bag), labels[bag], v.name, v.assignments,
@@ -888,10 +992,10 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
         else:
             todo.append(spec)
             changed += state == "changed"
-    stream = stream if stream is not None else sys.stderr
     why = f" ({changed} of them because their inputs changed)" if changed else ""
-    print(f"campaign: {len(bags)} bags x {len(variant_list)} variants = {len(specs)} runs; "
-          f"{len(rows)} already done, {len(todo)} to run{why}", file=stream, flush=True)
+    print(f"campaign: {len(found)} bags x {len(variant_list)} variants = "
+          f"{len(found) * len(variant_list)} runs; {len(rows)} already done, {len(todo)} to "
+          f"run{why}", file=stream, flush=True)
     if todo:
         progress = progress if progress is not None else RunProgress(len(todo), stream)
         t_cluster = time.perf_counter()
@@ -899,9 +1003,16 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
         try:
             print(f"campaign: on {cluster.description} (ready in "
                   f"{time.perf_counter() - t_cluster:.1f} s)", file=stream, flush=True)
+            progress.start()  # the ETA counts the runs' time, not the cluster's start
             rows.update(_run_all(cluster.client, todo, params_path, list(assignments),
                                  progress))
         except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (main.Terminated)
+            import logging
+
+            # a wait of Dask's client cut by the interrupt leaves a callback that fails as the
+            # cluster closes (distributed.utils.sync: "cannot access free variable 'future'"),
+            # logged with its traceback through tornado: nothing the user can act on
+            logging.getLogger("tornado.application").setLevel(logging.CRITICAL)
             progress.close()
             from .main import Terminated
 
@@ -914,15 +1025,44 @@ def campaign(inputs: Sequence[str], out_dir: str | Path, *, grid: Sequence[str] 
         finally:
             progress.close()
             cluster.close()
-    ordered = []
+    by_bag: dict[str, list[RunSpec]] = {}
     for spec in specs:
-        row = dict(rows[spec.key])
-        row.update(grid_values[spec.variant])
-        ordered.append(row)
+        by_bag.setdefault(spec.bag, []).append(spec)
+    ordered = []
+    for bag in found:
+        for row in (unnamable[bag] if bag in unnamable else
+                    [rows[spec.key] for spec in by_bag[str(bag)]]):
+            row = dict(row)
+            row.update(grid_values[row["variant"]])
+            ordered.append(row)
     write_tables(out, ordered, grid_names)
     write_plot(out, ordered, variant_list, grid_names)
     return CampaignResult(ordered, skipped=len(specs) - len(todo), ran=len(todo),
                           wall_s=time.perf_counter() - t0, redone=changed)
+
+
+def _utf8_name(path: Path) -> bool:
+    """Whether ``path`` is valid UTF-8 (a name that is not cannot go to Dask's workers nor
+    into the tables)."""
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def _unnamable_rows(bag: Path, variant_list: Sequence[Variant]) -> list[dict[str, Any]]:
+    """The failed rows of a bag whose path is not valid UTF-8 (not run)."""
+    shown = os.fsencode(bag).decode("utf-8", "backslashreplace")
+    rows = []
+    for v in variant_list:
+        row: dict[str, Any] = {"bag": shown, "variant": v.name, "status": "failed",
+                               "error": f"{shown}: the path is not valid UTF-8 (shown with "
+                               "\\x escapes): rename it to replay it in a campaign"}
+        for column in RESULT_COLUMNS:
+            row.setdefault(column, None)
+        rows.append(row)
+    return rows
 
 
 def _expected_inputs(bags: Sequence[Path], variant_list: Sequence[Variant],
