@@ -424,6 +424,95 @@ def test_user_errors_are_one_line(tmp_path: Path) -> None:
         assert words in message and str(path) in message and "\n" not in message
 
 
+def test_metadata_listing_only_missing_files_names_them_and_the_folders_files(
+        tmp_path: Path, capsys) -> None:
+    """A storage file renamed after recording: the error names the listed file and the file
+    that is there, and says what to do; exit 1 from the command line."""
+    from beam_comfort_ros.cli.main import main
+
+    _write_example(tmp_path / "run", n=50)
+    (tmp_path / "run" / "run_0.mcap").rename(tmp_path / "run" / "renamed.mcap")
+    with pytest.raises(BagError) as info:
+        BagReader(tmp_path / "run")
+    assert str(info.value) == (
+        f"{tmp_path / 'run'}: none of the files listed in metadata.yaml exists (it lists "
+        "run_0.mcap); the folder holds renamed.mcap: rename it back, or remove metadata.yaml "
+        "to read the folder's files")
+    assert main(["replay", str(tmp_path / "run"), "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert "it lists run_0.mcap" in err and "the folder holds renamed.mcap" in err
+    assert err.count("\n") == 1
+
+
+def test_missing_listed_files_are_named_up_to_three(tmp_path: Path) -> None:
+    _write_example(tmp_path / "run", n=50)
+    meta = tmp_path / "run" / "metadata.yaml"
+    doc = yaml.safe_load(meta.read_text())
+    doc["rosbag2_bagfile_information"]["relative_file_paths"] = [f"run_{i}.mcap"
+                                                                 for i in range(5)]
+    meta.write_text(yaml.safe_dump(doc))
+    (tmp_path / "run" / "run_0.mcap").unlink()
+    for name in ("a.mcap", "b.db3"):
+        (tmp_path / "run" / name).write_bytes(b"")
+    with pytest.raises(BagError) as info:
+        BagReader(tmp_path / "run")
+    assert ("(it lists run_0.mcap, run_1.mcap, run_2.mcap and 2 more); the folder holds "
+            "a.mcap, b.db3: rename them back, or remove metadata.yaml") in str(info.value)
+    (tmp_path / "run" / "a.mcap").unlink()
+    (tmp_path / "run" / "b.db3").unlink()
+    with pytest.raises(BagError) as info:
+        BagReader(tmp_path / "run")
+    assert str(info.value).endswith("and 2 more); the folder holds no .mcap or .db3 file")
+    doc["rosbag2_bagfile_information"]["relative_file_paths"] = []
+    meta.write_text(yaml.safe_dump(doc))
+    with pytest.raises(BagError, match=r"\(its relative_file_paths is empty\)"):
+        BagReader(tmp_path / "run")
+
+
+@pytest.mark.parametrize(("text", "words"), [
+    ("", "metadata.yaml is empty (remove it to read the folder's .mcap or .db3 files)"),
+    ("  \n# only a comment\n", "metadata.yaml is empty"),
+    ("foo: 1\nbar: 2\n", "metadata.yaml has no rosbag2_bagfile_information mapping (its "
+     "keys: foo, bar)"),
+    ("- 1\n", "metadata.yaml has no rosbag2_bagfile_information mapping (it holds a list)"),
+    ("rosbag2_bagfile_information:\n", "has no rosbag2_bagfile_information mapping (it "
+     "holds None)"),
+    ("rosbag2_bagfile_information:\n  version: 9\n",
+     "metadata.yaml has no relative_file_paths list in rosbag2_bagfile_information (found "
+     "None)"),
+    ("rosbag2_bagfile_information: [\n", "not a rosbag2 metadata file (while parsing"),
+])
+def test_malformed_metadata_yaml_says_what_is_wrong(tmp_path: Path, capsys, text: str,
+                                                    words: str) -> None:
+    from beam_comfort_ros.cli.main import main
+
+    _write_example(tmp_path / "run", n=50)
+    (tmp_path / "run" / "metadata.yaml").write_text(text)
+    with pytest.raises(BagError) as info:
+        BagReader(tmp_path / "run")
+    message = str(info.value)
+    assert words in message and str(tmp_path / "run") in message and "\n" not in message
+    assert "NoneType" not in message and "subscriptable" not in message
+    assert main(["replay", str(tmp_path / "run"), "--out", str(tmp_path / "out")]) == 1
+    assert words in capsys.readouterr().err
+
+
+def test_metadata_yaml_given_as_the_bag_reads_its_folder(tmp_path: Path) -> None:
+    from beam_comfort_ros.bag.storage import bag_root, open_bag, resolve_bag
+
+    written = _write_example(tmp_path / "run", n=300)
+    meta = tmp_path / "run" / "metadata.yaml"
+    assert bag_root(meta) == tmp_path / "run"
+    assert resolve_bag(meta) == resolve_bag(tmp_path / "run")
+    for reader in (BagReader(meta), open_bag(meta), open_bag(str(meta))):
+        assert reader.path == tmp_path / "run"
+        assert [m.data for m in reader.messages()] == [d for _, _, d in written]
+        assert reader.problems == []
+    # a metadata.yaml that does not exist is a missing path, named as given
+    with pytest.raises(BagError, match="no such file"):
+        BagReader(tmp_path / "other" / "metadata.yaml")
+
+
 def test_directory_without_metadata_reads_the_mcap(tmp_path: Path) -> None:
     written = _write_example(tmp_path / "run", n=300)
     (tmp_path / "run" / "metadata.yaml").unlink()

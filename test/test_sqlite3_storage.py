@@ -49,6 +49,16 @@ def test_talker_bag_reads_as_rosbag2_wrote_it() -> None:
                                                                   "talker.db3"]
 
 
+def test_metadata_yaml_of_a_sqlite3_bag_reads_its_folder() -> None:
+    folder = open_bag(DATA / "talker")
+    for reader in (open_bag(DATA / "talker" / "metadata.yaml"),
+                   Sqlite3Reader(DATA / "talker" / "metadata.yaml")):
+        assert isinstance(reader, Sqlite3Reader) and reader.path == DATA / "talker"
+        assert reader.problems == [] and reader.duration_ns == folder.duration_ns
+        assert [(m.topic, m.data) for m in reader.messages()] == \
+            [(m.topic, m.data) for m in folder.messages()]
+
+
 def test_cdr_test_bag_and_bare_db3_file() -> None:
     folder = open_bag(DATA / "cdr_test")
     bare = open_bag(DATA / "cdr_test" / "cdr_test_0.db3")

@@ -44,6 +44,7 @@ from .schemas import QosProfile
 from .storage import (
     ReaderTotals,
     ResolvedBag,
+    bag_root,
     files_span,
     metadata_topics,
     resolve_bag,
@@ -191,7 +192,7 @@ class BagReader(ReaderTotals[_FileState]):
     """
 
     def __init__(self, path: str | Path, resolved: ResolvedBag | None = None) -> None:
-        self.path = Path(path)
+        self.path = bag_root(path)  # a metadata.yaml stands for its folder
         resolved = resolve_bag(self.path) if resolved is None else resolved
         if resolved.storage != "mcap":
             raise BagError(f"{self.path}: storage {resolved.storage!r} is not MCAP (open it "

@@ -44,6 +44,7 @@ from .storage import (
     SQLITE_MAGIC,
     ReaderTotals,
     ResolvedBag,
+    bag_root,
     files_span,
     metadata_topics,
     resolve_bag,
@@ -119,7 +120,7 @@ class Sqlite3Reader(ReaderTotals[_DbFile]):
 
     def __init__(self, path: str | Path, resolved: ResolvedBag | None = None, *,
                  max_message_bytes: int = MAX_MESSAGE_BYTES) -> None:
-        self.path = Path(path)
+        self.path = bag_root(path)  # a metadata.yaml stands for its folder
         #: a message larger than this is skipped and reported (bytes)
         self.max_message_bytes = max_message_bytes
         resolved = resolve_bag(self.path) if resolved is None else resolved

@@ -7,7 +7,8 @@ rosbag2 stores a bag's messages in one of two formats, named by ``storage_identi
 
 * a bag directory with ``metadata.yaml``: its ``storage_identifier`` (absent = ``mcap``);
 * a bag directory without ``metadata.yaml``: its ``.mcap`` files, else its ``.db3`` files;
-* a single file: ``.db3`` or a file starting with SQLite's magic bytes is ``sqlite3``,
+* a bag's ``metadata.yaml`` itself: the bag directory it is in (:func:`bag_root`);
+* another single file: ``.db3`` or a file starting with SQLite's magic bytes is ``sqlite3``,
   anything else is read as MCAP (which checks its own magic bytes).
 
 A compressed bag (``compression_mode`` ``FILE`` or ``MESSAGE`` in ``metadata.yaml``, or a
@@ -204,16 +205,105 @@ def _is_zstd_file(path: Path) -> bool:
     return path.name.endswith(ZSTD_SUFFIX) or is_zstd_head(_head(path))
 
 
-def resolve_bag(path: str | Path) -> ResolvedBag:
-    """The storage and files of the bag at ``path`` (see the module docstring).
+#: how many file names an error lists before "and N more"
+LISTED_NAMES = 3
+
+
+def bag_root(path: str | Path) -> Path:
+    """The bag that ``path`` names: the folder of a ``metadata.yaml`` given as the bag (the
+    bag the user meant), else ``path`` itself."""
+    path = Path(path)
+    if path.name == "metadata.yaml" and path.is_file():
+        return path.parent
+    return path
+
+
+def _names(items: Sequence[str], limit: int = LISTED_NAMES) -> str:
+    """``a, b, c and 2 more``: the first ``limit`` of ``items``, then how many are left."""
+    shown = ", ".join(items[:limit])
+    return shown + (f" and {len(items) - limit} more" if len(items) > limit else "")
+
+
+def _storage_files(folder: Path) -> list[Path]:
+    """The storage files in ``folder`` (``.mcap``, ``.db3`` and their ``.zstd``), sorted."""
+    try:
+        entries = list(folder.iterdir())
+    except OSError:
+        return []
+    return sorted(p for p in entries if p.is_file()
+                  and Path(plain_name(p)).suffix in STORAGE_SUFFIXES.values())
+
+
+def _read_metadata(path: Path) -> tuple[dict[str, Any], list[str]]:
+    """``rosbag2_bagfile_information`` of the bag folder ``path``'s ``metadata.yaml``, and
+    its ``relative_file_paths``.
 
     Raises
     ------
     BagError
-        No such path, an unreadable ``metadata.yaml``, a storage this package does not read,
-        no listed file present, or a directory with no bag files.
+        If the file cannot be read or parsed, is empty, or lacks these two entries (the
+        message says which).
     """
-    path = Path(path)
+    import yaml
+
+    from . import schemas
+
+    meta_path = path / "metadata.yaml"
+    try:
+        doc = schemas.safe_load_yaml(meta_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        one_line = " ".join(str(exc).split())
+        raise BagError(f"{meta_path}: not a rosbag2 metadata file ({one_line})") from None
+    if doc is None:
+        raise BagError(f"{path}: metadata.yaml is empty (remove it to read the folder's .mcap "
+                       "or .db3 files)")
+    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        if not isinstance(doc, dict):
+            found = f"it holds a {type(doc).__name__}"
+        elif "rosbag2_bagfile_information" in doc:
+            found = f"it holds {info!r}"
+        else:
+            found = f"its keys: {_names([str(k) for k in doc])}"
+        raise BagError(f"{path}: metadata.yaml has no rosbag2_bagfile_information mapping "
+                       f"({found}); not a rosbag2 metadata file")
+    relative = info.get("relative_file_paths")
+    if not isinstance(relative, list):
+        raise BagError(f"{path}: metadata.yaml has no relative_file_paths list in "
+                       f"rosbag2_bagfile_information (found {relative!r}); not a rosbag2 "
+                       "metadata file")
+    return info, [str(p) for p in relative]
+
+
+def _no_listed_file(path: Path, relative: list[str]) -> BagError:
+    """The error of a bag folder none of whose listed files exists: it names them, the
+    storage files actually there, and what to do."""
+    present = [p.name for p in _storage_files(path)]
+    listed = f"it lists {_names(relative)}" if relative else "its relative_file_paths is empty"
+    if present:
+        fix = ("rename it back" if len(present) == 1 else "rename them back") if relative \
+            else "list them in relative_file_paths"
+        there = (f"the folder holds {_names(present)}: {fix}, or remove metadata.yaml to "
+                 "read the folder's files")
+    else:
+        there = "the folder holds no .mcap or .db3 file"
+    return BagError(f"{path}: none of the files listed in metadata.yaml exists ({listed}); "
+                    f"{there}")
+
+
+def resolve_bag(path: str | Path) -> ResolvedBag:
+    """The storage and files of the bag at ``path`` (see the module docstring).
+
+    A ``metadata.yaml`` given as ``path`` stands for its folder (:func:`bag_root`).
+
+    Raises
+    ------
+    BagError
+        No such path, an unreadable, empty or malformed ``metadata.yaml``, a storage this
+        package does not read, no listed file present (the listed files and those in the
+        folder are named), or a directory with no bag files.
+    """
+    path = bag_root(path)
     if not path.exists():
         raise BagError(f"{path}: no such file or directory")
     if path.is_file():
@@ -224,17 +314,9 @@ def resolve_bag(path: str | Path) -> ResolvedBag:
         return ResolvedBag(file_storage(path), (path,))
     meta_path = path / "metadata.yaml"
     if meta_path.is_file():
-        import yaml
-
-        from . import schemas
         from .compression import compression_of
 
-        try:
-            doc = schemas.safe_load_yaml(meta_path.read_text(encoding="utf-8"))
-            info = doc["rosbag2_bagfile_information"]
-            relative = [str(p) for p in info["relative_file_paths"]]
-        except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError) as exc:
-            raise BagError(f"{meta_path}: not a rosbag2 metadata file ({exc})") from None
+        info, relative = _read_metadata(path)
         storage = str(info.get("storage_identifier") or "mcap")
         if storage not in STORAGE_SUFFIXES:
             raise BagError(f"{path}: storage {storage!r} is not supported, only "
@@ -250,7 +332,7 @@ def resolve_bag(path: str | Path) -> ResolvedBag:
             else:
                 problems.append(f"{candidate}: listed in metadata.yaml but missing")
         if not files:
-            raise BagError(f"{path}: none of the files listed in metadata.yaml exists")
+            raise _no_listed_file(path, relative)
         return ResolvedBag(storage, tuple(files), dict(info), tuple(problems),
                            compression_of(info, meta_path))
     for storage, suffix in STORAGE_SUFFIXES.items():
@@ -284,12 +366,13 @@ def open_bag(path: str | Path) -> StorageReader:
     BagError
         If the bag cannot be opened (the message names the path and the problem).
     """
+    path = bag_root(path)
     resolved = resolve_bag(path)
     if resolved.compression is not None:
         from .compression import open_compressed
 
-        return open_compressed(Path(path), resolved, _open_plain)
-    return _open_plain(Path(path), resolved)
+        return open_compressed(path, resolved, _open_plain)
+    return _open_plain(path, resolved)
 
 
 def _open_plain(path: Path, resolved: ResolvedBag) -> StorageReader:
