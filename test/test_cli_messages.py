@@ -1,6 +1,6 @@
 """What the command line says: --version, unknown parameter names with suggestions, a
 malformed params file in one line, help without reST markup, record's usage, play's missing
-topics, and study's labels over the car length."""
+topics and start offsets out of the recording, and study's labels over the car length."""
 
 from __future__ import annotations
 
@@ -119,6 +119,54 @@ def test_play_missing_topics_exit_1_listing_the_bag(capsys) -> None:
     assert "\n" not in err
     assert "no topic /also_nope, /nope in the recording" in err
     assert "(topics: /journal_box/front/imu, /journal_box/rear/imu, /speed)" in err
+
+
+def _no_dds(*_args, **_kwargs):
+    raise AssertionError("play opened a DDS session")
+
+
+@pytest.mark.parametrize("bag", [BAG, BAG / "metadata.yaml"])
+@pytest.mark.parametrize("offset", ["1000", "89.998001"])
+def test_play_start_offset_past_the_end_is_exit_2_naming_the_duration(
+        bag: Path, offset: str, capsys, monkeypatch) -> None:
+    """The bundled bag lasts 89.998 s: an offset past it is refused before anything is
+    published (no DDS session, no warning about subscribers), naming the offset and the
+    duration; the bag's metadata.yaml given as the bag is the bag."""
+    monkeypatch.setattr("beam_comfort_ros.ros.session.tool_session", _no_dds)
+    assert main(["play", str(bag), "--start-offset", offset, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"beam-comfort play: error: --start-offset={float(offset)!r}: past the end "
+                   f"of {bag}, which lasts 89.998 s (give an offset from 0 to 89.998)")
+
+
+@pytest.mark.parametrize("offset", ["-1", "-0.001", "nan", "inf"])
+def test_play_negative_or_non_finite_offset_is_exit_2(offset: str, capsys,
+                                                      monkeypatch) -> None:
+    monkeypatch.setattr("beam_comfort_ros.ros.session.tool_session", _no_dds)
+    assert main(["play", str(BAG), "--start-offset", offset, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"beam-comfort play: error: --start-offset={float(offset)!r}: must be a "
+                   "number of seconds >= 0")
+
+
+@pytest.mark.parametrize("offset", [0.0, 45.0, 89.998])
+def test_play_start_offset_up_to_the_duration_is_accepted(offset: float) -> None:
+    """0 to the duration itself (which plays the messages of the last instant: checked over
+    DDS in test_play_record)."""
+    import argparse
+
+    from beam_comfort_ros.cli.play import Player
+
+    Player(argparse.Namespace(bag=str(BAG), topics=None, start_offset=offset),
+           {}).check_start_offset()
+
+
+def test_seconds_text() -> None:
+    from beam_comfort_ros.cli.play import seconds_text
+
+    assert seconds_text(89_998_000_000) == "89.998"
+    assert seconds_text(2_000_000_000) == "2"
+    assert seconds_text(3_600_123_456_789) == "3600.123457"
 
 
 def test_study_over_car_length_labels_relative_positions(tmp_path: Path, capsys) -> None:

@@ -1,7 +1,8 @@
 """``beam-comfort play`` and ``beam-comfort record`` over real localhost DDS, as separate
 processes: what is recorded is what was played (topics, types, counts, payloads, order),
 paced by the rate, with ``/clock`` in the bag's time range; remaps, topic selection and start
-offset."""
+offset (up to the recording's duration, an offset that plays nothing is an error), and the
+warning about topics nobody subscribes to (only when messages are published)."""
 
 from __future__ import annotations
 
@@ -176,6 +177,60 @@ def test_play_warns_when_nobody_subscribes(tmp_path: Path, children, domain_id: 
     assert lines == ["beam-comfort play: warning: nobody subscribes to "
                      "/journal_box/front/imu, /journal_box/rear/imu, /speed after "
                      f"{max(float(wait), 1.0):g} s; playing anyway (the messages are lost)"]
+
+
+def test_play_start_offset_at_the_duration_plays_the_last_instant(tmp_path: Path, children,
+                                                                 domain_id: int) -> None:
+    """An offset equal to the recording's duration is not past its end: the messages of the
+    last instant are played, and only they."""
+    env = ros_env(domain_id)
+    src = tmp_path / "src"
+    stamps = [T0_NS, T0_NS + 500_000_000, T0_NS + 1_000_000_000, T0_NS + 1_000_000_000]
+    speed = cdr.encode_twist_stamped_batch(np.array(stamps, dtype=np.int64), "base",
+                                           np.arange(4, dtype=float))
+    with BagWriter(src) as w:
+        w.add_topic("/speed", "geometry_msgs/msg/TwistStamped", RELIABLE_QOS)
+        for data, stamp in zip(speed, stamps, strict=True):
+            w.write("/speed", data, stamp)
+    out = tmp_path / "rec"
+    rec = children([BEAM_COMFORT, "record", str(out), "/speed", "--discovery-period", "0.2",
+                    "--quiet"], env, "record")
+    time.sleep(1.0)
+    play = children([BEAM_COMFORT, "play", str(src), "--start-offset", "1.0",
+                     "--wait-for-subscribers", "10", "--quiet"], env, "play")
+    assert play.wait(60) == 0, play.stderr
+    time.sleep(0.5)
+    assert rec.stop() == 130, rec.stderr
+    assert "warning" not in play.stderr and "error" not in play.stderr
+    assert [m.data for m in BagReader(out).messages(["/speed"])] == list(speed[2:])
+
+
+def test_play_offset_past_the_chosen_topics_is_exit_2_without_warning(tmp_path: Path,
+                                                                      children,
+                                                                      domain_id: int) -> None:
+    """/speed ends at 1.9 s of a 1.98 s recording: an offset of 1.95 s plays nothing of it,
+    which is said after the pass (exit 2, naming the offset and both times), not as
+    messages lost for want of subscribers."""
+    src = tmp_path / "src"
+    make_bag(src, imu_hz=50, seconds=2.0)
+    play = children([BEAM_COMFORT, "play", str(src), "--topics", "/speed", "--start-offset",
+                     "1.95", "--wait-for-subscribers", "0.3", "--quiet"],
+                    ros_env(domain_id), "play")
+    assert play.wait(60) == 2, play.stderr
+    assert play.stderr.strip() == (
+        f"beam-comfort play: error: --start-offset=1.95: no message of /speed at or after it "
+        f"in {src} (the last one is 1.9 s into the recording, which lasts 1.98 s)")
+
+
+def test_play_of_a_bag_without_messages_says_nothing_to_play(tmp_path: Path, children,
+                                                             domain_id: int) -> None:
+    src = tmp_path / "src"
+    with BagWriter(src) as w:
+        w.add_topic("/speed", "geometry_msgs/msg/TwistStamped", RELIABLE_QOS)
+    play = children([BEAM_COMFORT, "play", str(src), "--wait-for-subscribers", "0.3",
+                     "--quiet"], ros_env(domain_id), "play")
+    assert play.wait(60) == 0, play.stderr
+    assert play.stderr.strip() == f"beam-comfort play: nothing to play: {src} holds no message"
 
 
 def test_unsubscribed_warning_names_the_topics() -> None:

@@ -8,14 +8,19 @@ carries the bag time of the play head, about ``--clock-hz`` times a second and b
 message, so nodes with ``use_sim_time:=true`` follow the recording. Before the first message
 the player waits up to ``--wait-for-subscribers`` seconds for every topic to have a
 subscriber, so the start of the recording is not lost, and warns about the topics that still
-have none (with no wait: one second into the playback). Exit code 0 at the end of the bag, 130
-when interrupted (SIGINT/SIGTERM), 1 for a bag it cannot read or a ``--topics`` name it does
-not hold.
+have none (with no wait: one second into the playback), once a message was published.
+``--start-offset`` counts from the first message of the recording and may be up to its
+duration (at the duration, only the messages of its last instant are played). Exit code 0 at
+the end of the bag, 130 when interrupted (SIGINT/SIGTERM), 1 for a bag it cannot read or a
+``--topics`` name it does not hold, 2 for a bad option, such as a start offset past the end of
+the recording (found before playing when the bag says how long it lasts, else after a pass
+that published nothing).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from typing import TYPE_CHECKING, Any
@@ -44,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="publish topic FROM as TO; repeatable")
     p.add_argument("--topics", nargs="+", metavar="T", help="play only these topics")
     p.add_argument("--start-offset", type=float, default=0.0, metavar="S",
-                   help="skip the first S seconds of the bag")
+                   help="skip the first S seconds of the bag (0 to its duration)")
     p.add_argument("--wait-for-subscribers", type=float, default=1.0, metavar="S",
                    help="wait up to S s for a subscriber on every topic before starting "
                    "(default 1)")
@@ -109,10 +114,19 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError("--rate", args.rate, "must be > 0")
     if args.clock and not args.clock_hz > 0:
         raise ParameterError("--clock-hz", args.clock_hz, "must be > 0")
-    if args.start_offset < 0:
-        raise ParameterError("--start-offset", args.start_offset, "must be >= 0")
+    if not (math.isfinite(args.start_offset) and args.start_offset >= 0):
+        raise ParameterError("--start-offset", args.start_offset,
+                             "must be a number of seconds >= 0")
     remaps = parse_remaps(args.remap)
-    return Player(args, remaps).run()
+    player = Player(args, remaps)
+    player.check_start_offset()
+    return player.run()
+
+
+def seconds_text(ns: int) -> str:
+    """A duration of ``ns`` nanoseconds in seconds, to 10 significant digits and no trailing
+    zeros (``89998000000`` -> ``89.998``)."""
+    return f"{ns / 1e9:.10g}"
 
 
 class Player:
@@ -137,8 +151,61 @@ class Player:
                                f"recording (topics: {listed})")
         self._reported = 0
         self._warned = False
+        #: the wait for subscribers ended with topics alone: warn at the first message
+        self._warn_when_publishing = False
+        #: log time of the last message read in a pass (what the recording lasts when its
+        #: summary does not say), ns
+        self._last_log_ns: int | None = None
         self._publishers_by_topic: dict[str, Any] = {}
         self._report_problems()
+
+    def _offset_ns(self) -> int:
+        return int(round(self.args.start_offset * 1e9))
+
+    def check_start_offset(self) -> None:
+        """Refuse a ``--start-offset`` past the end of the recording, when its time span is
+        known before playing (from the summary or ``metadata.yaml``).
+
+        Raises
+        ------
+        ParameterError
+            If the offset is larger than the recording's duration (the message names both).
+        """
+        from ..core.errors import ParameterError
+
+        start, end = self.reader.start_time_ns, self.reader.end_time_ns
+        if start is None or end is None:
+            return  # found after a pass that published nothing
+        duration_ns = int(end) - int(start)
+        if self._offset_ns() > duration_ns:
+            raise ParameterError("--start-offset", self.args.start_offset,
+                                 f"past the end of {self.args.bag}, which lasts "
+                                 f"{seconds_text(duration_ns)} s (give an offset from 0 "
+                                 f"to {seconds_text(duration_ns)})")
+
+    def _nothing_played(self) -> int:
+        """What a pass that published no message means: a recording with no message of the
+        played topics (exit 0, said so), or an offset past their last message.
+
+        Raises
+        ------
+        ParameterError
+            If messages were there, all before ``--start-offset``.
+        """
+        from ..core.errors import ParameterError
+        from .main import EXIT_OK
+
+        of = f" of {', '.join(sorted(self.topics))}" if self.args.topics else ""
+        start = self._start_time_ns()
+        if start is None or self._last_log_ns is None:
+            print(f"beam-comfort play: nothing to play: {self.args.bag} holds no message{of}",
+                  file=sys.stderr)
+            return EXIT_OK
+        last = f"the last one is {seconds_text(self._last_log_ns - start)} s into the recording"
+        if self.reader.end_time_ns is not None:
+            last += f", which lasts {seconds_text(int(self.reader.end_time_ns) - start)} s"
+        raise ParameterError("--start-offset", self.args.start_offset,
+                             f"no message{of} at or after it in {self.args.bag} ({last})")
 
     def _report_problems(self) -> None:
         """Print the reader's problems not printed yet (a damaged chunk is only found when
@@ -169,9 +236,13 @@ class Player:
 
                     clock_pub = node.create_publisher(Clock, "/clock", output_qos(depth=1))
                 self._wait_for_subscribers(list(publishers.values()))
+                first_pass = True
                 while True:
-                    self._play_once(publishers, clock_pub)
+                    published = self._play_once(publishers, clock_pub)
                     self._report_problems()
+                    if first_pass and not published:
+                        return self._nothing_played()  # nothing for --loop to repeat
+                    first_pass = False
                     if not self.args.loop:
                         break
                 time.sleep(0.5)  # let reliable samples in flight reach their readers
@@ -207,7 +278,8 @@ class Player:
                 return
             time.sleep(0.02)
         if self.args.wait_for_subscribers > 0:
-            self.warn_unsubscribed()
+            # said with the first message: a pass that publishes nothing loses nothing
+            self._warn_when_publishing = True
 
     def warn_unsubscribed(self) -> list[str]:
         """Warn (once) about the topics nobody subscribes to; returns them."""
@@ -224,7 +296,9 @@ class Player:
     def _waited_s(self) -> float:
         return max(self.args.wait_for_subscribers, NO_WAIT_CHECK_S)
 
-    def _play_once(self, publishers: dict[str, Publisher], clock_pub) -> None:
+    def _play_once(self, publishers: dict[str, Publisher], clock_pub) -> int:
+        """Play the bag once from ``--start-offset``; returns how many messages were
+        published."""
         from builtin_interfaces.msg import Time
         from rosgraph_msgs.msg import Clock
 
@@ -234,8 +308,8 @@ class Player:
         rate = self.args.rate
         start_ns = self._start_time_ns()
         if start_ns is None:
-            return
-        first_ns = start_ns + int(round(self.args.start_offset * 1e9))
+            return 0
+        first_ns = start_ns + self._offset_ns()
         duration_s = max(self._end_time_ns() - first_ns, 0) / 1e9
         clock_period = 1.0 / self.args.clock_hz if clock_pub is not None else None
         clock_msg = Clock(clock=Time())
@@ -252,8 +326,11 @@ class Player:
         t0 = time.monotonic()
         next_clock = t0
         quiet = self.args.quiet
+        published = 0
+        last_ns = -1
         with Progress(duration_s / rate, "play", unit="s") as progress:
             for msg in self.reader.messages(list(publishers)):
+                last_ns = max(last_ns, msg.log_time_ns)
                 if msg.log_time_ns < first_ns:
                     continue
                 target = t0 + (msg.log_time_ns - first_ns) / 1e9 / rate
@@ -271,12 +348,17 @@ class Player:
                 if clock_pub is not None:
                     publish_clock(msg.log_time_ns)
                 publishers[msg.topic].publish(bytes(msg.data))
-                if not self._warned and time.monotonic() - t0 >= NO_WAIT_CHECK_S:
-                    self.warn_unsubscribed()  # with --wait-for-subscribers 0
+                published += 1
+                if not self._warned and (self._warn_when_publishing
+                                         or time.monotonic() - t0 >= NO_WAIT_CHECK_S):
+                    self.warn_unsubscribed()  # after the wait, or with no wait
                 if len(self.reader.problems) != self._reported:
                     self._report_problems()
                 if not quiet:
                     progress.update(time.monotonic() - t0)
+        if last_ns >= 0:
+            self._last_log_ns = int(last_ns)
+        return published
 
     def _start_time_ns(self) -> int | None:
         if self.reader.start_time_ns is not None:
