@@ -866,3 +866,29 @@ def test_a_run_made_without_plots_is_redone_when_plots_are_wanted(tmp_path: Path
     assert list(run_dir.glob("*.png"))
     assert main([*args, "--no-plots"]) == 0  # a run with plots serves one without
     assert "1 already done, 0 to run" in capsys.readouterr().err
+
+
+def test_progress_bar_is_drawn_from_the_start_and_ended_once() -> None:
+    import io
+
+    from beam_comfort_ros.cli.campaign import RunProgress
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    stream = Tty()
+    bar = RunProgress(3, stream)
+    bar.start()
+    assert "] 0/3 runs, 0 failed" in stream.getvalue() and "ETA -" in stream.getvalue()
+    bar.update({"status": "failed"})
+    assert stream.getvalue().rsplit("\r", 1)[1].startswith("campaign [##########")
+    assert "1/3 runs, 1 failed" in stream.getvalue()
+    bar.close()
+    bar.close()
+    assert stream.getvalue().endswith("\x1b[K\n")
+    lines = io.StringIO()
+    plain = RunProgress(2, lines)
+    plain.start()
+    plain.update({"status": "ok", "bag": "b", "variant": "base"}, "tcp://127.0.0.1:1")
+    assert lines.getvalue().startswith("run 1/2 ok b base on tcp://127.0.0.1:1 (")

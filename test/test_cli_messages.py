@@ -204,3 +204,15 @@ def test_study_over_car_length_takes_positions_up_to_the_longest(tmp_path: Path,
     # beyond the longest car: refused
     assert main(["study", "car.length_m", "10", "26", "8", "--positions", "0,27"]) == 2
     assert "27" in capsys.readouterr().err
+
+
+def test_an_assignment_without_equals_names_the_option(tmp_path, capsys) -> None:
+    from beam_comfort_ros.cli.main import main
+
+    bag = tmp_path / "nowhere"
+    assert main(["replay", str(bag), "--out", str(tmp_path / "o"), "--set",
+                 "car.length_m"]) == 2
+    assert "--set='car.length_m': expected NAME=VALUE" in capsys.readouterr().err
+    assert main(["campaign", str(tmp_path), "--out", str(tmp_path / "o"), "--grid",
+                 "car.length_m"]) == 2
+    assert "--grid='car.length_m': expected NAME=VALUE" in capsys.readouterr().err

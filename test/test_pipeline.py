@@ -559,3 +559,23 @@ def test_a_short_stretch_of_one_stream_stamped_behind_does_not_stop_the_estimate
     others = [c for c in ("front", "rear", "speed") if c != stream]
     for c in others:  # a segment or two at the jump, not every one after it
         assert drops[c].get("time_jump", 0) <= 3, drops
+
+
+def test_a_speed_topic_whose_every_sample_is_dropped_is_not_called_silent():
+    """Speeds above 200 m/s are all dropped (high_speed): the reason says that they came and
+    why they were dropped, not "no speed received"."""
+    rec = synthesize(seconds=20.0, rate_hz=200.0, seed=3)
+    p = ComfortPipeline(Settings().replace(FAST))
+    p.push_imu("front", rec.imu_stamps_s, rec.front_mps2)
+    p.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+    p.push_speed(rec.speed_stamps_s, np.full(rec.speed_stamps_s.size, 250.0))
+    assert p.pop_outputs(end_of_input=True) == []
+    reason = str(p.status().reason)
+    assert reason.startswith(f"no usable speed: {rec.speed_stamps_s.size} samples received"), \
+        reason
+    assert f"{rec.speed_stamps_s.size} high_speed" in reason
+    q = ComfortPipeline(Settings().replace(FAST))
+    q.push_imu("front", rec.imu_stamps_s, rec.front_mps2)
+    q.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+    q.pop_outputs(end_of_input=True)
+    assert q.status().reason == "no speed received on the speed topic"

@@ -210,7 +210,7 @@ def variants(grid: Sequence[str], base: Any) -> tuple[list[str], list[Variant]]:
 
     axes: list[tuple[str, list[str]]] = []
     for item in grid:
-        name, text = parse_assignment(item)
+        name, text = parse_assignment(item, "--grid")
         if any(name == n for n, _ in axes):
             raise ParameterError("--grid", item, f"{name} is given twice")
         values = split_values(text)
@@ -733,8 +733,20 @@ class RunProgress:
         self._start = time.monotonic()
 
     def start(self) -> None:
-        """Count the elapsed time and the ETA from now (when the cluster is ready)."""
+        """Count the elapsed time and the ETA from now (when the cluster is ready); on a TTY,
+        draw the bar at 0 runs done."""
         self._start = time.monotonic()
+        if self.tty:
+            self._draw()
+
+    def _draw(self) -> None:
+        width = 30
+        frac = self.done / max(self.total, 1)
+        bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
+        elapsed = time.monotonic() - self._start
+        self.stream.write(f"\rcampaign [{bar}] {self.done}/{self.total} runs, "
+                          f"{self.failed} failed, {elapsed:.0f} s, {self._eta()}\x1b[K")
+        self.stream.flush()
 
     def _eta(self) -> str:
         elapsed = time.monotonic() - self._start
@@ -745,19 +757,15 @@ class RunProgress:
     def update(self, row: Mapping[str, Any], worker: str = "") -> None:
         self.done += 1
         self.failed += row.get("status") != "ok"
-        elapsed = time.monotonic() - self._start
         if self.tty:
-            width = 30
-            frac = self.done / max(self.total, 1)
-            bar = "#" * int(frac * width) + "-" * (width - int(frac * width))
-            self.stream.write(f"\rcampaign [{bar}] {self.done}/{self.total} runs, "
-                              f"{self.failed} failed, {elapsed:.0f} s, {self._eta()}\x1b[K")
-        else:
-            where = f" on {worker}" if worker else ""
-            why = f": {row.get('error')}" if row.get("status") != "ok" else ""
-            self.stream.write(f"run {self.done}/{self.total} {row.get('status')} "
-                              f"{row.get('bag')} {row.get('variant')}{where} "
-                              f"({elapsed:.1f} s, {self._eta()}){why}\n")
+            self._draw()
+            return
+        elapsed = time.monotonic() - self._start
+        where = f" on {worker}" if worker else ""
+        why = f": {row.get('error')}" if row.get("status") != "ok" else ""
+        self.stream.write(f"run {self.done}/{self.total} {row.get('status')} "
+                          f"{row.get('bag')} {row.get('variant')}{where} "
+                          f"({elapsed:.1f} s, {self._eta()}){why}\n")
         self.stream.flush()
 
     def close(self) -> None:

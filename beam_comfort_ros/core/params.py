@@ -628,12 +628,13 @@ def _lookup(name: str) -> ParameterSpec:
         raise UnknownParameterError(name) from None
 
 
-def parse_assignment(text: str) -> tuple[str, str]:
-    """Split ``NAME=VALUE`` (the command line's ``--set``) and check that NAME is known."""
+def parse_assignment(text: str, option: str = "--set") -> tuple[str, str]:
+    """Split ``NAME=VALUE`` (the command line's ``--set``, or the ``option`` named) and
+    check that NAME is known."""
     name, sep, value = text.partition("=")
     name = name.strip()
     if not sep:
-        raise ParameterError(name, text, "expected NAME=VALUE")
+        raise ParameterError(option, text, "expected NAME=VALUE")
     _lookup(name)
     return name, value.strip()
 

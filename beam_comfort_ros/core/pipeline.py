@@ -1074,7 +1074,13 @@ class ComfortPipeline:
             if usable.size:
                 self._along.add_speed(usable, usable_v)
             if self._speed_t.size == 0:
-                self._fail("no speed received on the speed topic")
+                if self._speed_received == 0:
+                    self._fail("no speed received on the speed topic")
+                else:
+                    why = ", ".join(f"{n} {r}" for r, n in sorted(self._speed_drops.items()))
+                    self._fail(f"no usable speed: {self._speed_received} samples received on "
+                               f"the speed topic, every one dropped ({why}; high_speed: above "
+                               f"{MAX_SPEED_MPS:g} m/s)")
                 return
             age = t_k - float(usable[-1]) if usable.size else math.inf
             if age > SPEED_STALE_S:
