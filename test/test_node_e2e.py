@@ -241,6 +241,23 @@ def test_node_stops_cleanly(executable: str, sig: int, extra: list[str], childre
     assert "published 0 outputs" in node.stderr  # the summary of a clean shutdown
 
 
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_during_the_start_up_stops_the_node_without_a_traceback(sig: int) -> None:
+    """SIGTERM or SIGINT while the node starts (imports, rclpy.init, the node being made: 0.2
+    to 1.2 s after the start here): it stops cleanly, or dies of the signal before its
+    handlers are installed, never with a traceback (rcl calls used to fail with "the given
+    context is not valid" once rclpy's handler had shut the context down under them)."""
+    env = ros_env(DOMAIN_IDS["test_node_shutdown"])
+    for delay in np.linspace(0.2, 1.2, 6):
+        proc = subprocess.Popen([BEAM_COMFORT, "node"], env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(float(delay))
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=30)
+        assert "Traceback" not in err, (delay, err)
+        assert proc.returncode in (0 if sig == signal.SIGTERM else 130, -sig), (delay, err)
+
+
 @pytest.mark.parametrize("args", [
     ["node", "--executor=multi"],
     ["node", "--set", "car.mass_kg=-1"],

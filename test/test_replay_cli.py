@@ -367,3 +367,33 @@ def test_replay_names_the_boundaries_settled_without_a_stream(tmp_path) -> None:
     assert len(settled) == 1 and settled[0].endswith(": speed 14"), notes
     full_notes = json.loads((tmp_path / "o_full" / "summary.json").read_text())["notes"]
     assert not any(n.startswith("boundaries settled") for n in full_notes)
+
+
+@pytest.mark.parametrize("box", ["front", "rear"])
+def test_a_recording_with_one_journal_box_is_replayed_from_it(tmp_path: Path, capsys,
+                                                               box: str) -> None:
+    """A dead or unrecorded box (its default topic absent): replayed from the other box with
+    a note; A_v within its interval of the two-box figure. A topic chosen with
+    --front-topic/--rear-topic that is absent stays an error (a typo)."""
+    from beam_comfort_ros.cli.synth import write_bag
+
+    rec = synthesize(seconds=40.0, rate_hz=200.0, seed=13)
+    topic = FRONT if box == "front" else "/journal_box/rear/imu"
+    bag = write_bag(rec, tmp_path / "bag", renames={topic: "/elsewhere/imu"})
+    assert main(["replay", str(bag), "--out", str(tmp_path / "one"), "--no-plots",
+                 "--set", "estimation.window_s=20"]) == 0
+    err = capsys.readouterr().err
+    other = "rear" if box == "front" else "front"
+    assert f"no topic {topic} in the recording: the estimate is the {other} journal box's " \
+        "alone" in err, err
+    assert main(["replay", str(bag), "--out", str(tmp_path / "both"), "--no-plots",
+                 "--set", "estimation.window_s=20", f"--{box}-topic", "/elsewhere/imu"]) == 0
+    capsys.readouterr()
+    one = json.loads((tmp_path / "one" / "summary.json").read_text())["final"]
+    both = json.loads((tmp_path / "both" / "summary.json").read_text())["final"]
+    lo, hi = both["a_v_ci95"]
+    assert lo < one["a_v_m_rad"] < hi and one["a_v_m_rad"] != both["a_v_m_rad"]
+    assert main(["replay", str(bag), "--out", str(tmp_path / "typo"), "--no-plots",
+                 f"--{other}-topic", "/no/such/imu"]) == 1
+    err = capsys.readouterr().err
+    assert "no topic " in err and "/no/such/imu" in err, err

@@ -139,9 +139,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     one_blas_thread()
     if argv[:1] == ["node"]:
         # ROS arguments (--ros-args ...) go to rclpy untouched.
-        from . import node
+        try:
+            from . import node
 
-        return node.run_node(argv[1:])
+            return node.run_node(argv[1:])  # imports rclpy first: Ctrl-C may come
+        except KeyboardInterrupt:
+            return EXIT_INTERRUPTED
     try:
         args = parse_command_line(argv)  # imports the subcommands' modules: Ctrl-C may come
     except KeyboardInterrupt:

@@ -41,7 +41,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Callable, Collection, Iterator, Mapping
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -119,6 +119,26 @@ def load_settings(params: str | None, assignments: list[str]) -> Settings:
 #: options, the recording and its topics have been checked)
 OUTPUT_NAMES = ("summary.json", "comfort", "comfort_heatmap.png", "a_v.png", "report.html",
                 "sections.csv", "sections.geojson", "along_line.png", "validation.png")
+
+
+def _one_box_note(missing: Sequence[str], inputs: Mapping[str, Any], front_topic: str,
+                  rear_topic: str) -> str | None:
+    """The note of a recording with one journal box only (a dead sensor, a box not
+    recorded), else None: replayed from the other box when the missing one is on its default
+    topic; a topic chosen with ``--front-topic``/``--rear-topic`` that is not there stays an
+    error (a typo)."""
+    defaults = {"front": DEFAULT_FRONT_TOPIC, "rear": DEFAULT_REAR_TOPIC}
+    chosen = {"front": front_topic, "rear": rear_topic}
+    if len(missing) != 1:
+        return None
+    box = inputs[missing[0]].channel
+    if box not in chosen or chosen[box] != defaults[box]:
+        return None
+    other = "rear" if box == "front" else "front"
+    return (f"no topic {missing[0]} in the recording: the estimate is the {other} journal "
+            f"box's alone (it runs over the same rail, so A_v and c_I hold; no check of the "
+            f"speed against the front/rear delay, and speed.source=delay has no speed); if "
+            f"the {box} box was recorded under another name, give it with --{box}-topic")
 
 
 def check_out_dir(out: str | Path, overwrite: bool) -> None:
@@ -374,6 +394,10 @@ def replay(bag: str | Path, out_dir: str | Path, settings: Settings, *,
     notes = list(reader.problems)
     missing = [t for t, inp in inputs.items()
                if registry.stream(inp.channel).required and t not in reader.topics]
+    one_box = _one_box_note(missing, inputs, front_topic, rear_topic)
+    if one_box is not None:
+        notes.append(one_box)
+        missing = []
     if missing:
         if not reader.topics and reader.problems:
             # a recording damaged before its first message: say so, not "wrong topic"

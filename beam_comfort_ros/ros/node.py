@@ -650,17 +650,23 @@ def main(args: Sequence[str] | None = None, *, executor: str = DEFAULT_EXECUTOR)
     node: ComfortNode | None = None
     spinner: Any = None
     code = 0
+    # a signal during the start-up waits until the node is made: rclpy's handler (installed by
+    # rclpy.init) would shut the context down under rcl calls that then fail with "the given
+    # context is not valid" (a traceback, exit 1); held, it stops the node like any other
+    held = {signal.SIGINT, signal.SIGTERM}
     try:
+        signal.pthread_sigmask(signal.SIG_BLOCK, held)
         try:
-            rclpy.init(args=argv)
-        except (KeyboardInterrupt, _Terminated):
-            raise
-        except Exception as exc:  # rcl's RCLError is not part of rclpy's public API
-            raise _RosArgumentsError(str(exc).splitlines()[0] if str(exc) else
-                                     type(exc).__name__) from None
-        spinner = make_executor(executor)
-        node = ComfortNode(global_args=argv)
-        spinner.add_node(node)
+            try:
+                rclpy.init(args=argv)
+            except Exception as exc:  # rcl's RCLError is not part of rclpy's public API
+                raise _RosArgumentsError(str(exc).splitlines()[0] if str(exc) else
+                                         type(exc).__name__) from None
+            spinner = make_executor(executor)
+            node = ComfortNode(global_args=argv)
+            spinner.add_node(node)
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, held)
         spin_until_shutdown(spinner)
     except (KeyboardInterrupt, ExternalShutdownException, _Terminated):
         code = 0
