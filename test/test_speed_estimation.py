@@ -200,3 +200,20 @@ def test_a_new_car_length_takes_every_pair_speed_from_the_next_output(source):
     else:
         notes = [o.estimate.speed_note for o in after]
         assert all("is 0.769 x the speed used" in note for note in notes), notes
+
+
+def test_a_short_window_still_checks_the_speed():
+    """window_s = 10 s holds 4 front/rear pairs of 4 s segments (5 needed before): a speed
+    topic 40 % off is still noted, over the pairs the window holds."""
+    from beam_comfort_ros.core.params import Settings
+    from beam_comfort_ros.core.pipeline import ComfortPipeline
+
+    rec = synthesize(seconds=40.0, rate_hz=200.0, speed_mps=83.333, seed=14)
+    pipe = ComfortPipeline(Settings().replace({"estimation.window_s": 10.0,
+                                               "speed.source": "fixed",
+                                               "speed.fixed_mps": 60.0}))
+    pipe.push("front", rec.imu_stamps_s, rec.front_mps2)
+    pipe.push("rear", rec.imu_stamps_s, rec.rear_mps2)
+    outs = pipe.pop_outputs(end_of_input=True)
+    late = [o.estimate.speed_note for o in outs if o.estimate.segments >= 8]
+    assert late and all("median over the newest 4 front/rear pairs" in n for n in late), late

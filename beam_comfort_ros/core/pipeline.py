@@ -1009,8 +1009,11 @@ class ComfortPipeline:
         pairs = self._pair_delay_speeds(pair_segments(front, rear), self._check_speeds, band)
         self._check_speeds = pairs
         newest = sorted(pairs, key=lambda p: p[0].end_s)
+        # a window too short for SPEED_CHECK_PAIRS pairs (window_s < 12 s with 4 s segments)
+        # takes the pairs it holds
+        held = self._settings.estimation.segments_in_window // 2
         return speed_check_note([used[f] for f, _ in newest], [pairs[p] for p in newest],
-                                self._settings.speed.source, length)
+                                self._settings.speed.source, length, held)
 
     def _span_speed(self, a: float, b: float, t_k: float) -> float:
         s = self._settings.speed

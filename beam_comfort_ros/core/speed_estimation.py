@@ -377,8 +377,12 @@ SPEED_CHECK_TOLERANCE = 0.05
 SPEED_CHECK_PAIRS = 5
 
 
+#: the fewest pairs the check takes, in a window too short for :data:`SPEED_CHECK_PAIRS`
+SPEED_CHECK_MIN_PAIRS = 3
+
+
 def speed_check_note(used_mps: Sequence[float], delay_mps: Sequence[float], source: str,
-                     car_length_m: float) -> str:
+                     car_length_m: float, pairs: int = SPEED_CHECK_PAIRS) -> str:
     """A note when the speed used disagrees with the front/rear delay speed, else ``""``.
 
     Parameters
@@ -390,17 +394,21 @@ def speed_check_note(used_mps: Sequence[float], delay_mps: Sequence[float], sour
         ``speed.source`` of the speed used (``"topic"`` or ``"fixed"``), named in the note.
     car_length_m : float
         ``car.length_m``, which the delay speed is made from, m.
+    pairs : int
+        The pairs the median is taken over: :data:`SPEED_CHECK_PAIRS`, or as many as a
+        short window holds (at least :data:`SPEED_CHECK_MIN_PAIRS`).
 
     Returns
     -------
     str
-        Empty when the median ratio over the newest :data:`SPEED_CHECK_PAIRS` pairs holding
-        both is within :data:`SPEED_CHECK_TOLERANCE` of 1, or with fewer such pairs.
+        Empty when the median ratio over the newest ``pairs`` pairs holding both is within
+        :data:`SPEED_CHECK_TOLERANCE` of 1, or with fewer such pairs.
     """
+    pairs = max(SPEED_CHECK_MIN_PAIRS, min(pairs, SPEED_CHECK_PAIRS))
     u = np.asarray(used_mps, dtype=np.float64)
     d = np.asarray(delay_mps, dtype=np.float64)
-    newest = np.flatnonzero(np.isfinite(u) & np.isfinite(d) & (u > 0))[-SPEED_CHECK_PAIRS:]
-    if newest.size < SPEED_CHECK_PAIRS:
+    newest = np.flatnonzero(np.isfinite(u) & np.isfinite(d) & (u > 0))[-pairs:]
+    if newest.size < pairs:
         return ""
     r = np.sort(d[newest] / u[newest])
     ratio = 0.5 * float(r[(r.size - 1) // 2] + r[r.size // 2])  # the median (np.median
@@ -409,7 +417,7 @@ def speed_check_note(used_mps: Sequence[float], delay_mps: Sequence[float], sour
         return ""
     what = "the speed topic" if source == "topic" else "speed.fixed_mps"
     return (f"speed check: the front/rear delay speed is {ratio:.3g} x the speed used "
-            f"({what}), median over the newest {SPEED_CHECK_PAIRS} front/rear pairs, more "
+            f"({what}), median over the newest {pairs} front/rear pairs, more "
             f"than {SPEED_CHECK_TOLERANCE:.0%} off: either the speed used is wrong, and so "
             f"are A_v and c_I, or car.length_m = {car_length_m:g} m is not the journal "
             "boxes' spacing on this recording (as in a what-if on car.length_m)")
