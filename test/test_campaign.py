@@ -892,3 +892,24 @@ def test_progress_bar_is_drawn_from_the_start_and_ended_once() -> None:
     plain.start()
     plain.update({"status": "ok", "bag": "b", "variant": "base"}, "tcp://127.0.0.1:1")
     assert lines.getvalue().startswith("run 1/2 ok b base on tcp://127.0.0.1:1 (")
+
+
+def test_table_cells_of_bool_and_int_grid_parameters(tmp_path: Path) -> None:
+    """A bool grid value reads as in the variant's name (true/false), an int one stays an
+    integer in the parquet file."""
+    from beam_comfort_ros.cli.campaign import write_tables
+
+    rows = [{"bag": "b", "variant": f"structure.rigid={r},structure.flexible_modes={m}",
+             "status": "ok", "error": "", "structure.rigid": r, "structure.flexible_modes": m,
+             "a_v_m_rad": 6e-7, "speed_mps": 80.0, "comfort_index_max": 3.0,
+             "sigma_d1_mm": None, "distance_m": 10.0, "outputs": 5, "notes": ""}
+            for r in (True, False) for m in (4, 6)]
+    write_tables(tmp_path, rows, ["structure.rigid", "structure.flexible_modes"])
+    table = read_table(tmp_path / "campaign.csv")
+    assert [t["structure.rigid"] for t in table] == ["true", "true", "false", "false"]
+    assert [t["structure.flexible_modes"] for t in table] == ["4", "6", "4", "6"]
+    parquet = pq.read_table(tmp_path / "campaign.parquet")
+    assert str(parquet.schema.field("structure.flexible_modes").type) == "int64"
+    assert str(parquet.schema.field("structure.rigid").type) == "bool"
+    assert parquet.column("structure.flexible_modes").to_pylist() == [4, 6, 4, 6]
+    assert not list(tmp_path.glob(".campaign.*"))  # the temporary files are gone

@@ -784,6 +784,8 @@ def table_columns(grid_names: Sequence[str]) -> list[str]:
 def _cell(value: Any) -> str:
     if value is None:
         return ""
+    if isinstance(value, bool):  # as the variant's name and a params file write it
+        return "true" if value else "false"
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, list | tuple):
@@ -817,7 +819,9 @@ def write_tables(out: Path, rows: Sequence[Mapping[str, Any]], grid_names: Seque
             sample = next((r.get(c) for r in rows if r.get(c) is not None), None)
             if isinstance(sample, bool):
                 fields.append(pa.field(c, pa.bool_()))
-            elif isinstance(sample, int | float):
+            elif isinstance(sample, int):  # an integer parameter (structure.flexible_modes)
+                fields.append(pa.field(c, pa.int64()))
+            elif isinstance(sample, float):
                 fields.append(pa.field(c, pa.float64()))
             elif isinstance(sample, list | tuple):
                 fields.append(pa.field(c, pa.list_(pa.float64())))
