@@ -184,6 +184,19 @@ def test_baseline_must_be_a_replay(runs, tmp_path: Path, capsys) -> None:
     assert not (tmp_path / "o").exists()  # refused before any work
 
 
+def test_baseline_may_be_given_as_its_summary_json(runs, tmp_path: Path) -> None:
+    """``--baseline RUN/summary.json`` is the run RUN: the same page as ``--baseline RUN``."""
+    sets = ["--set", "estimation.window_s=12", "--set", "estimation.segment_s=2",
+            "--set", "structure.loss_factor=0.05", "--no-plots"]
+    for name, base in (("dir", runs["base"]), ("file", runs["base"] / "summary.json")):
+        assert main(["replay", str(runs["bag"]), "--out", str(tmp_path / name), *sets,
+                     "--baseline", str(base)]) == 0
+    pages = [(tmp_path / n / "report.html").read_text().replace(str(tmp_path / n), "")
+             for n in ("dir", "file")]
+    assert "structure.loss_factor=0.05 (baseline 0.01)" in pages[1]
+    assert pages[0] == pages[1]
+
+
 def test_car_body_section_renders_with_measured_comfort(runs, tmp_path: Path) -> None:
     s = _summary(runs["base"])
     page = report.render_report(s, runs["base"])

@@ -757,6 +757,8 @@ def run(args: argparse.Namespace) -> int:
     settings = load_settings(args.params, args.assignments)
     check_out_dir(args.out, args.overwrite)
     if args.baseline is not None:
+        if Path(args.baseline).name == "summary.json" and Path(args.baseline).is_file():
+            args.baseline = str(Path(args.baseline).parent)  # the run it is the summary of
         load_summary(args.baseline)  # a clear error before the work
         if Path(args.baseline).resolve() == Path(args.out).resolve():
             raise ParameterError("--baseline", args.baseline, "is the output directory itself")
