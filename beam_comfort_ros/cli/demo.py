@@ -126,14 +126,14 @@ def run_car_body_demo(out_dir: Path, stream: TextIO | None = None,
     print("Car-body accelerometers: measured beside predicted c_I (synthetic car f3 = "
           "10.5 Hz, eta = 0.02, f_b = 1.1 Hz, xi_b = 0.08; configured: the paper's)", file=out)
     print(f"  {'x [m]':>6}  {'measured':>9}  {'configured car':>14}  {'identified car':>14}  "
-          f"{'N_MV measured':>13}  {'N_MV predicted':>14}", file=out)
+          f"{'N_MV measured':>13}  {'N_MV identified car':>19}", file=out)
     ident_final = runs["identified car"]["final"]
     for i, x in enumerate(CAR_BODY_DEMO_POSITIONS_M):
         print(f"  {x:6.2f}  {final['comfort_index_measured'][i]:9.3f}  "
               f"{final['comfort_index_predicted_car_body'][i]:14.3f}  "
               f"{ident_final['comfort_index_predicted_car_body'][i]:14.3f}  "
               f"{ident_final['n_mv_vertical_measured'][i]:13.3f}  "
-              f"{ident_final['n_mv_vertical_predicted'][i]:14.3f}", file=out)
+              f"{ident_final['n_mv_vertical_predicted'][i]:19.3f}", file=out)
     for name, entry in runs["identified car"]["identified"].items():
         lo, hi = entry["ci95"]
         value = "not identified: " + entry["reason"] if entry["value"] is None else (
