@@ -212,6 +212,10 @@ def test_cli_start_stamp_at_the_edges_of_the_range(tmp_path):
     (["--seconds", "4", "--dropout", "1:0.5", "--dropout", "4:1"],
      "--dropout='4:1': lies outside the 4 s recording"),
     (["--dropout=-10:5"], "--dropout='-10:5': lies outside"),
+    # half of the periodic irregularity
+    (["--feature-wavelength-m", "20"], "--feature-wavelength-m=20.0: the periodic "
+     "irregularity needs both"),
+    (["--feature-amplitude-m", "0.001"], "--feature-amplitude-m=0.001: the periodic"),
 ])
 def test_cli_refuses_options_it_would_ignore(tmp_path, capsys, options, words):
     out = tmp_path / "run"

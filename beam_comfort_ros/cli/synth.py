@@ -299,6 +299,12 @@ def check_options(args: argparse.Namespace) -> None:
                                  f"{MAX_SAMPLES:.0e} synth writes")
     if args.seed < 0:
         raise ParameterError("--seed", args.seed, "must be an integer >= 0")
+    wavelength, amplitude = args.feature_wavelength_m, args.feature_amplitude_m
+    if (wavelength is None) != (amplitude == 0):
+        option, value = (("--feature-amplitude-m", amplitude) if wavelength is None
+                         else ("--feature-wavelength-m", wavelength))
+        raise ParameterError(option, value, "the periodic irregularity needs both "
+                             "--feature-wavelength-m and a non-zero --feature-amplitude-m")
     if args.a_v is not None and args.spectrum != ["ore"]:
         raise ParameterError("--a-v", args.a_v, f"sets the level of --spectrum ore only; "
                              f"--spectrum {' '.join(args.spectrum)} has its own (drop --a-v, "
