@@ -829,18 +829,13 @@ def test_a_bag_path_that_is_not_utf8_fails_alone(tmp_path: Path, capsys) -> None
     assert len(pq.read_table(out / "campaign.parquet")) == 2
 
 
-def test_set_and_grid_of_one_name_and_repeated_sets_are_refused(bags: Path, tmp_path: Path,
-                                                                capsys) -> None:
+def test_set_and_grid_of_one_name_and_unpaired_brackets_are_refused(bags: Path,
+                                                                   tmp_path: Path,
+                                                                   capsys) -> None:
     out = str(tmp_path / "o")
     assert main(["campaign", str(bags / "train_a"), "--out", out, "--grid", GRID,
                  "--set", "car.length_m=30"]) == 2
     assert "car.length_m is also given with --set" in capsys.readouterr().err
-    assert main(["campaign", str(bags / "train_a"), "--out", out, "--set",
-                 "structure.loss_factor=0.02", "--set", "structure.loss_factor=0.05"]) == 2
-    assert "structure.loss_factor is given twice" in capsys.readouterr().err
-    assert main(["replay", str(bags / "train_a" / "run1"), "--out", out, "--set",
-                 "car.length_m=20", "--set", "car.length_m=24"]) == 2
-    assert "car.length_m is given twice (car.length_m=20 before)" in capsys.readouterr().err
     for bad in ("estimation.band_hz=[1,20", "estimation.band_hz=[1,20]],[2,3]"):
         with pytest.raises(ParameterError, match="unbalanced brackets"):
             variants([bad], Settings())

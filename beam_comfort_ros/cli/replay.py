@@ -98,20 +98,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def load_settings(params: str | None, assignments: list[str]) -> Settings:
-    """Settings from an optional params file and ``NAME=VALUE`` overrides, each name at most
-    once (ParameterError)."""
+    """Settings from an optional params file and ``NAME=VALUE`` overrides (a name given twice
+    takes the later value, as a wrapper script's overrides expect; ParameterError)."""
     from ..core.params import Settings, parse_assignment, settings_from_params_file
 
     settings = settings_from_params_file(params) if params else Settings()
     if assignments:
-        values: dict[str, str] = {}
-        for a in assignments:
-            name, value = parse_assignment(a)
-            if name in values:
-                raise ParameterError("--set", a, f"{name} is given twice ({name}="
-                                     f"{values[name]} before); give it once")
-            values[name] = value
-        settings = settings.replace(values)
+        settings = settings.replace(dict(parse_assignment(a) for a in assignments))
     return settings
 
 
