@@ -475,10 +475,10 @@ def test_topic_options_reach_every_run_and_key_its_resume(tmp_path: Path, capsys
     assert main(args) == 0
     assert "1 runs; 1 already done, 0 to run\n" in capsys.readouterr().err
     # other topics: the run is redone (and fails, naming options campaign has)
-    assert main([*args, "--rear-topic", "/journal_box/rear/imu"]) == 1
+    assert main([*args, "--rear-topic", "/imu/rear_typo"]) == 1
     err = capsys.readouterr().err
     assert "1 to run (1 of them because their inputs changed)" in err
-    assert "no topic /journal_box/rear/imu" in err and "--front-topic/--rear-topic" in err
+    assert "no topic /imu/rear_typo" in err and "--front-topic/--rear-topic" in err
     assert main([*args, "--speed-topic", "/imu/front"]) == 2
     assert "the three input topics must differ" in capsys.readouterr().err
 
@@ -761,6 +761,9 @@ def test_bag_search_takes_each_recording_once_and_no_results(bags: Path, tmp_pat
     (root / "d.mcap").symlink_to(root / "c.mcap")  # the same file twice
     elsewhere = tmp_path / "elsewhere"
     write_bag(rec, elsewhere / "b")
+    (tmp_path / "store").mkdir()
+    write_bag(rec, tmp_path / "store" / "0a1b2c.mcap", bare_mcap=True)
+    (root / "e.mcap").symlink_to(tmp_path / "store" / "0a1b2c.mcap")  # keeps its own name
     (root / "linked").symlink_to(elsewhere)  # a linked folder is searched
     (root / "loop").symlink_to(root)  # and a loop is walked once
     result = root / "old_results" / "runs" / "a" / "base"
@@ -770,7 +773,9 @@ def test_bag_search_takes_each_recording_once_and_no_results(bags: Path, tmp_pat
     skipped: list[Path] = []
     found = find_bags([str(root)], outputs_skipped=skipped)
     assert found == [(root / "a").resolve(), (root / "c.mcap").resolve(),
+                     root.resolve() / "e.mcap",
                      (elsewhere / "b").resolve()], found
+    assert bag_labels(found)[found[2]] == "e"
     assert skipped == [result.resolve()]
     a_file = next((root / "a").glob("*.mcap"))
     assert find_bags([str(root / "a"), str(a_file)]) == [(root / "a").resolve()]

@@ -81,6 +81,25 @@ def test_sections_for_the_node_by_its_remapped_name_are_checked(tmp_path: Path, 
         check_overrides(node, _ros("--params-file", path))
 
 
+def test_nested_namespaces_of_a_params_file_are_followed(tmp_path: Path) -> None:
+    """rcl's nested form: ``/**: {other_node: {ros__parameters: ...}}`` is other_node's (not
+    refused for having no ros__parameters of its own), ``car1: {beam_comfort: ...}`` is the
+    node /car1/beam_comfort's (checked); a section of this node without ros__parameters at
+    any depth is still refused."""
+    other = _file(tmp_path, "/**:\n  other_node:\n    ros__parameters:\n      rate: 5\n")
+    assert check_overrides(NODE, _ros("--params-file", other)) == {}
+    nested = tmp_path / "nested.yaml"
+    nested.write_text("car1:\n  beam_comfort:\n    ros__parameters:\n"
+                      "      car: {lenght_m: 20}\n")
+    with pytest.raises(ParameterError, match=HINT):
+        check_overrides("/car1/beam_comfort", _ros("--params-file", str(nested)))
+    assert check_overrides("/beam_comfort", _ros("--params-file", str(nested))) == {}
+    flat = tmp_path / "flat.yaml"
+    flat.write_text("beam_comfort:\n  car: {length_m: 20}\n")
+    with pytest.raises(ParameterError, match="'beam_comfort' has no ros__parameters"):
+        check_overrides(NODE, _ros("--params-file", str(flat)))
+
+
 def test_accepted_overrides_name_their_arguments(tmp_path: Path) -> None:
     """rclpy's own parameters pass, a wildcard section or a plain ``-p`` (which applies to
     every node) may hold other nodes' parameters outside the package's groups; the package's

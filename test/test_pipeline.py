@@ -519,46 +519,75 @@ def test_after_a_jump_back_the_old_time_lines_output_is_not_current():
     assert status.last_output_stamp_s is None and status.estimate is None
 
 
-@pytest.mark.parametrize("stream", ["front", "speed"])
-def test_a_short_stretch_of_one_stream_stamped_behind_does_not_stop_the_estimate(stream):
-    """One stream's stamps read 5 s behind for 0.1 s at 30 s (a glitch; or old messages sent
-    again), then right again. The stretch starts a time line (a jump back confirmed by its
-    next stamp), but once the stream is back where the others are they carry on with it:
-    the outputs resume within a window (they used to stop for good, every later sample of
-    the other streams dropped as ``time_jump``)."""
-    rec = synthesize(seconds=80.0, rate_hz=200.0, seed=21)
-    p = ComfortPipeline(Settings().replace(FAST))
-    t = rec.imu_stamps_s
-    ts = rec.speed_stamps_s
+def _push_with_a_glitch(p: ComfortPipeline, rec, stream: str, batch_s: float,
+                        at_s: float = 30.0) -> list[ComfortOutput]:
+    """Feed ``rec`` in batches of ``batch_s`` (front, rear, speed), with ``stream``'s stamps
+    5 s behind for 0.1 s at ``at_s`` (two speed samples), then right again."""
+    t, ts = rec.imu_stamps_s, rec.speed_stamps_s
     t0 = float(t[0])
     outs: list[ComfortOutput] = []
-    for a in np.arange(0.0, 80.0, 0.5):
-        i, j = np.searchsorted(t, [t0 + a, t0 + a + 0.5])
-        k, m = np.searchsorted(ts, [t0 + a, t0 + a + 0.5])
-        front_t, speed_t = t[i:j].copy(), ts[k:m].copy()
-        if a == 30.0:  # the first 0.1 s of this batch, 5 s behind
-            if stream == "front":
-                front_t[:20] -= 5.0
-            else:
-                speed_t[:1] -= 5.0
-                speed_t = np.concatenate((speed_t[:1], speed_t[:1] + 0.05, speed_t[1:]))
-                p.push_imu("front", front_t, rec.front_mps2[i:j])
-                p.push_imu("rear", t[i:j], rec.rear_mps2[i:j])
-                p.push_speed(speed_t, np.concatenate((rec.speed_mps[k:k + 1],
-                                                      rec.speed_mps[k:m])))
-                outs += p.pop_outputs()
-                continue
+    for a in np.arange(0.0, float(t[-1] - t0) + batch_s, batch_s):
+        i, j = np.searchsorted(t, [t0 + a, t0 + a + batch_s])
+        k, m = np.searchsorted(ts, [t0 + a, t0 + a + batch_s])
+        front_t, speed_t, speed_v = t[i:j].copy(), ts[k:m].copy(), rec.speed_mps[k:m]
+        g = int(np.searchsorted(front_t, t0 + at_s))
+        h = int(np.searchsorted(speed_t, t0 + at_s))
+        if stream == "front" and g < front_t.size and front_t[g] < t0 + at_s + 0.005:
+            front_t[g:g + 20] -= 5.0
+        if stream == "speed" and h < speed_t.size and speed_t[h] < t0 + at_s + 0.05:
+            speed_t = np.concatenate((speed_t[:h], speed_t[h:h + 1] - 5.0,
+                                      speed_t[h:h + 1] - 4.95, speed_t[h:]))
+            speed_v = np.concatenate((speed_v[:h], speed_v[h:h + 1], speed_v[h:h + 1],
+                                      speed_v[h:]))
         p.push_imu("front", front_t, rec.front_mps2[i:j])
         p.push_imu("rear", t[i:j], rec.rear_mps2[i:j])
-        p.push_speed(speed_t, rec.speed_mps[k:m])
+        p.push_speed(speed_t, speed_v)
         outs += p.pop_outputs()
-    outs += p.pop_outputs(end_of_input=True)
+    return outs + p.pop_outputs(end_of_input=True)
+
+
+@pytest.mark.parametrize("batch_s", [0.5, 16.0])  # the node's pushes; replay's batches
+@pytest.mark.parametrize("stream", ["front", "speed"])
+def test_a_short_stretch_of_one_stream_stamped_behind_does_not_stop_the_estimate(
+        stream: str, batch_s: float):
+    """One stream's stamps read 5 s behind for 0.1 s at 30 s (a glitch; or old messages sent
+    again), then right again. The stretch starts a time line (a jump back confirmed by its
+    next stamp), but once the stream has jumped ahead back to where the others are, they
+    carry on with it: the outputs resume within a window (they used to stop for good, every
+    later sample of the other streams dropped as ``time_jump``)."""
+    rec = synthesize(seconds=80.0, rate_hz=200.0, seed=21)
+    p = ComfortPipeline(Settings().replace(FAST))
+    outs = _push_with_a_glitch(p, rec, stream, batch_s)
+    t0 = float(rec.imu_stamps_s[0])
     late = [o for o in outs if o.stamp_s > t0 + 30.0 + 20.0 + 5.0]
     assert len(late) >= 20, [o.stamp_s - t0 for o in outs[-5:]]
     drops = p.drops
-    others = [c for c in ("front", "rear", "speed") if c != stream]
-    for c in others:  # a segment or two at the jump, not every one after it
-        assert drops[c].get("time_jump", 0) <= 3, drops
+    for c in (c for c in ("front", "rear") if c != stream):
+        # the segments of one batch at the jump, not every one after it
+        assert drops[c].get("time_jump", 0) <= 2 + 2 * batch_s, drops
+    if stream != "speed":
+        assert drops["speed"].get("time_jump", 0) <= 10 * (1 + batch_s), drops
+
+
+def test_a_recording_played_again_is_not_joined_by_a_stream_that_did_not_jump():
+    """A true jump back (all of the front box's stamps 24 s back from 40 s on, the rear box and
+    the speed going on): the line the front box starts never jumps ahead, so the others stay
+    out of it (their data are of another pass over the track) as before."""
+    rec = synthesize(seconds=80.0, rate_hz=200.0, seed=22)
+    p = ComfortPipeline(Settings().replace(FAST))
+    t, ts = rec.imu_stamps_s, rec.speed_stamps_s
+    t0 = float(t[0])
+    front_t = t.copy()
+    front_t[t >= t0 + 40.0] -= 24.0
+    for a in np.arange(0.0, 80.0, 16.0):
+        i, j = np.searchsorted(t, [t0 + a, t0 + a + 16.0])
+        k, m = np.searchsorted(ts, [t0 + a, t0 + a + 16.0])
+        p.push_imu("front", front_t[i:j], rec.front_mps2[i:j])
+        p.push_imu("rear", t[i:j], rec.rear_mps2[i:j])
+        p.push_speed(ts[k:m], rec.speed_mps[k:m])
+        p.pop_outputs()
+    p.pop_outputs(end_of_input=True)
+    assert p.drops["rear"]["time_jump"] >= 15 and p.drops["speed"]["time_jump"] >= 300
 
 
 def test_a_speed_topic_whose_every_sample_is_dropped_is_not_called_silent():
@@ -579,3 +608,14 @@ def test_a_speed_topic_whose_every_sample_is_dropped_is_not_called_silent():
     q.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
     q.pop_outputs(end_of_input=True)
     assert q.status().reason == "no speed received on the speed topic"
+
+
+def test_a_speed_topic_of_nans_is_said_without_the_speed_limit():
+    rec = synthesize(seconds=20.0, rate_hz=200.0, seed=3)
+    p = ComfortPipeline(Settings().replace(FAST))
+    p.push_imu("front", rec.imu_stamps_s, rec.front_mps2)
+    p.push_imu("rear", rec.imu_stamps_s, rec.rear_mps2)
+    p.push_speed(rec.speed_stamps_s, np.full(rec.speed_stamps_s.size, np.nan))
+    p.pop_outputs(end_of_input=True)
+    reason = str(p.status().reason)
+    assert f"every one dropped ({rec.speed_stamps_s.size} nan)" in reason, reason

@@ -273,11 +273,12 @@ def find_bags(inputs: Sequence[str], exclude: Path | None = None,
     in it; a bag directory is not searched inside; ``exclude`` and what is under it are left
     out).
 
-    Paths are resolved (symbolic links followed, a folder reached twice walked once), so that
-    a bag reached by two paths is one bag. A folder holding a replay's or a campaign's
-    outputs (:data:`OUTPUT_MARKERS`) is not searched: its ``comfort/`` bags are results, not
-    recordings (appended to ``outputs_skipped`` when given). A file given that is inside a
-    bag directory also given is that bag's, and not a bag of its own.
+    Symbolic links are followed (a folder reached twice is walked once) and a bag reached by
+    two paths is one bag, under the first path (a linked file keeps the link's name). A folder
+    holding a replay's or a campaign's outputs (:data:`OUTPUT_MARKERS`) is not searched: its
+    ``comfort/`` bags are results, not recordings (appended to ``outputs_skipped`` when
+    given). A file given that is inside a bag directory also given is that bag's, and not a
+    bag of its own.
 
     Raises
     ------
@@ -323,15 +324,20 @@ def find_bags(inputs: Sequence[str], exclude: Path | None = None,
                     outputs_skipped.append(here)
                 dirs[:] = []
                 continue
-            here_found.extend((os.path.join(root, f), (here / f).resolve())
+            dirs.sort()  # a folder reached by two paths: the first in name order is walked
+            # a bag file keeps its own name (a link's, not its target's: its label), found
+            # once by its target
+            here_found.extend((os.path.join(root, f), here / f)
                               for f in files if _is_bag(here / f))
         # sorted by path as walked: a folder's files and subfolders by name, together
         found.extend(p for _, p in sorted(here_found, key=lambda item: Path(item[0]).parts))
         if not here_found:
             raise BagError(f"{path}: no bag found (no folder with metadata.yaml, no .mcap or "
                            ".db3 file, nor their .zstd)")
-    unique: dict[Path, None] = dict.fromkeys(found)
-    return [p for p in unique if not (p.is_file() and p.parent in unique)]
+    unique: dict[Path, Path] = {}  # by the file or folder it is, the first path to it
+    for p in found:
+        unique.setdefault(p.resolve(), p)
+    return [p for key, p in unique.items() if not (p.is_file() and key.parent in unique)]
 
 
 def _sharing(labels: Mapping[Path, str]) -> list[Path]:

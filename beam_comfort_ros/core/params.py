@@ -857,20 +857,38 @@ def _params_doc(path: str | Path, option: str) -> Mapping[Any, Any]:
     return doc
 
 
+def _holds_ros_parameters(body: Any) -> bool:
+    """Whether a section of a params file holds ``ros__parameters`` at some depth."""
+    return isinstance(body, Mapping) and ("ros__parameters" in body or any(
+        _holds_ros_parameters(v) for v in body.values()))
+
+
 def _applying_parameters(path: str | Path, doc: Mapping[Any, Any],
-                         applies: Callable[[str], bool],
-                         option: str) -> tuple[dict[str, Any], bool]:
-    """The parameters of the sections of ``doc`` whose top-level key ``applies``, names
-    checked (:func:`_section_parameters`), and whether any section applied."""
+                         applies: Callable[[str], bool], option: str,
+                         prefix: str = "") -> tuple[dict[str, Any], bool]:
+    """The parameters of the sections of ``doc`` whose node name ``applies``, names checked
+    (:func:`_section_parameters`), and whether any section applied.
+
+    A section whose body has no ``ros__parameters`` of its own but holds some deeper is a
+    namespace (rcl's nested form, ``/**: {other_node: {ros__parameters: ...}}`` or ``ns:
+    {beam_comfort: ...}``): its keys are joined to it with ``/``. A section that applies and
+    holds none at any depth is refused (a forgotten ``ros__parameters`` level)."""
     out: dict[str, Any] = {}
     matched = False
     for key, body in doc.items():
-        if not applies(str(key)):
+        name = f"{prefix}/{str(key).lstrip('/')}" if prefix else str(key)
+        if (isinstance(body, Mapping) and "ros__parameters" not in body
+                and _holds_ros_parameters(body)):
+            inner, hit = _applying_parameters(path, body, applies, option, name)
+            out.update(inner)
+            matched = matched or hit
+            continue
+        if not applies(name):
             continue
         matched = True
         if not isinstance(body, Mapping) or "ros__parameters" not in body:
-            raise ParameterError(option, str(path), f"'{key}' has no ros__parameters")
-        out.update(_section_parameters(path, key, body["ros__parameters"], option))
+            raise ParameterError(option, str(path), f"'{name}' has no ros__parameters")
+        out.update(_section_parameters(path, name, body["ros__parameters"], option))
     return out, matched
 
 

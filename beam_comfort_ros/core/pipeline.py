@@ -767,23 +767,37 @@ class ComfortPipeline:
 
     def _rejoins(self, stream: str, stamps_s: ArrayLike) -> bool:
         """Whether ``stream``, still on an old time line, joins the current one with these
-        stamps (and joins it if so): when they are not :func:`~.time_line.far_ahead` of the
-        latest stamp of the streams on the current line. After a true jump back (a recording
-        played again) a stream that has not jumped yet runs far ahead of the new line, and
-        its data are dropped until it jumps too; after a short stretch of one stream stamped
-        far behind (a glitch, a burst of old messages sent again), that stream comes back to
-        where the others are, and the others carry on with it instead of being dropped for
-        good."""
+        stamps (and joins it if so): when a stream of the current line has jumped ahead since
+        the line began, and these stamps lie past where that jump started and are not
+        :func:`~.time_line.far_ahead` of the current line's latest stamp.
+
+        That is a short stretch of one stream stamped far behind and then right again (a
+        timestamp glitch, a burst of old messages sent again): the jump back starts the
+        current line, the jump ahead brings the stream back to where the others are, and
+        they carry on with it instead of being dropped for good. After a true jump back (a
+        recording played again, a clock reset) the line goes on without jumping ahead, and a
+        stream that has not jumped yet is dropped until it jumps too (or until the line
+        reaches its stamps)."""
         t = np.asarray(stamps_s, dtype=np.float64).ravel()
         t = t[np.isfinite(t)]
-        latest = [self._latest_stamp(name) for name, epoch in self._stream_epoch.items()
-                  if epoch == self._epoch and name in (*CHANNELS, "speed")]
+        on_line = [name for name, epoch in self._stream_epoch.items()
+                   if epoch == self._epoch and name in (*CHANNELS, "speed")]
+        ahead_from = max((self._ahead_from(name) for name in on_line), default=-math.inf)
+        latest = [self._latest_stamp(name) for name in on_line]
         current = max((x for x in latest if math.isfinite(x)), default=math.nan)
-        if t.size == 0 or not math.isfinite(current) or far_ahead(float(t[0]), current) \
-                or far_behind(float(t[0]), current):
+        if (t.size == 0 or not math.isfinite(ahead_from) or not math.isfinite(current)
+                or far_ahead(float(t[0]), current)
+                or not far_ahead(float(t[-1]), ahead_from)):
             return False
         self._stream_epoch[stream] = self._epoch
         return True
+
+    def _ahead_from(self, stream: str) -> float:
+        """Where the latest jump ahead of a journal box or of the speed started, since its
+        latest jump back (-inf: none)."""
+        if stream == "speed":
+            return self._speed_ahead_from
+        return self._welch[stream].ahead_from_s
 
     def _latest_stamp(self, stream: str) -> float:
         """The latest accepted stamp of a journal box or of the speed (NaN: none)."""
@@ -1081,9 +1095,10 @@ class ComfortPipeline:
                     self._fail("no speed received on the speed topic")
                 else:
                     why = ", ".join(f"{n} {r}" for r, n in sorted(self._speed_drops.items()))
+                    if "high_speed" in self._speed_drops:
+                        why += f"; high_speed: above {MAX_SPEED_MPS:g} m/s"
                     self._fail(f"no usable speed: {self._speed_received} samples received on "
-                               f"the speed topic, every one dropped ({why}; high_speed: above "
-                               f"{MAX_SPEED_MPS:g} m/s)")
+                               f"the speed topic, every one dropped ({why})")
                 return
             age = t_k - float(usable[-1]) if usable.size else math.inf
             if age > SPEED_STALE_S:
