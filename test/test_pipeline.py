@@ -552,9 +552,9 @@ def test_a_short_stretch_of_one_stream_stamped_behind_does_not_stop_the_estimate
         stream: str, batch_s: float):
     """One stream's stamps read 5 s behind for 0.1 s at 30 s (a glitch; or old messages sent
     again), then right again. The stretch starts a time line (a jump back confirmed by its
-    next stamp), but once the stream has jumped ahead back to where the others are, they
-    carry on with it: the outputs resume within a window (they used to stop for good, every
-    later sample of the other streams dropped as ``time_jump``)."""
+    next stamp), but once the stream is back where the others are, they carry on with it:
+    the outputs resume within a window (they used to stop for good, every later sample of
+    the other streams dropped as ``time_jump``)."""
     rec = synthesize(seconds=80.0, rate_hz=200.0, seed=21)
     p = ComfortPipeline(Settings().replace(FAST))
     outs = _push_with_a_glitch(p, rec, stream, batch_s)
@@ -569,10 +569,38 @@ def test_a_short_stretch_of_one_stream_stamped_behind_does_not_stop_the_estimate
         assert drops["speed"].get("time_jump", 0) <= 10 * (1 + batch_s), drops
 
 
+@pytest.mark.parametrize("batch_s", [0.5, 16.0])
+def test_old_messages_of_one_stream_sent_again_do_not_stop_the_estimate(batch_s: float):
+    """At 30 s the front box sends its first 30 s again (a driver's buffer flushed), then goes
+    on: its line runs through them up to the present, where the rear box and the speed are,
+    and they carry on with it: outputs resume within a window."""
+    rec = synthesize(seconds=80.0, rate_hz=200.0, seed=23)
+    p = ComfortPipeline(Settings().replace(FAST))
+    t, ts = rec.imu_stamps_s, rec.speed_stamps_s
+    t0 = float(t[0])
+    n30 = int(np.searchsorted(t, t0 + 30.0))
+    outs: list[ComfortOutput] = []
+    for a in np.arange(0.0, 80.0, batch_s):
+        i, j = np.searchsorted(t, [t0 + a, t0 + a + batch_s])
+        k, m = np.searchsorted(ts, [t0 + a, t0 + a + batch_s])
+        front_t, front_x = t[i:j], rec.front_mps2[i:j]
+        if i <= n30 < j:  # the old messages, then this batch's
+            front_t = np.concatenate((t[:n30], t[n30:j]))
+            front_x = np.concatenate((rec.front_mps2[:n30], rec.front_mps2[n30:j]))
+        p.push_imu("front", front_t, front_x)
+        p.push_imu("rear", t[i:j], rec.rear_mps2[i:j])
+        p.push_speed(ts[k:m], rec.speed_mps[k:m])
+        outs += p.pop_outputs()
+    outs += p.pop_outputs(end_of_input=True)
+    late = [o for o in outs if o.stamp_s > t0 + 30.0 + 20.0 + 5.0]
+    assert len(late) >= 20, [o.stamp_s - t0 for o in outs[-5:]]
+
+
 def test_a_recording_played_again_is_not_joined_by_a_stream_that_did_not_jump():
     """A true jump back (all of the front box's stamps 24 s back from 40 s on, the rear box and
-    the speed going on): the line the front box starts never jumps ahead, so the others stay
-    out of it (their data are of another pass over the track) as before."""
+    the speed going on): the line the front box starts stays 24 s behind them and never
+    reaches their stamps, so they stay out of it (their data are of another pass over the
+    track) as before."""
     rec = synthesize(seconds=80.0, rate_hz=200.0, seed=22)
     p = ComfortPipeline(Settings().replace(FAST))
     t, ts = rec.imu_stamps_s, rec.speed_stamps_s

@@ -767,37 +767,29 @@ class ComfortPipeline:
 
     def _rejoins(self, stream: str, stamps_s: ArrayLike) -> bool:
         """Whether ``stream``, still on an old time line, joins the current one with these
-        stamps (and joins it if so): when a stream of the current line has jumped ahead since
-        the line began, and these stamps lie past where that jump started and are not
-        :func:`~.time_line.far_ahead` of the current line's latest stamp.
+        stamps (and joins it if so): when the stream has stamps of its own line already and
+        the current line has reached these, i.e. its latest stamp lies within
+        :data:`~.time_line.TIME_JUMP_S` of their span (the first not far ahead of it, the last
+        not far behind it).
 
-        That is a short stretch of one stream stamped far behind and then right again (a
-        timestamp glitch, a burst of old messages sent again): the jump back starts the
-        current line, the jump ahead brings the stream back to where the others are, and
-        they carry on with it instead of being dropped for good. After a true jump back (a
-        recording played again, a clock reset) the line goes on without jumping ahead, and a
-        stream that has not jumped yet is dropped until it jumps too (or until the line
-        reaches its stamps)."""
+        That is where the others are after a short stretch of one stream stamped far behind
+        and then right again (a timestamp glitch), or after old messages of one stream sent
+        again (its line runs through them up to the present): the others carry on with it
+        instead of being dropped for good. After a true jump back (a recording played again,
+        a clock reset) a stream that has not jumped yet runs ahead of the new line by the
+        jump and stays out until it jumps too, which it does within the same batch offline
+        and within moments live, long before the line could reach it."""
         t = np.asarray(stamps_s, dtype=np.float64).ravel()
         t = t[np.isfinite(t)]
-        on_line = [name for name, epoch in self._stream_epoch.items()
-                   if epoch == self._epoch and name in (*CHANNELS, "speed")]
-        ahead_from = max((self._ahead_from(name) for name in on_line), default=-math.inf)
-        latest = [self._latest_stamp(name) for name in on_line]
+        latest = [self._latest_stamp(name) for name, epoch in self._stream_epoch.items()
+                  if epoch == self._epoch and name in (*CHANNELS, "speed")]
         current = max((x for x in latest if math.isfinite(x)), default=math.nan)
-        if (t.size == 0 or not math.isfinite(ahead_from) or not math.isfinite(current)
-                or far_ahead(float(t[0]), current)
-                or not far_ahead(float(t[-1]), ahead_from)):
+        own = self._latest_stamp(stream)  # a stream going on along its own line
+        if (t.size == 0 or not math.isfinite(current) or not math.isfinite(own)
+                or far_ahead(float(t[0]), current) or far_behind(float(t[-1]), current)):
             return False
         self._stream_epoch[stream] = self._epoch
         return True
-
-    def _ahead_from(self, stream: str) -> float:
-        """Where the latest jump ahead of a journal box or of the speed started, since its
-        latest jump back (-inf: none)."""
-        if stream == "speed":
-            return self._speed_ahead_from
-        return self._welch[stream].ahead_from_s
 
     def _latest_stamp(self, stream: str) -> float:
         """The latest accepted stamp of a journal box or of the speed (NaN: none)."""

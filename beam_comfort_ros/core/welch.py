@@ -341,12 +341,6 @@ class StreamingWelch:
 
     # -- public --------------------------------------------------------------------------
     @property
-    def ahead_from_s(self) -> float:
-        """The last stamp before the latest jump ahead since the latest jump back (s; -inf:
-        none)."""
-        return self._ahead_from
-
-    @property
     def fs_hz(self) -> float | None:
         """Current sample rate (Hz), None until known."""
         return None if self.dt_s is None else 1.0 / self.dt_s
