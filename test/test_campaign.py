@@ -17,6 +17,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import psutil
@@ -604,6 +605,26 @@ def test_campaign_through_a_scheduler(bags: Path, dask_cluster: DaskCluster, tmp
     assert used == set(dask_cluster.worker_addresses.values())
 
 
+def _follow(proc: subprocess.Popen, act: Callable[[str], bool], timeout_s: float) -> str:
+    """The whole stderr of the campaign ``proc``, calling ``act`` with each line until it
+    returns True (it has done what it waits for), then waiting for the end (killed if the
+    test fails first)."""
+    lines: list[str] = []
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            if act(line):
+                break
+        _, rest = proc.communicate(timeout=timeout_s)
+        lines.extend(rest.splitlines(keepends=True))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return "".join(lines)
+
+
 def test_worker_killed_mid_campaign_loses_and_doubles_nothing(tmp_path: Path,
                                                               dask_cluster: DaskCluster
                                                               ) -> None:
@@ -617,26 +638,20 @@ def test_worker_killed_mid_campaign_loses_and_doubles_nothing(tmp_path: Path,
         [str(Path(sys.executable).with_name("beam-comfort")), "campaign", str(root), "--out",
          str(out), "--grid", GRID, *_set_args(), "--scheduler", dask_cluster.address,
          "--no-plots"], stderr=subprocess.PIPE, text=True)
-    lines: list[str] = []
     victim_name = "w1"
     victim = dask_cluster.workers[1]
     victim_address = dask_cluster.worker_addresses[victim_name]
-    try:
-        assert proc.stderr is not None
-        for line in proc.stderr:
-            lines.append(line)
-            # once the victim has finished a run, it is working on its next one: kill it
-            if line.startswith("run ") and f" on {victim_address} " in line:
-                victim.send_signal(signal.SIGKILL)
-                victim.wait(20)
-                break
-        _, rest = proc.communicate(timeout=300)
-        lines.extend(rest.splitlines(keepends=True))
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    text = "".join(lines)
+
+    def kill_victim(line: str) -> bool:
+        # once the victim has finished a run, it is working on its next one: kill it
+        if line.startswith("run ") and f" on {victim_address} " in line:
+            victim.send_signal(signal.SIGKILL)
+            victim.wait(20)
+            return True
+        return False
+
+    text = _follow(proc, kill_victim, 300)
+    lines = text.splitlines(keepends=True)
     assert victim.returncode == -signal.SIGKILL, text
     assert proc.returncode == 0, text
     runs = [ln for ln in lines if ln.startswith("run ")]
@@ -687,24 +702,17 @@ def test_ctrl_c_ends_the_campaign_cleanly_and_the_same_command_resumes(
     cmd = [str(Path(sys.executable).with_name("beam-comfort")), "campaign", str(root),
            "--out", str(out), "--grid", GRID, *_set_args(), "--workers", "2", "--no-plots"]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    lines: list[str] = []
-    try:
-        assert proc.stderr is not None
-        for line in proc.stderr:
-            lines.append(line)
-            if line.startswith("run 1/8 "):
-                if sig == signal.SIGINT:
-                    os.killpg(proc.pid, signal.SIGINT)  # what the terminal's Ctrl-C does
-                else:
-                    proc.send_signal(signal.SIGTERM)
-                break
-        _, rest = proc.communicate(timeout=120)
-        lines.extend(rest.splitlines(keepends=True))
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    text = "".join(lines)
+
+    def stop(line: str) -> bool:
+        if not line.startswith("run 1/8 "):
+            return False
+        if sig == signal.SIGINT:
+            os.killpg(proc.pid, signal.SIGINT)  # what the terminal's Ctrl-C does
+        else:
+            proc.send_signal(signal.SIGTERM)
+        return True
+
+    text = _follow(proc, stop, 120)
     assert proc.returncode == (130 if sig == signal.SIGINT else 143), text
     assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
     how = "interrupted" if sig == signal.SIGINT else "ended by SIGTERM"
