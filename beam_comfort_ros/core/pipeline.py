@@ -996,8 +996,8 @@ class ComfortPipeline:
 
     def _pair_delay_speed(self, pair: tuple[WelchSegment, WelchSegment],
                           band: tuple[float, float]) -> float:
-        """The delay speed of one front/rear pair, m/s; NaN unless its phase follows the
-        delay (:data:`PAIR_MIN_PHASE_CONSISTENCY`)."""
+        """The delay speed of one front/rear pair, m/s; NaN where it cannot be used
+        (:func:`.speed_estimation.trusted_speed` with :data:`PAIR_MIN_PHASE_CONSISTENCY`)."""
         one = estimate_delay([pair[0]], [pair[1]], self._settings.car.length_m, band)
         return trusted_speed(one, PAIR_MIN_PHASE_CONSISTENCY)
 
