@@ -545,6 +545,12 @@ def empty_run_dir(out: Path) -> None:
         raise BagError(f"{out}: cannot empty the run folder: {exc}") from None
 
 
+def failed_row(bag: str, variant: str, error: str) -> dict[str, Any]:
+    """The row of a run that gave no result: ``error`` says why, the result columns empty."""
+    row: dict[str, Any] = {"bag": bag, "variant": variant, "status": "failed", "error": error}
+    return {**row, **dict.fromkeys(RESULT_COLUMNS)}
+
+
 def run_one(spec: RunSpec, params: str | None, assignments: Sequence[str]) -> dict[str, Any]:
     """Replay one bag with one variant (what a worker runs) in its emptied run folder; returns
     the run's row and writes it to ``run.json`` with the inputs the run depended on
@@ -1072,15 +1078,9 @@ def _utf8_name(path: Path) -> bool:
 def _unnamable_rows(bag: Path, variant_list: Sequence[Variant]) -> list[dict[str, Any]]:
     """The failed rows of a bag whose path is not valid UTF-8 (not run)."""
     shown = os.fsencode(bag).decode("utf-8", "backslashreplace")
-    rows = []
-    for v in variant_list:
-        row: dict[str, Any] = {"bag": shown, "variant": v.name, "status": "failed",
-                               "error": f"{shown}: the path is not valid UTF-8 (shown with "
-                               "\\x escapes): rename it to replay it in a campaign"}
-        for column in RESULT_COLUMNS:
-            row.setdefault(column, None)
-        rows.append(row)
-    return rows
+    why = (f"{shown}: the path is not valid UTF-8 (shown with \\x escapes): rename it to "
+           "replay it in a campaign")
+    return [failed_row(shown, v.name, why) for v in variant_list]
 
 
 def _expected_inputs(bags: Sequence[Path], variant_list: Sequence[Variant],
@@ -1125,10 +1125,7 @@ def _run_all(client: Any, todo: Sequence[RunSpec], params: str | None,
             row = future.result()
             worker = str(row.pop("worker", ""))
         except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the run's own failure
-            row = {"bag": spec.bag, "variant": spec.variant, "status": "failed",
-                   "error": f"{type(exc).__name__}: {exc}"}
-            for column in RESULT_COLUMNS:
-                row.setdefault(column, None)
+            row = failed_row(spec.bag, spec.variant, f"{type(exc).__name__}: {exc}")
         rows[spec.key] = row
         progress.update(row, worker)
         future.release()
