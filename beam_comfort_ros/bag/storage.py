@@ -186,6 +186,28 @@ def plain_name(path: Path) -> str:
     return path.name[:-len(ZSTD_SUFFIX)] if path.name.endswith(ZSTD_SUFFIX) else path.name
 
 
+def storage_suffix(path: Path) -> str:
+    """The suffix of ``path`` once decompressed: ``x_0.db3.zstd`` -> ``.db3`` (a storage
+    file's when it is one of :data:`STORAGE_SUFFIXES`)."""
+    return Path(plain_name(path)).suffix
+
+
+def looks_like_storage_file(path: Path) -> bool:
+    """Whether the file ``path`` is one a bag is read from: by its name
+    (:func:`storage_suffix`) or by its first bytes (MCAP's, SQLite's or zstd's magic), as
+    :func:`open_bag` takes a single file; one that cannot be read counts (reading it says
+    why)."""
+    if storage_suffix(path) in STORAGE_SUFFIXES.values():
+        return True
+    try:
+        head = _head(path)
+    except BagError:
+        return True
+    from .reader import MCAP_MAGIC
+
+    return head.startswith((MCAP_MAGIC, SQLITE_MAGIC)) or is_zstd_head(head)
+
+
 def file_storage(path: Path) -> str:
     """The storage of a single file: ``sqlite3`` for ``.db3`` or SQLite's magic bytes, else
     ``mcap``; a zstd-compressed file by the suffix before ``.zstd``."""
@@ -231,7 +253,7 @@ def _storage_files(folder: Path) -> list[Path]:
     except OSError:
         return []
     return sorted(p for p in entries if p.is_file()
-                  and Path(plain_name(p)).suffix in STORAGE_SUFFIXES.values())
+                  and storage_suffix(p) in STORAGE_SUFFIXES.values())
 
 
 def _read_metadata(path: Path) -> tuple[dict[str, Any], list[str]]:
@@ -336,8 +358,8 @@ def resolve_bag(path: str | Path) -> ResolvedBag:
         return ResolvedBag(storage, tuple(files), dict(info), tuple(problems),
                            compression_of(info, meta_path))
     for storage, suffix in STORAGE_SUFFIXES.items():
-        found = sorted(p for p in path.iterdir() if p.is_file() and (
-            p.suffix == suffix or p.name.endswith(suffix + ZSTD_SUFFIX)))
+        found = sorted(p for p in path.iterdir()
+                       if p.is_file() and storage_suffix(p) == suffix)
         # x.mcap beside x.mcap.zstd: rosbag2 stopped while compressing x.mcap (the
         # compressed copy may be cut); the whole file is read, once
         twins = [p for p in found if p.name.endswith(ZSTD_SUFFIX)
@@ -391,5 +413,5 @@ def is_bag(path: str | Path) -> bool:
     path = Path(path)
     if path.is_dir():
         return (path / "metadata.yaml").is_file()
-    return path.is_file() and Path(plain_name(path)).suffix in STORAGE_SUFFIXES.values() and not (
+    return path.is_file() and storage_suffix(path) in STORAGE_SUFFIXES.values() and not (
         path.parent / "metadata.yaml").is_file()

@@ -251,22 +251,6 @@ def _is_bag(path: Path) -> bool:
 OUTPUT_MARKERS = ("summary.json", "run.json", "campaign.csv")
 
 
-def _looks_like_bag_file(path: Path) -> bool:
-    """A file given as an INPUT: a storage file by its name (``.mcap``, ``.db3``, either
-    with ``.zstd``) or by its first bytes (MCAP, SQLite or zstd), as replay reads it."""
-    from ..bag.reader import MCAP_MAGIC
-    from ..bag.storage import SQLITE_MAGIC, STORAGE_SUFFIXES, is_zstd_head, plain_name
-
-    if Path(plain_name(path)).suffix in STORAGE_SUFFIXES.values():
-        return True
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(16)
-    except OSError:
-        return True  # the run says why it cannot be read
-    return head.startswith((MCAP_MAGIC, SQLITE_MAGIC)) or is_zstd_head(head)
-
-
 def find_bags(inputs: Sequence[str], exclude: Path | None = None,
               outputs_skipped: list[Path] | None = None) -> list[Path]:
     """The bags of the INPUTs, each once, in the order given (a folder's: sorted by their path
@@ -286,6 +270,8 @@ def find_bags(inputs: Sequence[str], exclude: Path | None = None,
         An INPUT that does not exist, is ``exclude`` itself, is a file that is not a bag, or
         is a folder without bags.
     """
+    from ..bag.storage import looks_like_storage_file
+
     found: list[Path] = []
     excluded = exclude.resolve() if exclude is not None else None
 
@@ -299,7 +285,7 @@ def find_bags(inputs: Sequence[str], exclude: Path | None = None,
         if excluded is not None and path.resolve() == excluded:
             raise BagError(f"{path}: this is the --out directory, not a folder of recordings")
         if path.is_file():
-            if not _looks_like_bag_file(path):
+            if not looks_like_storage_file(path):
                 raise BagError(f"{path}: not a bag (expected a bag directory with "
                                "metadata.yaml, or an .mcap or .db3 file, or their .zstd)")
             found.append(path.resolve())
