@@ -265,6 +265,12 @@ def test_writer_refuses_to_clobber(tmp_path: Path) -> None:
     (tmp_path / "other" / "notes.txt").write_text("x")
     with pytest.raises(BagError, match="not a bag directory"):
         BagWriter(tmp_path / "other", overwrite=True)
+    # a bag beside a file of another kind: refused before any of the bag's files is removed
+    (tmp_path / "run" / "zz_notes.txt").write_text("x")
+    before = sorted(p.name for p in (tmp_path / "run").iterdir())
+    with pytest.raises(BagError, match=r"not a bag directory \(zz_notes.txt in it\)"):
+        BagWriter(tmp_path / "run", overwrite=True)
+    assert sorted(p.name for p in (tmp_path / "run").iterdir()) == before
     # an empty directory is taken as a new one, without overwrite
     (tmp_path / "empty").mkdir()
     _write_example(tmp_path / "empty", n=5)

@@ -40,6 +40,14 @@ def _library() -> str:
         return "beam_comfort_ros; mcap-python"
 
 
+def foreign_entries(path: Path) -> list[str]:
+    """The names in the directory ``path`` that are not a bag's (neither ``metadata.yaml``
+    nor an ``.mcap`` file), sorted: a directory holding any is not replaced by
+    ``overwrite``."""
+    return sorted(child.name for child in path.iterdir()
+                  if child.name != "metadata.yaml" and child.suffix != ".mcap")
+
+
 def _is_empty_dir(path: Path) -> bool:
     """Whether ``path`` is a directory with nothing in it (the writer takes one as new)."""
     try:
@@ -152,10 +160,11 @@ class BagWriter:
                     raise BagError(f"{self.path}: already exists (choose another name)")
                 if not self.path.is_dir():
                     raise BagError(f"{self.path}: exists and is not a directory")
+                foreign = foreign_entries(self.path)
+                if foreign:  # checked before anything is removed
+                    raise BagError(f"{self.path}: not a bag directory ({foreign[0]} in it)"
+                                   ", refusing to overwrite")
                 for child in self.path.iterdir():
-                    if child.name != "metadata.yaml" and child.suffix != ".mcap":
-                        raise BagError(f"{self.path}: not a bag directory ({child.name} in it)"
-                                       ", refusing to overwrite")
                     child.unlink()
             try:
                 self.path.mkdir(parents=True, exist_ok=True)

@@ -151,9 +151,14 @@ def check_out_dir(out: str | Path, overwrite: bool) -> None:
         return
     entries = sorted(e.name for e in path.iterdir())
     if entries and not overwrite:
-        shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
-        raise ParameterError("--out", str(path), f"directory is in use (holds {shown}); "
-                             "choose a new one or pass --overwrite")
+        raise ParameterError("--out", str(path), f"directory is in use (holds "
+                             f"{listed_names(entries)}); choose a new one or pass --overwrite")
+
+
+def listed_names(names: list[str]) -> str:
+    """The first four of ``names``, comma-separated (``...`` after them when more): what an
+    output directory in the way holds, in a message."""
+    return ", ".join(names[:4]) + (", ..." if len(names) > 4 else "")
 
 
 def clear_outputs(out: Path) -> None:

@@ -368,19 +368,17 @@ def check_out(out: Path, *, bare_mcap: bool = False, overwrite: bool = False) ->
                              "another path") from None
     if not entries:
         return  # an empty directory is taken as a new one
-    others = [e for e in entries if e != "metadata.yaml" and not e.endswith(".mcap")]
+    from ..bag.writer import foreign_entries
+    from .replay import listed_names
+
+    others = foreign_entries(out)
     if others:
         raise ParameterError("OUT", str(out), f"directory is in use and holds files that are "
-                             f"not a bag's ({_listed(others)}), so --overwrite cannot replace it "
-                             f"either; choose another path or remove them")
+                             f"not a bag's ({listed_names(others)}), so --overwrite cannot "
+                             f"replace it either; choose another path or remove them")
     if not overwrite:
-        raise ParameterError("OUT", str(out), f"holds a bag ({_listed(entries)}); choose "
+        raise ParameterError("OUT", str(out), f"holds a bag ({listed_names(entries)}); choose "
                              "another path or pass --overwrite to replace it")
-
-
-def _listed(names: list[str]) -> str:
-    """The first four of ``names``, comma-separated (``...`` after them when more)."""
-    return ", ".join(names[:4]) + (", ..." if len(names) > 4 else "")
 
 
 def speed_warning(rec: Any, args: argparse.Namespace) -> str | None:
